@@ -1,0 +1,60 @@
+"""The in-memory form of one demonstration: time-aligned numpy arrays, world frame, SI units."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class Demo:
+    """One demonstration, resampled on the pose stamps.
+
+    Attributes
+    ----------
+    t : array, shape (n,)
+        Seconds from the first pose message.
+    position_world : array, shape (n, 3)
+        TCP position in the world frame, m.
+    quat_xyzw : array, shape (n, 4)
+        TCP orientation, quaternion in (x, y, z, w) order (ROS and PyBullet order), world frame.
+    force_world : array, shape (n, 3)
+        Force the environment applies to the tool, world frame, N.
+    torque_world : array, shape (n, 3)
+        Torque the environment applies to the tool about the TCP, world frame, N m.
+    intent_world : array, shape (n, 3) or None
+        The teacher's true intention (unit vectors), when recorded; for scoring only.
+    phase : array of int, shape (n,) or None
+        The teacher's true phase id, when recorded; for scoring only.
+    name : str
+        Where it came from (bag path or a synthetic label).
+    meta : dict
+        Anything else worth carrying (topic names, dropped-sample counts ...).
+    """
+
+    t: np.ndarray
+    position_world: np.ndarray
+    quat_xyzw: np.ndarray
+    force_world: np.ndarray
+    torque_world: np.ndarray
+    intent_world: np.ndarray | None = None
+    phase: np.ndarray | None = None
+    name: str = ""
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        n = len(self.t)
+        for attr, width in (("position_world", 3), ("quat_xyzw", 4), ("force_world", 3), ("torque_world", 3)):
+            arr = np.asarray(getattr(self, attr), dtype=float)
+            if arr.shape != (n, width):
+                raise ValueError(f"Demo {self.name!r}: {attr} must have shape ({n}, {width}), got {arr.shape}")
+            setattr(self, attr, arr)
+        self.t = np.asarray(self.t, dtype=float)
+
+    def __len__(self):
+        return len(self.t)
+
+    @property
+    def wrench_world(self) -> np.ndarray:
+        """array, shape (n, 6): force then torque."""
+        return np.hstack([self.force_world, self.torque_world])
