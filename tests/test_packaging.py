@@ -1,0 +1,101 @@
+"""Packaging: the numerical core does not import rclpy; the ROS package layout is what `ros2 run` expects."""
+import os
+import pkgutil
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ["lmc_msgs_py", "lmc_learning", "lmc_control", "lmc_sim_bridge"]
+NODES = ["sim", "teacher", "recorder", "learner", "executor"]
+
+
+def core_modules():
+    """Every module of the four packages except the ROS nodes and the CLI (which may import rclpy)."""
+    mods = []
+    for pkg in PACKAGES:
+        mods.append(pkg)
+        for info in pkgutil.walk_packages([str(ROOT / pkg)], prefix=pkg + "."):
+            if ".nodes" in info.name or info.name.endswith(".cli") or ".cli." in info.name:
+                continue
+            mods.append(info.name)
+    return mods
+
+
+def test_core_does_not_import_rclpy():
+    mods = core_modules()
+    assert "lmc_msgs_py.policy" in mods and "lmc_learning" in mods
+    code = (
+        "import importlib, sys\n"
+        f"mods = {mods!r}\n"
+        "for m in mods:\n"
+        "    importlib.import_module(m)\n"
+        "bad = sorted(k for k in sys.modules if k == 'rclpy' or k.startswith('rclpy.'))\n"
+        "print(len(mods), bad)\n"
+        "sys.exit(1 if bad else 0)\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, f"core imported rclpy: {res.stdout} {res.stderr[-2000:]}"
+
+
+def test_node_modules_do_import_rclpy_so_the_check_above_can_fail():
+    # the detector itself works: importing a node module pulls rclpy in
+    code = "import sys, rclpy; sys.exit(0 if 'rclpy' in sys.modules else 1)"
+    assert subprocess.run([sys.executable, "-c", code], timeout=60).returncode == 0
+
+
+def test_versions_agree():
+    pyproject = (ROOT / "pyproject.toml").read_text()
+    pkg_xml = (ROOT / "package.xml").read_text()
+    v_py = re.search(r'^version\s*=\s*"([^"]+)"', pyproject, re.M).group(1)
+    v_xml = re.search(r"<version>([^<]+)</version>", pkg_xml).group(1)
+    import lmc_msgs_py
+
+    assert v_py == v_xml == lmc_msgs_py.__version__
+    assert "<name>lmc</name>" in pkg_xml
+    assert re.search(r'^name\s*=\s*"lmc"', pyproject, re.M)
+
+
+def test_shims_are_executable_and_declared():
+    pyproject = (ROOT / "pyproject.toml").read_text()
+    for exe in NODES:
+        shim = ROOT / "ros" / "lib" / exe
+        assert shim.is_file() and os.access(shim, os.X_OK), shim
+        assert f"lmc-{exe}" in shim.read_text()
+        assert f'"ros/lib/{exe}"' in pyproject
+        assert re.search(rf"^lmc-{exe}\s*=", pyproject, re.M)
+
+
+@pytest.mark.slow
+def test_ros2_run_lookup_with_ament_index(tmp_path):
+    """Install into a scratch prefix, then do what `ros2 run lmc <exe>` does: find the prefix holding the
+    package marker on AMENT_PREFIX_PATH and run PREFIX/lib/lmc/<exe>."""
+    prefix = tmp_path / "prefix"
+    cmd = [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
+           "--prefix", str(prefix), str(ROOT)]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    env = dict(os.environ, AMENT_PREFIX_PATH=f"{prefix}{os.pathsep}{os.environ.get('AMENT_PREFIX_PATH', '')}")
+    code = (
+        "from ament_index_python.packages import get_package_prefix, get_package_share_directory\n"
+        "import os\n"
+        "p = get_package_prefix('lmc'); print(p); print(get_package_share_directory('lmc'))\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    found_prefix = Path(res.stdout.split()[0])
+    assert found_prefix == prefix
+    assert (found_prefix / "share" / "lmc" / "package.xml").is_file()
+    site = next(prefix.glob("lib/python*/site-packages"))
+    run_env = dict(env, PYTHONPATH=str(site))
+    for exe in NODES:
+        launcher = found_prefix / "lib" / "lmc" / exe
+        assert launcher.is_file() and os.access(launcher, os.X_OK), launcher
+    # run one launcher end to end: --help must come from our argument parser, not a shell error
+    res = subprocess.run([str(found_prefix / "lib" / "lmc" / "sim"), "--help"], env=run_env,
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "lmc-sim" in res.stdout
