@@ -98,10 +98,10 @@ class SimNode(Node):
                     self.publish_all()
 
     def on_command(self, port, msg):
-        if not convert.is_valid_wrench_msg(msg, names.WORLD_FRAME):
+        if not (convert.is_finite_wrench(msg) and convert.has_frame(msg, names.WORLD_FRAME)):
             port.count_drop(msg)
             return
-        w = convert.wrench_to_array(msg)
+        w = convert.wrench_to_numpy(msg)
         with self.lock:
             port.robot.set_wrench_command(w)
             port.last_cmd_wall = time.perf_counter()
@@ -114,11 +114,11 @@ class SimNode(Node):
                 self.publish_all()
 
     def on_teacher(self, port, msg):
-        if not convert.is_valid_wrench_msg(msg, names.WORLD_FRAME):
+        if not (convert.is_finite_wrench(msg) and convert.has_frame(msg, names.WORLD_FRAME)):
             port.count_drop(msg)
             return
         with self.lock:
-            port.robot.set_teacher_wrench(convert.wrench_to_array(msg))
+            port.robot.set_teacher_wrench(convert.wrench_to_numpy(msg))
 
     def check_command_timeouts(self):
         now = time.perf_counter()

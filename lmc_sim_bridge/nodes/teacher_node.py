@@ -78,15 +78,16 @@ class TeacherNode(Node):
         return response
 
     def on_pose(self, msg):
-        self.state.position_world, self.state.quat_xyzw = convert.pose_to_arrays(msg)
+        self.state.position_world, self.state.quat_xyzw = convert.pose_to_numpy(msg)
 
     def on_twist(self, msg):
-        self.state.linear_velocity_world, self.state.angular_velocity_world = convert.twist_to_arrays(msg)
+        tw = convert.twist_to_numpy(msg)
+        self.state.linear_velocity_world, self.state.angular_velocity_world = tw[:3], tw[3:]
 
     def on_wrench(self, msg):
         if self.teacher is None or self.state.position_world is None:
             return
-        w = convert.wrench_to_array(msg)
+        w = convert.wrench_to_numpy(msg)
         if not np.all(np.isfinite(w)):
             return
         self.state.force_world, self.state.torque_world = w[:3], w[3:]

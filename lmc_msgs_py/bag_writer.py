@@ -1,0 +1,173 @@
+"""A rosbag2 (metadata v9, MCAP) writer that runs on its own thread and takes serialized CDR messages.
+
+The recorder node's subscription callbacks only ``put`` the raw CDR bytes and a time stamp; this thread
+registers topics, writes and flushes. No rclpy here.
+
+Crash safety: the ``rosbags`` MCAP writer keeps up to 1 MiB of messages in an in-memory chunk until the
+chunk fills. We close the chunk and flush the file at least every ``flush_interval`` seconds (and whenever
+the queue runs dry), so after a SIGKILL the file holds everything received up to ~``flush_interval`` before
+the kill; ``lmc_msgs_py.bags.repair_bag`` then rebuilds the summary and metadata.yaml.
+"""
+from __future__ import annotations
+
+import queue
+import struct
+import threading
+import time
+from pathlib import Path
+
+_STAMP = struct.Struct("<iI")
+_STAMP_BE = struct.Struct(">iI")
+_STOP = object()
+
+
+def typestore():
+    """The rosbags type store for Jazzy (cached)."""
+    global _TYPESTORE
+    if _TYPESTORE is None:
+        from rosbags.typesys import Stores, get_typestore
+        _TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+    return _TYPESTORE
+
+
+_TYPESTORE = None
+
+
+def has_header(msgtype: str) -> bool:
+    """True when the message type's first field is a std_msgs/msg/Header (so its CDR starts with a stamp).
+
+    ``msgtype`` is in rosbag2 form, e.g. ``geometry_msgs/msg/PoseStamped``; unknown types give False.
+    """
+    fields = typestore().fielddefs.get(msgtype)
+    if not fields or not fields[1]:
+        return False
+    name, (_, sub) = fields[1][0]
+    return sub == "std_msgs/msg/Header"
+
+
+def cdr_header_stamp_ns(data) -> int:
+    """Header stamp (ns) of a CDR-serialized message whose first field is a std_msgs/Header.
+
+    Bytes 0-3 are the encapsulation header (byte 1: 0 big endian, 1 little endian), then int32 sec,
+    uint32 nanosec.
+    """
+    sec, nsec = (_STAMP if data[1] & 1 else _STAMP_BE).unpack_from(data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+class ThreadedBagWriter:
+    """Write serialized messages to a new rosbag2 v9 MCAP bag from a background thread.
+
+    Parameters
+    ----------
+    bag_dir : str or Path
+        The bag directory to create; must not exist (raises ``FileExistsError``).
+    flush_interval : float
+        s; upper bound on the time a written message stays only in memory.
+
+    Use ``put(topic, msgtype, data, stamp_ns)`` from any thread, then ``close()``.
+    """
+
+    def __init__(self, bag_dir, flush_interval: float = 0.05):
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        self.path = Path(bag_dir)
+        if self.path.exists():
+            raise FileExistsError(f"{self.path} exists already, not overwriting")
+        self.flush_interval = float(flush_interval)
+        self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self._writer.open()
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._connections: dict[str, object] = {}
+        self.counts: dict[str, int] = {}
+        self.skipped: dict[str, str] = {}  # topic -> why it could not be written
+        self.error: BaseException | None = None
+        self._closed = False
+        self._lock = threading.Lock()
+        self._thread = threading.Thread(target=self._run, name=f"bag-writer:{self.path.name}", daemon=True)
+        self._thread.start()
+
+    @property
+    def mcap_path(self) -> Path:
+        return self.path / f"{self.path.name}.mcap"
+
+    def put(self, topic: str, msgtype: str, data, stamp_ns: int) -> None:
+        """Queue one serialized (CDR) message; never blocks."""
+        self._queue.put((topic, msgtype, data, stamp_ns))
+
+    def qsize(self) -> int:
+        return self._queue.qsize()
+
+    # ------------------------------------------------------------------------------------------ thread
+    def _connection(self, topic, msgtype):
+        conn = self._connections.get(topic)
+        if conn is None:
+            try:
+                conn = self._writer.add_connection(topic, msgtype, typestore=typestore())
+            except Exception as exc:  # unknown type: skip the topic, say so in the stop answer
+                self.skipped[topic] = f"{msgtype}: {exc}"
+                conn = False
+            self._connections[topic] = conn
+            self.counts[topic] = 0
+        return conn
+
+    def _flush(self):
+        storage = self._writer.storage
+        if storage is not None:
+            if storage.chunk.bio.tell():
+                storage.close_chunk()
+            storage.bio.flush()
+
+    def _run(self):
+        get = self._queue.get
+        write = self._writer.write
+        last_flush = time.monotonic()
+        dirty = False
+        try:
+            while True:
+                try:
+                    item = get(timeout=self.flush_interval)
+                except queue.Empty:
+                    item = None
+                if item is _STOP:
+                    break
+                if item is not None:
+                    topic, msgtype, data, stamp_ns = item
+                    conn = self._connection(topic, msgtype)
+                    if conn:
+                        write(conn, stamp_ns, data)
+                        self.counts[topic] += 1
+                        dirty = True
+                if dirty:
+                    now = time.monotonic()
+                    if now - last_flush >= self.flush_interval:
+                        self._flush()
+                        last_flush = now
+                        dirty = False
+        except BaseException as exc:  # keep the error for close(); the bag is finalised there
+            self.error = exc
+
+    # ------------------------------------------------------------------------------------------ close
+    def close(self, timeout: float | None = 30.0) -> dict:
+        """Write what is queued, finalise the bag (MCAP summary + metadata.yaml) and return the counts.
+
+        Returns
+        -------
+        dict
+            ``{"bag": path, "counts": {topic: n}, "total": n, "skipped": {topic: reason}}``.
+        """
+        with self._lock:
+            if not self._closed:
+                self._closed = True
+                self._queue.put(_STOP)
+                self._thread.join(timeout)
+                if self.error is None:
+                    self._writer.close()
+                else:
+                    try:
+                        self._writer.close()
+                    except Exception:
+                        pass
+        if self.error is not None:
+            raise RuntimeError(f"bag writer for {self.path} failed: {self.error!r}") from self.error
+        return {"bag": str(self.path), "counts": dict(self.counts), "total": sum(self.counts.values()),
+                "skipped": dict(self.skipped)}

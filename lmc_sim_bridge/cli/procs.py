@@ -1,0 +1,114 @@
+"""Start the project's nodes as separate processes and shut every one down cleanly, even on Ctrl-C."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+NODE_MODULES = {
+    "sim": "lmc_sim_bridge.nodes.sim_node",
+    "teacher": "lmc_sim_bridge.nodes.teacher_node",
+    "recorder": "lmc_learning.nodes.recorder_node",
+    "learner": "lmc_learning.nodes.learner_node",
+    "executor": "lmc_control.nodes.executor_node",
+}
+
+
+def ros_env(extra=None):
+    """The environment for child nodes: DDS on loopback unless the user chose a range."""
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("MPLBACKEND", "Agg")
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    if extra:
+        env.update(extra)
+    return env
+
+
+def _param_arg(name, value):
+    if isinstance(value, bool):
+        text = "true" if value else "false"
+    elif isinstance(value, (list, tuple)):
+        inner = ", ".join(_param_text(v) for v in value)
+        text = f"[{inner}]"
+    else:
+        text = _param_text(value)
+    return ["-p", f"{name}:={text}"]
+
+
+def _param_text(v):
+    if isinstance(v, str):
+        return f"'{v}'" if v == "" or any(c in v for c in " ,[]:") else v
+    if isinstance(v, float):
+        return repr(float(v))
+    return str(v)
+
+
+class NodeGroup:
+    """A set of node processes; a context manager that always stops them (SIGINT, then TERM, then KILL)."""
+
+    def __init__(self, log_dir=None):
+        self.procs = {}
+        self.log_dir = Path(log_dir) if log_dir else None
+        self._logs = []
+
+    def start(self, key, node, params=None, name=None, namespace=None):
+        cmd = [sys.executable, "-m", NODE_MODULES[node], "--ros-args"]
+        for k, v in (params or {}).items():
+            cmd += _param_arg(k, v)
+        if name:
+            cmd += ["-r", f"__node:={name}"]
+        if namespace:
+            cmd += ["-r", f"__ns:={namespace}"]
+        if self.log_dir:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+            out = open(self.log_dir / f"{key}.log", "w")
+            self._logs.append(out)
+        else:
+            out = subprocess.DEVNULL
+        self.procs[key] = subprocess.Popen(cmd, env=ros_env(), stdout=out, stderr=subprocess.STDOUT,
+                                           start_new_session=True)
+        return self.procs[key]
+
+    def check_alive(self):
+        """Raise RuntimeError naming a node that died (with the tail of its log)."""
+        for key, p in self.procs.items():
+            if p.poll() is not None:
+                tail = ""
+                if self.log_dir and (self.log_dir / f"{key}.log").exists():
+                    tail = (self.log_dir / f"{key}.log").read_text()[-1500:]
+                raise RuntimeError(f"node {key!r} exited with code {p.returncode}\n{tail}")
+
+    def stop(self, timeout=5.0):
+        for p in self.procs.values():
+            if p.poll() is None:
+                try:
+                    os.killpg(p.pid, signal.SIGINT)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + timeout
+        for p in self.procs.values():
+            try:
+                p.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                try:
+                    os.killpg(p.pid, signal.SIGTERM)
+                    p.wait(2.0)
+                except (ProcessLookupError, subprocess.TimeoutExpired):
+                    try:
+                        os.killpg(p.pid, signal.SIGKILL)
+                    except ProcessLookupError:
+                        pass
+        for f in self._logs:
+            f.close()
+        self.procs.clear()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+        return False

@@ -1,0 +1,86 @@
+"""``lmc record-demos``: sim, teacher and recorder as separate processes over loopback DDS."""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from lmc_msgs_py import names
+
+
+def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=True, log_dir=None):
+    """Record ``count`` demonstrations of ``world`` into ``out/<world>_<i>/``; returns the bag paths.
+
+    Every node runs in its own process; the CLI drives them through services and parameters:
+    per demonstration it puts the robot at the teacher's start pose (sim ``~/reset``), opens a bag
+    (recorder ``~/start``), lets the teacher push (teacher ``~/start``) until it latches ``teacher/done``,
+    then closes the bag (recorder ``~/stop``).
+    """
+    from std_msgs.msg import Bool
+
+    from lmc_msgs_py.bags import bag_info
+    from lmc_sim_bridge.cli.procs import NodeGroup
+    from lmc_sim_bridge.cli.ros_client import RosClient
+    from lmc_sim_bridge.nodes.teacher_node import make_teacher
+    from lmc_sim_bridge.worlds import get_world
+
+    get_world(world)  # unknown world: the error lists the worlds, before anything starts
+    if count < 1:
+        raise ValueError(f"--count: expected at least 1, got {count}")
+    out = Path(out)
+    targets = [out / f"{world}_{i}" for i in range(count)]
+    existing = [str(p) for p in targets if p.exists()]
+    if existing:
+        raise FileExistsError(f"refusing to overwrite existing bag(s): {', '.join(existing)}")
+    out.mkdir(parents=True, exist_ok=True)
+    log_dir = Path(log_dir) if log_dir else out / ".logs"
+    say = (lambda msg: print(msg, file=sys.stderr, flush=True)) if progress else (lambda msg: None)
+    bags = []
+    with NodeGroup(log_dir=log_dir) as group:
+        group.start("sim", "sim", {"world": world, "gui": gui})
+        group.start("teacher", "teacher", {"world": world, "seed": int(seed)})
+        group.start("recorder", "recorder", {"output_dir": str(out.resolve())})
+        client = RosClient()
+        try:
+            client.subscribe_latest(Bool, "/" + names.TEACHER_DONE, latched=True)
+            say(f"[record-demos] starting nodes (logs in {log_dir})")
+            for i, target in enumerate(targets):
+                group.check_alive()
+                teacher = make_teacher(world, i, seed)
+                position, quat = teacher.start_pose
+                client.set_params("/lmc_sim", {"start_pose": [float(v) for v in (*position, *quat)]}, 30.0)
+                ok, msg = client.trigger("/lmc_sim/reset", 30.0)
+                if not ok:
+                    raise RuntimeError(f"sim reset failed: {msg}")
+                client.set_params("/lmc_recorder", {"bag_name": target.name})
+                ok, msg = client.trigger("/lmc_recorder/start", 20.0)
+                if not ok:
+                    raise RuntimeError(f"recorder refused to start: {msg}")
+                time.sleep(0.3)  # free-space samples at rest before the push
+                client.set_params("/lmc_teacher", {"demo_index": i})
+                t0 = time.monotonic()
+                client.clear("/" + names.TEACHER_DONE)
+                ok, msg = client.trigger("/lmc_teacher/start")
+                say(f"[record-demos] demonstration {i + 1}/{count}: {msg}")
+                client.wait_for(lambda: (m := client.latest("/" + names.TEACHER_DONE)) is not None and m.data,
+                                timeout, f"the teacher to finish demonstration {i}", check=group.check_alive)
+                time.sleep(0.2)
+                ok, msg = client.trigger("/lmc_recorder/stop", 20.0)
+                if not ok:
+                    raise RuntimeError(f"recorder failed to close the bag: {msg}")
+                info = bag_info(target)
+                bags.append(target)
+                say(f"[record-demos] demonstration {i + 1}/{count} done in {time.monotonic() - t0:.1f} s")
+                print(format_bag_line(target, info), flush=True)
+        finally:
+            client.close()
+    return bags
+
+
+def format_bag_line(path, info):
+    """One line per bag: messages, pose rate, duration, contact fraction."""
+    pose = next((t for t in info["topics"] if t["name"].endswith(names.TCP_POSE)), None)
+    rate = f"{pose['rate_hz']:.0f} Hz poses" if pose else "no pose topic"
+    contact = info.get("contact_fraction")
+    contact_txt = f"{100 * contact:.0f} % in contact" if contact is not None else "no wrench topic"
+    return (f"{path}: {info['message_count']} messages, {rate}, {info['duration']:.2f} s, {contact_txt}")

@@ -1,0 +1,101 @@
+"""The CLI's own small rclpy node: service calls, parameter sets and waits, from plain blocking code."""
+from __future__ import annotations
+
+import threading
+import time
+
+import rclpy
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_srvs.srv import Trigger
+
+from lmc_msgs_py.ros_main import ensure_loopback_env
+
+
+class RosClient:
+    """Owns a context, a node and a spinning thread; every call blocks with a timeout."""
+
+    def __init__(self, name="lmc_cli"):
+        ensure_loopback_env()
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(name, context=self.context)
+        from rclpy.executors import MultiThreadedExecutor
+
+        self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+        self._clients = {}
+        self._latest = {}
+
+    def _spin(self):
+        try:
+            self.executor.spin()
+        except Exception:  # shutdown races
+            pass
+
+    def trigger(self, service, timeout=10.0):
+        """Call a std_srvs/Trigger service; returns (success, message)."""
+        cli = self._clients.get(service)
+        if cli is None:
+            cli = self._clients[service] = self.node.create_client(Trigger, service)
+        if not cli.wait_for_service(timeout_sec=timeout):
+            raise RuntimeError(f"service {service} not available after {timeout} s")
+        fut = cli.call_async(Trigger.Request())
+        self._wait(fut, timeout, f"service {service}")
+        res = fut.result()
+        return res.success, res.message
+
+    def set_params(self, node_name, params: dict, timeout=10.0):
+        client = AsyncParameterClient(self.node, node_name)
+        if not client.wait_for_services(timeout_sec=timeout):
+            raise RuntimeError(f"node {node_name} has no parameter services after {timeout} s")
+        fut = client.set_parameters([Parameter(k, value=v) for k, v in params.items()])
+        self._wait(fut, timeout, f"set parameters of {node_name}")
+        for r in fut.result().results:
+            if not r.successful:
+                raise RuntimeError(f"{node_name}: parameter refused: {r.reason}")
+
+    def subscribe_latest(self, msg_type, topic, latched=False):
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+        self._latest[topic] = None
+
+        def cb(msg):
+            self._latest[topic] = msg
+        self.node.create_subscription(msg_type, topic, cb, qos)
+
+    def clear(self, topic):
+        self._latest[topic] = None
+
+    def latest(self, topic):
+        return self._latest.get(topic)
+
+    def wait_for(self, predicate, timeout, what, check=None):
+        """Poll ``predicate()`` until true; ``check()`` may raise (e.g. a node died)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return
+            if check is not None:
+                check()
+            time.sleep(0.02)
+        raise TimeoutError(f"timed out after {timeout:.0f} s waiting for {what}")
+
+    @staticmethod
+    def _wait(fut, timeout, what):
+        deadline = time.monotonic() + timeout
+        while not fut.done():
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"timed out after {timeout} s: {what}")
+            time.sleep(0.005)
+
+    def close(self):
+        try:
+            self.executor.shutdown(timeout_sec=1.0)
+        except Exception:
+            pass
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
