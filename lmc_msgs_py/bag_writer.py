@@ -171,3 +171,29 @@ class ThreadedBagWriter:
             raise RuntimeError(f"bag writer for {self.path} failed: {self.error!r}") from self.error
         return {"bag": str(self.path), "counts": dict(self.counts), "total": sum(self.counts.values()),
                 "skipped": dict(self.skipped)}
+
+
+KNOWN_TYPES = {
+    "tcp_pose": "geometry_msgs/msg/PoseStamped",
+    "tcp_twist": "geometry_msgs/msg/TwistStamped",
+    "ft_wrench": "geometry_msgs/msg/WrenchStamped",
+    "joint_states": "sensor_msgs/msg/JointState",
+    "wrench_command": "geometry_msgs/msg/WrenchStamped",
+    "teacher_wrench": "geometry_msgs/msg/WrenchStamped",
+    "teacher/intent": "geometry_msgs/msg/Vector3Stamped",
+    "teacher/phase": "std_msgs/msg/Int32",
+    "teacher/done": "std_msgs/msg/Bool",
+    "sim_status": "std_msgs/msg/String",
+    "executor/status": "std_msgs/msg/String",
+    "learner/policy": "std_msgs/msg/String",
+}
+"""Message types of our topics (see ``lmc_msgs_py.names``), by relative name."""
+
+
+def known_type(topic: str) -> str | None:
+    """The message type of one of our topics, matched by name suffix (any namespace), or None."""
+    t = topic.strip("/")
+    for suffix, msgtype in KNOWN_TYPES.items():
+        if t == suffix or t.endswith("/" + suffix):
+            return msgtype
+    return None

@@ -1,0 +1,153 @@
+"""The executor's logic without ROS: watchdog + phase runner + run state, driven by plain calls.
+
+``lmc_control.nodes.executor_node`` is a thin rclpy shell around :class:`ExecutorCore`; an in-process
+benchmark can drive the same object directly with the simulator's numbers and get the same wrenches.
+
+Run states (``ExecutorCore.state``): ``idle`` (not started), ``waiting`` (started, not all feedback heard
+yet), ``running``, ``done`` (the last phase ended; the equilibrium is held), ``fault`` (latched: bad or
+missing feedback), ``stopped`` (by request or because the measured force passed ``max_force``). Every state
+other than ``running``/``done`` commands a zero wrench, and so does stale feedback.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from lmc_control.lmc_controller import PolicyRunner
+from lmc_control.safety import FAULT, OK, STOP, Watchdog
+from lmc_msgs_py.names import FT_WRENCH, TCP_POSE, TCP_TWIST
+
+FEEDBACK_TOPICS = (TCP_POSE, TCP_TWIST, FT_WRENCH)
+ZERO_WRENCH = np.zeros(6)
+
+
+class ExecutorCore:
+    """Supervises a :class:`~lmc_control.lmc_controller.PolicyRunner` with a :class:`~lmc_control.safety.Watchdog`.
+
+    Parameters
+    ----------
+    policy : dict
+        A validated lmc-policy/1 dict.
+    max_force : float
+        N, measured force norm that stops execution.
+    stale_timeout : float
+        s. In real time: feedback older than this (arrival time) -> zero wrench. In lockstep: the stamps of
+        one feedback set further apart than this (sim time) -> zero wrench.
+    startup_timeout : float
+        s after :meth:`start` by which every feedback topic must have been heard.
+    frame : str
+        Required frame of every feedback message.
+    lockstep : bool
+        Staleness judged by stamps within a feedback set, not by arrival time.
+    controller_factory : callable, optional
+        Phase controller class (default LMCController); see PolicyRunner.
+    **overrides
+        Execution settings for every phase (``lmc_controller.DEFAULT_EXECUTION`` keys).
+    """
+
+    def __init__(self, policy, *, max_force=50.0, stale_timeout=0.05, startup_timeout=1.0, frame="world",
+                 lockstep=False, controller_factory=None, **overrides):
+        self.runner = PolicyRunner(policy, controller_factory, **overrides)
+        self.lockstep = bool(lockstep)
+        self.stale_timeout = stale_timeout
+        self.watchdog = Watchdog(FEEDBACK_TOPICS, 0.0 if lockstep else stale_timeout, startup_timeout,
+                                 max_force, frame)
+        self.state = "idle"
+        self.feedback = dict.fromkeys(FEEDBACK_TOPICS)  # topic -> (stamp, a, b)
+        self._fresh = set()
+
+    @property
+    def last_fault(self):
+        return self.watchdog.last_fault
+
+    def start(self, now):
+        """Begin (again) from phase 0 at the next feedback; ``now`` monotonic s."""
+        self.watchdog.start(now)
+        self.feedback = dict.fromkeys(FEEDBACK_TOPICS)
+        self._fresh.clear()
+        self.state = "waiting"
+
+    def stop(self, fault=None):
+        """Stop commanding (zero wrench); ``fault`` is recorded as the last fault if given."""
+        if fault:
+            self.watchdog.last_fault = fault
+        self.state = "stopped"
+
+    def feed(self, topic, now, frame_id, stamp, a, b):
+        """One feedback message.
+
+        Parameters
+        ----------
+        topic : str
+            ``TCP_POSE`` (a = position (3,), b = quat_xyzw (4,)), ``TCP_TWIST`` (linear, angular velocity,
+            world) or ``FT_WRENCH`` (force, torque, world, at the TCP).
+        now : float
+            Arrival time, monotonic s.
+        frame_id : str
+        stamp : float
+            Header stamp, s.
+        """
+        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        self.watchdog.observe(topic, now, frame_id, a, b, force=a if topic == FT_WRENCH else None)
+        self.feedback[topic] = (float(stamp), a, b)
+        self._fresh.add(topic)
+
+    def set_complete(self):
+        """True once every feedback topic has a message newer than the last :meth:`step` (lockstep trigger)."""
+        return len(self._fresh) == len(FEEDBACK_TOPICS)
+
+    def _verdict(self, now):
+        v = self.watchdog.check(now)
+        if v.action == OK and self.lockstep and self.stale_timeout:
+            stamps = [fb[0] for fb in self.feedback.values()]
+            if max(stamps) - min(stamps) > self.stale_timeout:
+                self.watchdog.last_fault = f"feedback stamps {1000 * (max(stamps) - min(stamps)):.0f} ms apart"
+                return v._replace(action="zero", fault=self.watchdog.last_fault)
+        return v
+
+    def supervise(self, now):
+        """Apply latched watchdog verdicts (e.g. "no messages on ...") to the state without a control update."""
+        if self.state in ("waiting", "running", "done"):
+            v = self.watchdog.check(now)
+            if v.action in (STOP, FAULT):
+                self.state = "stopped" if v.action == STOP else "fault"
+
+    def step(self, now, t=None):
+        """One control update; returns the wrench to command (shape (6,), world, at the TCP).
+
+        Parameters
+        ----------
+        now : float
+            Monotonic s (watchdog clock).
+        t : float, optional
+            Controller time, s; default the newest ``tcp_pose`` stamp.
+        """
+        self._fresh.clear()
+        if self.state not in ("waiting", "running", "done"):
+            return ZERO_WRENCH.copy()
+        v = self._verdict(now)
+        if v.action in (STOP, FAULT):
+            self.state = "stopped" if v.action == STOP else "fault"
+            return ZERO_WRENCH.copy()
+        if v.action != OK:  # WAIT or ZERO
+            return ZERO_WRENCH.copy()
+        stamp, position, quat = self.feedback[TCP_POSE]
+        _, lin, ang = self.feedback[TCP_TWIST]
+        _, force, torque = self.feedback[FT_WRENCH]
+        t = stamp if t is None else float(t)
+        if self.state == "waiting":
+            self.runner.reset(position, quat, t)
+            self.state = "running"
+        w = self.runner.update(t, position, quat, lin, ang, force, torque)
+        if self.runner.done:
+            self.state = "done"
+        return w
+
+    def status(self):
+        """Plain dict for the status topic: state, phase, phase_name, time_in_phase, last_fault, reason ..."""
+        r = self.runner
+        return {"state": self.state, "phase": r.phase, "phase_name": r.phase_name,
+                "time_in_phase": round(float(r.phase_time), 4), "last_fault": self.last_fault,
+                "reason": r.current.reason if self.state in ("running", "done") else None,
+                "saturated": bool(getattr(r.current, "saturated", False)),
+                "stale_count": self.watchdog.stale_count}
+

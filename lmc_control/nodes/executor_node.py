@@ -1,0 +1,206 @@
+"""lmc-executor: a lifecycle node that runs an LMC policy through Cartesian impedance control.
+
+configure: load + validate ``policy`` (refused with the reason: the node stays unconfigured, the reason is in
+``last_fault`` of the status); activate: publish ``wrench_command`` (zero until ``~/start``); deactivate:
+zero wrench. ``~/start`` / ``~/stop`` (std_srvs/Trigger) begin and end a run. Status on ``executor/status``
+(std_msgs/String, JSON) at 10 Hz. The logic is ``lmc_control.executor_core.ExecutorCore``; this is the shell.
+
+Real time: a timer at ``rate`` commands the latest wrench. ``lockstep``: every complete feedback set (one new
+message on each of tcp_pose, tcp_twist, ft_wrench) triggers exactly one update and one wrench_command,
+stamped with the tcp_pose stamp, so a simulator waiting for the command advances deterministically.
+"""
+from __future__ import annotations
+
+import json
+import time
+
+import rclpy
+import yaml
+from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from lmc_control.executor_core import ExecutorCore
+from lmc_msgs_py import names
+from lmc_msgs_py.policy import PolicyError, load_policy
+
+PARAMS = {
+    "policy": ("", "path of the lmc-policy/1 YAML file"),
+    "rate": (500.0, "control rate in real time, Hz"),
+    "max_force": (50.0, "measured force norm that stops execution, N"),
+    "stale_timeout": (0.05, "feedback older than this -> zero wrench + fault, s"),
+    "startup_timeout": (1.0, "no message on a feedback topic this long after start -> fault, s"),
+    "frame": (names.WORLD_FRAME, "required header.frame_id of all feedback"),
+    "lockstep": (False, "one update and one wrench_command per complete feedback set"),
+    "execution": ("", "YAML mapping overriding the policy's execution settings, e.g. '{leash: 0.01}'"),
+}
+_QOS_CMD = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
+_QOS_FB = {False: QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),  # real time: newest wins
+           True: QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)}  # lockstep: lose nothing
+
+
+def _stamp(msg):
+    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+
+def _xyz(v):
+    return (v.x, v.y, v.z)
+
+
+def _unpack(topic, msg):
+    """(a, b) numpy-ready tuples of a feedback message (see ExecutorCore.feed)."""
+    if topic == names.TCP_POSE:
+        o = msg.pose.orientation
+        return _xyz(msg.pose.position), (o.x, o.y, o.z, o.w)
+    if topic == names.TCP_TWIST:
+        return _xyz(msg.twist.linear), _xyz(msg.twist.angular)
+    return _xyz(msg.wrench.force), _xyz(msg.wrench.torque)
+
+
+class ExecutorNode(LifecycleNode):
+    def __init__(self, node_name="executor", **kwargs):
+        super().__init__(node_name, **kwargs)
+        for key, (default, text) in PARAMS.items():
+            self.declare_parameter(key, default, ParameterDescriptor(description=text))
+        self.core, self.active, self.last_fault, self.lockstep = None, False, None, False
+        self._io, self._control_timer = [], None
+        self._cmd = WrenchStamped()
+        self._cmd.header.frame_id = names.WORLD_FRAME
+        self._status_pub = self.create_publisher(String, names.EXECUTOR_STATUS, 10)
+        self.create_timer(0.1, self._status_tick)
+        self.create_service(Trigger, names.SRV_START, self._srv_start)
+        self.create_service(Trigger, names.SRV_STOP, self._srv_stop)
+
+    # ------------------------------------------------------------------------------------ lifecycle
+    def on_configure(self, state):
+        p = {key: self.get_parameter(key).value for key in PARAMS}
+        try:
+            if not p["policy"]:
+                raise PolicyError("policy: parameter not set (path of an lmc-policy/1 file)")
+            if not p["rate"] > 0 or not p["max_force"] > 0 or p["stale_timeout"] < 0:
+                raise ValueError("rate and max_force must be > 0, stale_timeout >= 0")
+            overrides = yaml.safe_load(p["execution"]) if p["execution"] else {}
+            if not isinstance(overrides, dict):
+                raise ValueError(f"execution: expected a YAML mapping, got {p['execution']!r}")
+            self.core = ExecutorCore(load_policy(p["policy"]), max_force=p["max_force"],
+                                     stale_timeout=p["stale_timeout"], startup_timeout=p["startup_timeout"],
+                                     frame=p["frame"], lockstep=p["lockstep"], **overrides)
+        except (PolicyError, ValueError, yaml.YAMLError) as exc:
+            self.last_fault = f"configure refused: {exc}"
+            self.get_logger().error(self.last_fault)
+            return TransitionCallbackReturn.FAILURE
+        self.lockstep = bool(p["lockstep"])
+        self._pub = self.create_publisher(WrenchStamped, names.WRENCH_COMMAND, _QOS_CMD)
+        qos = _QOS_FB[self.lockstep]
+        self._io = [self._pub] + [
+            self.create_subscription(cls, topic, lambda m, t=topic: self._feedback(t, m), qos)
+            for cls, topic in ((PoseStamped, names.TCP_POSE), (TwistStamped, names.TCP_TWIST),
+                               (WrenchStamped, names.FT_WRENCH))]
+        self._control_timer = None if self.lockstep else self.create_timer(1.0 / p["rate"], self._control_tick)
+        self.last_fault = None
+        self.get_logger().info(f"configured: {p['policy']} ({len(self.core.runner.controllers)} phase(s))")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state):
+        self.active = True
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state):
+        self._halt()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state):
+        self._halt()
+        self._teardown()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state):
+        self._halt()
+        self._teardown()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _halt(self):
+        if self.core is not None:
+            if self.core.state in ("waiting", "running", "done"):
+                self.core.stop()
+            self._send((0.0,) * 6, None)
+        self.active = False
+
+    def _teardown(self):
+        if self._control_timer is not None:
+            self.destroy_timer(self._control_timer)
+        for ent in self._io[1:]:
+            self.destroy_subscription(ent)
+        if self._io:
+            self.destroy_publisher(self._io[0])
+        self._io, self._control_timer, self.core = [], None, None
+
+    # ------------------------------------------------------------------------------------ callbacks
+    def _feedback(self, topic, msg):
+        if self.core is None:
+            return
+        a, b = _unpack(topic, msg)
+        self.core.feed(topic, time.monotonic(), msg.header.frame_id, _stamp(msg), a, b)
+        if self.lockstep and self.active and self.core.set_complete():
+            self._send(self.core.step(time.monotonic()), self.core.feedback[names.TCP_POSE][0])
+
+    def _control_tick(self):
+        if self.active:
+            now = self.get_clock().now().nanoseconds * 1e-9
+            self._send(self.core.step(time.monotonic(), now), now)
+
+    def _send(self, wrench, stamp):
+        msg = self._cmd
+        if stamp is None:
+            msg.header.stamp = self.get_clock().now().to_msg()
+        else:
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(round(stamp * 1e9)), 10**9)
+        f, t = msg.wrench.force, msg.wrench.torque
+        f.x, f.y, f.z, t.x, t.y, t.z = (float(x) for x in wrench)
+        self._pub.publish(msg)
+
+    def _srv_start(self, request, response):
+        if not self.active:
+            response.success, response.message = False, "not active (configure and activate first)"
+        else:
+            self.core.start(time.monotonic())
+            response.success, response.message = True, "started"
+        return response
+
+    def _srv_stop(self, request, response):
+        if self.core is not None:
+            self.core.stop()
+            if self.active and not self.lockstep:  # lockstep: the next feedback set gets the zero
+                self._send((0.0,) * 6, None)
+        response.success, response.message = True, "stopped"
+        return response
+
+    def _status_tick(self):
+        if self.core is None:
+            status = {"state": "unconfigured", "phase": None, "time_in_phase": 0.0, "last_fault": self.last_fault}
+        else:
+            self.core.supervise(time.monotonic())
+            status = self.core.status()
+            if not self.active:
+                status["state"] = "inactive"
+        self._status_pub.publish(String(data=json.dumps(status)))
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = ExecutorNode()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

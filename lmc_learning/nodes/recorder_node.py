@@ -1,0 +1,178 @@
+"""Recorder node ``lmc-recorder``: records topics into rosbag2 (v9, MCAP) bags between ``~/start`` and
+``~/stop``.
+
+Subscriptions take the serialized CDR bytes (``raw=True``: no deserialization in Python) with reliable QoS
+and deep queues, on the EventsExecutor; the callbacks only read the header stamp and queue the bytes for
+the writer thread (``lmc_msgs_py.bag_writer``). Log time = header stamp; messages without a header get the
+node clock's receive time (use ``use_sim_time:=true`` with the simulator).
+
+Parameters: ``topics`` (relative names resolve in the node's namespace), ``output_dir``, ``bag_name`` (""
+gives ``demo_<date>_<time>``; both read at every ``~/start``, so they can be changed between bags),
+``queue_depth``, ``flush_interval`` (s; bounds what a SIGKILL loses, see ``lmc bag-info --repair``).
+
+Run: ``python -m lmc_learning.nodes.recorder_node --ros-args -p output_dir:=bags``
+"""
+from __future__ import annotations
+
+import datetime
+import importlib
+import json
+from pathlib import Path
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_srvs.srv import Trigger
+
+from lmc_msgs_py import names
+from lmc_msgs_py.bag_writer import ThreadedBagWriter, cdr_header_stamp_ns, has_header, known_type
+
+
+def _msg_class(msgtype: str):
+    """'geometry_msgs/msg/PoseStamped' -> the rclpy message class."""
+    pkg, sub, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{sub}"), name)
+
+
+class RecorderNode(Node):
+    """Subscribes to ``topics`` from the start and writes what arrives while a bag is open."""
+
+    def __init__(self, **kwargs):
+        super().__init__("recorder", **kwargs)
+        self.declare_parameter("topics", list(names.DEFAULT_RECORD_TOPICS),
+                               _desc("topics to record; relative names resolve in the node's namespace"))
+        self.declare_parameter("output_dir", "bags", _desc("directory under which bags are created"))
+        self.declare_parameter("bag_name", "", _desc("name of the next bag; '' gives demo_<date>_<time>"))
+        self.declare_parameter("queue_depth", 10000, _desc("subscription queue depth (reliable, keep last)"))
+        self.declare_parameter("flush_interval", 0.05, _desc("s between MCAP chunk flushes to disk"))
+        topics = list(self.get_parameter("topics").value)
+        depth = int(self.get_parameter("queue_depth").value)
+        self._flush_interval = float(self.get_parameter("flush_interval").value)
+        if not topics or depth < 1 or self._flush_interval <= 0:
+            raise ValueError("recorder: need topics, queue_depth >= 1 and flush_interval > 0")
+        self._qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                               reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+        self._writer: ThreadedBagWriter | None = None
+        self._subs = {}
+        self._pending = []  # topics whose type is neither known nor yet on the graph
+        for name in topics:
+            topic = self.resolve_topic_name(name)
+            msgtype = known_type(topic)
+            if msgtype is None:
+                self._pending.append(topic)
+            else:
+                self._subscribe(topic, msgtype)
+        self._graph_timer = self.create_timer(0.5, self._discover) if self._pending else None
+        self.create_service(Trigger, names.SRV_START, self._on_start)
+        self.create_service(Trigger, names.SRV_STOP, self._on_stop)
+        self.get_logger().info(f"recording {sorted(self._subs)}"
+                               + (f"; waiting for types of {self._pending}" if self._pending else ""))
+
+    # ------------------------------------------------------------------------------ subscriptions
+    def _subscribe(self, topic: str, msgtype: str):
+        try:
+            cls = _msg_class(msgtype)
+        except (ImportError, AttributeError, ValueError) as exc:
+            self.get_logger().error(f"cannot record {topic}: no message class for {msgtype} ({exc})")
+            return
+        stamped = has_header(msgtype)
+        clock = self.get_clock()
+
+        def callback(data, topic=topic, msgtype=msgtype, stamped=stamped):
+            writer = self._writer
+            if writer is not None:
+                stamp = cdr_header_stamp_ns(data) if stamped else clock.now().nanoseconds
+                writer.put(topic, msgtype, data, stamp)
+
+        self._subs[topic] = self.create_subscription(cls, topic, callback, self._qos, raw=True)
+
+    def _discover(self):
+        graph = dict(self.get_topic_names_and_types())
+        for topic in list(self._pending):
+            if graph.get(topic):
+                self._pending.remove(topic)
+                self._subscribe(topic, graph[topic][0])
+                self.get_logger().info(f"recording {topic} ({graph[topic][0]})")
+        if not self._pending:
+            self._graph_timer.cancel()
+
+    # ------------------------------------------------------------------------------ services
+    def _next_bag_path(self) -> Path:
+        out = Path(self.get_parameter("output_dir").value).expanduser()
+        name = str(self.get_parameter("bag_name").value).strip()
+        if name:
+            return out / name
+        stem = "demo_" + datetime.datetime.now().strftime("%Y%m%d_%H%M%S")
+        path, k = out / stem, 2
+        while path.exists():
+            path, k = out / f"{stem}_{k}", k + 1
+        return path
+
+    def _on_start(self, request, response):
+        if self._writer is not None:
+            response.success, response.message = False, f"already recording to {self._writer.path}"
+            return response
+        path = self._next_bag_path()
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._writer = ThreadedBagWriter(path, flush_interval=self._flush_interval)
+        except (OSError, ValueError) as exc:  # FileExistsError: refuse to overwrite
+            response.success, response.message = False, f"cannot start: {exc}"
+            return response
+        self.get_logger().info(f"recording to {path}")
+        response.success, response.message = True, str(path.resolve())
+        return response
+
+    def _on_stop(self, request, response):
+        if self._writer is None:
+            response.success, response.message = False, "not recording"
+            return response
+        try:
+            result = self._close()
+        except RuntimeError as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        response.success, response.message = True, json.dumps(result)
+        return response
+
+    def _close(self) -> dict:
+        writer, self._writer = self._writer, None
+        result = writer.close()
+        self.get_logger().info(f"closed {result['bag']}: {result['total']} messages {result['counts']}")
+        return result
+
+    def destroy_node(self):
+        if self._writer is not None:
+            try:
+                self._close()
+            except RuntimeError as exc:
+                self.get_logger().error(str(exc))
+        return super().destroy_node()
+
+
+def _desc(text: str):
+    from rcl_interfaces.msg import ParameterDescriptor
+    return ParameterDescriptor(description=text)
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = RecorderNode()
+        # EventsExecutor: ~5x the message rate of the SingleThreadedExecutor (docs: RCLPY_PERF)
+        from rclpy.experimental import EventsExecutor
+        executor = EventsExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

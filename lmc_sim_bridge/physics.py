@@ -1,0 +1,583 @@
+"""PyBullet physics of a torque-controlled KUKA iiwa with a wrist F/T sensor (FRI-like, zero stiffness).
+
+One :class:`World` = one ``BulletClient`` (passed explicitly, no global client), the static bodies of a
+:class:`~lmc_sim_bridge.worlds.WorldSpec` and one or more :class:`Robot`. Every 1 ms step each robot gets
+
+    tau = J_tcp^T (w_cmd + w_teacher moved to the TCP - D_rot omega) + ID(q, qdot, 0) + N^T (-D_null qdot)
+
+(METHODS eq. 2.5): ``ID`` is PyBullet's inverse dynamics (gravity + Coriolis of arm and tool), ``N^T`` the
+dynamically consistent null-space projector (refreshed every ``null_refresh`` steps). The teacher's wrench
+acts at the handle (the flange, wrist side of the sensor), so the F/T sensor does not see it (METHODS eq. 3.1).
+
+The hot loop avoids numpy on tiny arrays (see docs/PYBULLET_NOTES.md): plain floats, one call per quantity.
+"""
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet
+import pybullet_data
+from pybullet_utils import bullet_client
+
+from lmc_sim_bridge.worlds import ToolSpec, WorldSpec, get_world, perturbed
+
+GRAVITY = (0.0, 0.0, -9.81)
+FLANGE_Z = 0.045  # lbr_iiwa_link_7 frame -> flange face (link_7.stl ends at z = 0.0450)
+ARM_JOINT_NAMES = [f"lbr_iiwa_joint_{i}" for i in range(1, 8)]
+REST_Q = (0.0, 0.55, 0.0, -1.65, 0.0, 0.95, 0.0)  # elbow up, tool pointing down in front of the base
+
+
+@dataclass
+class RobotSpec:
+    """One robot in a world.
+
+    namespace : ROS namespace of its topics ("" = none).
+    base_position, base_quat_xyzw : base pose, world frame.
+    tcp_offset : flange -> TCP along the tool, m; None = the world's tool default.
+    tool_mass : kg, COM half-way along the tool.
+    tool : tool shape; None = the world's (ball tool; the capsule peg in peg_hole).
+    null_damping : null-space joint damping D_null, N m s/rad. 1.0 stops the null-space motion left after a
+        release (TCP drift ~0.5 mm / 5 s measured; 0 leaves it drifting).
+    rot_damping : damping on the TCP angular velocity, N m s/rad (robot side, the sensor does not see it);
+        keeps the free tool from slowly turning.
+    lin_damping : damping on the TCP velocity, N s/m (robot side); 0 = pure FRI-like zero stiffness.
+    rest_q : seed and null-space target of the IK in :meth:`Robot.reset`, rad.
+    hold_stiffness, hold_damping : (translational N/m, rotational N m/rad), (N s/m, N m s/rad) of hold().
+    """
+
+    namespace: str = ""
+    base_position: tuple = (0.0, 0.0, 0.0)
+    base_quat_xyzw: tuple = (0.0, 0.0, 0.0, 1.0)
+    tcp_offset: float | None = None
+    tool_mass: float = 0.6
+    tool: ToolSpec | None = None
+    null_damping: float = 1.0
+    rot_damping: float = 0.2
+    lin_damping: float = 0.0
+    rest_q: tuple = REST_Q
+    hold_stiffness: tuple = (3000.0, 60.0)
+    hold_damping: tuple = (150.0, 3.0)
+
+
+@dataclass
+class RobotState:
+    """Robot state after the latest step (world frame; wrench = environment -> tool at the TCP, tool gravity
+    and inertia removed, sensor bias subtracted)."""
+
+    t: float
+    position_world: np.ndarray
+    quat_xyzw: np.ndarray
+    linear_velocity_world: np.ndarray
+    angular_velocity_world: np.ndarray
+    force_world: np.ndarray
+    torque_world: np.ndarray
+    q: np.ndarray
+    qdot: np.ndarray
+    joint_names: list = field(default_factory=lambda: list(ARM_JOINT_NAMES))
+
+    @property
+    def wrench_world(self) -> np.ndarray:
+        return np.concatenate([self.force_world, self.torque_world])
+
+
+# ------------------------------------------------------------------------------------------- URDF
+def tool_urdf_xml(tool: ToolSpec, tcp_offset: float, mass: float) -> str:
+    """The F/T sensor joint and the tool link, to append to the iiwa URDF. Tool frame = flange frame."""
+    if tool.kind == "ball":
+        r, rs = tool.radius, tool.shaft_radius
+        shapes = (f'<collision><origin xyz="0 0 {tcp_offset / 2}"/><geometry><cylinder radius="{rs}" '
+                  f'length="{tcp_offset}"/></geometry></collision>'
+                  f'<collision><origin xyz="0 0 {tcp_offset}"/><geometry><sphere radius="{r}"/></geometry>'
+                  f'</collision>')
+        visual = (f'<visual><origin xyz="0 0 {tcp_offset / 2}"/><geometry><cylinder radius="{rs}" '
+                  f'length="{tcp_offset}"/></geometry></visual>'
+                  f'<visual><origin xyz="0 0 {tcp_offset}"/><geometry><sphere radius="{r}"/></geometry>'
+                  f'</visual>')
+        rad = rs
+    elif tool.kind == "peg":
+        r = tool.radius
+        lc = tcp_offset - r  # straight part from the flange; hemispherical tip ends at tcp_offset
+        shapes = (f'<collision><origin xyz="0 0 {lc / 2}"/><geometry><capsule radius="{r}" length="{lc}"/>'
+                  f'</geometry></collision>')
+        visual = (f'<visual><origin xyz="0 0 {lc / 2}"/><geometry><capsule radius="{r}" length="{lc}"/>'
+                  f'</geometry></visual>')
+        rad = r
+    else:
+        raise ValueError(f"tool kind {tool.kind!r}: expected 'ball' or 'peg'")
+    L = tcp_offset
+    ixx = mass * (L * L / 12 + rad * rad / 4)
+    izz = mass * rad * rad / 2
+    return f"""
+  <joint name="ft_sensor_joint" type="fixed">
+    <parent link="lbr_iiwa_link_7"/>
+    <child link="tool_link"/>
+    <origin rpy="0 0 0" xyz="0 0 {FLANGE_Z}"/>
+  </joint>
+  <link name="tool_link">
+    <inertial><origin rpy="0 0 0" xyz="0 0 {L / 2}"/><mass value="{mass}"/>
+      <inertia ixx="{ixx}" ixy="0" ixz="0" iyy="{ixx}" iyz="0" izz="{izz}"/></inertial>
+    {visual}
+    {shapes}
+  </link>
+"""
+
+
+def write_robot_urdf(tool: ToolSpec, tcp_offset: float, mass: float, directory: str) -> str:
+    """iiwa URDF from pybullet_data (mesh paths made absolute, joint damping zeroed) + sensor joint + tool."""
+    src_dir = os.path.join(pybullet_data.getDataPath(), "kuka_iiwa")
+    with open(os.path.join(src_dir, "model.urdf")) as f:
+        text = f.read()
+    text = text.replace('filename="meshes/', f'filename="{src_dir}/meshes/')
+    text = text.replace('damping="0.5"', 'damping="0.0"')
+    end = text.rindex("</robot>")
+    text = text[:end] + tool_urdf_xml(tool, tcp_offset, mass) + text[end:]
+    path = os.path.join(directory, f"iiwa_{tool.kind}_{tcp_offset:.4f}_{mass:.3f}.urdf")
+    with open(path, "w") as f:
+        f.write(text)
+    return path
+
+
+# ------------------------------------------------------------------------------------ small float math
+def _quat_to_rot(q):
+    x, y, z, w = q
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
+    return ((1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)),
+            (2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)),
+            (2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)))
+
+
+def _mv(R, v):
+    return (R[0][0] * v[0] + R[0][1] * v[1] + R[0][2] * v[2],
+            R[1][0] * v[0] + R[1][1] * v[1] + R[1][2] * v[2],
+            R[2][0] * v[0] + R[2][1] * v[1] + R[2][2] * v[2])
+
+
+def _mtv(R, v):
+    return (R[0][0] * v[0] + R[1][0] * v[1] + R[2][0] * v[2],
+            R[0][1] * v[0] + R[1][1] * v[1] + R[2][1] * v[2],
+            R[0][2] * v[0] + R[1][2] * v[1] + R[2][2] * v[2])
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def rotation_error(R_desired, R):
+    """Rotation vector (approx., exact direction, |.| = sin(angle)) taking R to R_desired, world frame."""
+    e = [0.0, 0.0, 0.0]
+    for i in range(3):
+        c = _cross((R[0][i], R[1][i], R[2][i]), (R_desired[0][i], R_desired[1][i], R_desired[2][i]))
+        e[0] += 0.5 * c[0]
+        e[1] += 0.5 * c[1]
+        e[2] += 0.5 * c[2]
+    return e
+
+
+# ---------------------------------------------------------------------------------------------- robot
+class Robot:
+    """One iiwa in a :class:`World`. Commands are held until changed; the state is refreshed every step."""
+
+    def __init__(self, world: "World", spec: RobotSpec, index: int, urdf_dir: str):
+        self.world = world
+        self.spec = spec
+        self.index = index
+        c = world.client
+        self.tool = spec.tool or world.spec.tool
+        self.tcp_offset = float(spec.tcp_offset if spec.tcp_offset is not None else self.tool.tcp_offset)
+        self.tool_mass = float(spec.tool_mass)
+        urdf = write_robot_urdf(self.tool, self.tcp_offset, self.tool_mass, urdf_dir)
+        self.body = c.loadURDF(urdf, spec.base_position, spec.base_quat_xyzw, useFixedBase=True,
+                               flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
+        self.n = 7
+        self.joints = list(range(7))
+        self.ft_joint = 7
+        self.tool_link = 7
+        assert c.getJointInfo(self.body, self.ft_joint)[1].decode() == "ft_sensor_joint"
+        # trap 1: default velocity motors; trap 4: hidden joint and link damping
+        c.setJointMotorControlArray(self.body, self.joints, pybullet.VELOCITY_CONTROL, forces=[0.0] * 7)
+        for j in range(-1, 8):
+            c.changeDynamics(self.body, j, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0)
+        c.changeDynamics(self.body, self.tool_link, lateralFriction=1.0, spinningFriction=0.0,
+                         rollingFriction=0.0, restitution=0.0)
+        c.enableJointForceTorqueSensor(self.body, self.ft_joint, True)
+        # tool inertia (body frame, about the COM) and COM offset in the tool (= flange) frame
+        L = self.tcp_offset
+        rad = self.tool.shaft_radius if self.tool.kind == "ball" else self.tool.radius
+        m = self.tool_mass
+        self._I_body = (m * (L * L / 12 + rad * rad / 4),) * 2 + (m * rad * rad / 2,)
+        self._com_local = (0.0, 0.0, L / 2)
+        self._tcp_local = [0.0, 0.0, L]
+        self._zeros7 = [0.0] * 7
+        self._w_cmd = [0.0] * 6
+        self._w_teacher = [0.0] * 6
+        self._hold = False
+        self._hold_pose = None
+        self._bias = [0.0] * 6
+        self._nullT = None
+        self._null_count = 0
+        self._tau = [0.0] * 7
+        self._state = None
+        q0 = list(spec.rest_q)
+        for j in range(7):
+            c.resetJointState(self.body, j, q0[j], 0.0)
+        self._read(first=True)
+
+    # -------------------------------------------------------------------------------- commands
+    def set_wrench_command(self, w6):
+        """Wrench to apply at the TCP, world frame (force N, torque N m), held until changed."""
+        w = [float(v) for v in w6]
+        if len(w) != 6 or not all(math.isfinite(v) for v in w):
+            raise ValueError(f"wrench command: expected 6 finite numbers, got {w6!r}")
+        self._w_cmd = w
+
+    def set_teacher_wrench(self, w6):
+        """Teacher's hand wrench, world frame: force N at the handle (flange, wrist side of the sensor), torque
+        N m; held until changed. The F/T sensor does not see it."""
+        w = [float(v) for v in w6]
+        if len(w) != 6 or not all(math.isfinite(v) for v in w):
+            raise ValueError(f"teacher wrench: expected 6 finite numbers, got {w6!r}")
+        self._w_teacher = w
+
+    def hold(self, on: bool):
+        """Hold the current TCP pose with a stiff Cartesian spring-damper (replaces the wrench command)."""
+        on = bool(on)
+        if on and not self._hold:
+            self._hold_pose = (tuple(self._p), _quat_to_rot(self._quat))
+        self._hold = on
+
+    @property
+    def holding(self) -> bool:
+        return self._hold
+
+    def default_start_pose(self):
+        """(position3, quat_xyzw4): the centre of the world's start region."""
+        s = self.world.spec.start
+        return np.array(s.center, float), np.array(s.quat_xyzw, float)
+
+    # ------------------------------------------------------------------------------ hot loop
+    def _apply(self):
+        """Compute and set the joint torques from the cached state."""
+        F = list(self._w_cmd[:3])
+        T = list(self._w_cmd[3:])
+        v, w = self._v, self._w
+        if self._hold:
+            (ph, Rh) = self._hold_pose
+            (kp, ko), (dp, do) = self.spec.hold_stiffness, self.spec.hold_damping
+            e = rotation_error(Rh, self._R)
+            p = self._p
+            F = [kp * (ph[i] - p[i]) - dp * v[i] for i in range(3)]
+            T = [ko * e[i] - do * w[i] for i in range(3)]
+        wt = self._w_teacher
+        if wt[0] or wt[1] or wt[2] or wt[3] or wt[4] or wt[5]:
+            Ft = wt[:3]
+            r = (self._flange[0] - self._p[0], self._flange[1] - self._p[1], self._flange[2] - self._p[2])
+            rxF = _cross(r, Ft)
+            F = [F[i] + Ft[i] for i in range(3)]
+            T = [T[i] + wt[3 + i] + rxF[i] for i in range(3)]
+        dr = self.spec.rot_damping
+        if dr:
+            T = [T[i] - dr * w[i] for i in range(3)]
+        dl = self.spec.lin_damping
+        if dl:
+            F = [F[i] - dl * v[i] for i in range(3)]
+        Jl, Ja = self._Jl, self._Ja
+        tau = list(self._gc)
+        for i in range(3):
+            fi, ti = F[i], T[i]
+            jli, jai = Jl[i], Ja[i]
+            for k in range(7):
+                tau[k] += jli[k] * fi + jai[k] * ti
+        dn = self.spec.null_damping
+        if dn:
+            if self._nullT is None or self._null_count <= 0:
+                self._refresh_null()
+            self._null_count -= 1
+            qd = self._qd
+            for k, row in enumerate(self._nullT):
+                tau[k] -= dn * (row[0] * qd[0] + row[1] * qd[1] + row[2] * qd[2] + row[3] * qd[3]
+                                + row[4] * qd[4] + row[5] * qd[5] + row[6] * qd[6])
+        self._tau = tau
+        self.world.client.setJointMotorControlArray(self.body, self.joints, pybullet.TORQUE_CONTROL,
+                                                    forces=tau)
+
+    def _reapply(self):
+        self.world.client.setJointMotorControlArray(self.body, self.joints, pybullet.TORQUE_CONTROL,
+                                                    forces=self._tau)
+
+    def _refresh_null(self):
+        """N^T = I - J^T Lambda J M^-1 (dynamically consistent), for the current q; numpy, every few steps."""
+        c = self.world.client
+        M = np.array(c.calculateMassMatrix(self.body, self._q))
+        J = np.array(self._Jl + self._Ja)
+        Minv = np.linalg.inv(M)
+        Lam = np.linalg.pinv(J @ Minv @ J.T, rcond=1e-6)
+        NT = np.eye(7) - J.T @ Lam @ J @ Minv
+        self._nullT = NT.tolist()
+        self._null_count = self.world.null_refresh
+
+    def _read(self, first=False):
+        """Read joint states, kinematics and the F/T sensor after a step; compute the environment wrench."""
+        c = self.world.client
+        body = self.body
+        js = c.getJointStates(body, self.joints)
+        q = [s[0] for s in js]
+        qd = [s[1] for s in js]
+        ls = c.getLinkState(body, self.tool_link, computeForwardKinematics=1)
+        com = ls[0]
+        flange = ls[4]
+        quat = ls[5]
+        R = _quat_to_rot(quat)
+        tl = self._tcp_local
+        p = (flange[0] + R[0][2] * tl[2], flange[1] + R[1][2] * tl[2], flange[2] + R[2][2] * tl[2])
+        Jl, Ja = c.calculateJacobian(body, self.tool_link, tl, q, self._zeros7, self._zeros7)
+        v = tuple(sum(Jl[i][k] * qd[k] for k in range(7)) for i in range(3))
+        w = tuple(sum(Ja[i][k] * qd[k] for k in range(7)) for i in range(3))
+        gc = c.calculateInverseDynamics(body, q, qd, self._zeros7)
+        r_com = (com[0] - p[0], com[1] - p[1], com[2] - p[2])
+        wxr = _cross(w, r_com)
+        v_com = (v[0] + wxr[0], v[1] + wxr[1], v[2] + wxr[2])
+        ft = c.getJointState(body, self.ft_joint)[2]
+        if first:
+            self._v_com_prev, self._w_prev = v_com, w
+        dt = self.world.dt * self._read_stride
+        a = [(v_com[i] - self._v_com_prev[i]) / dt - GRAVITY[i] for i in range(3)]
+        alpha = [(w[i] - self._w_prev[i]) / dt for i in range(3)]
+        Fs = _mv(R, ft[:3])
+        Ts = _mv(R, ft[3:])
+        m = self.tool_mass
+        Ib = self._I_body
+        wb = _mtv(R, w)
+        ab = _mtv(R, alpha)
+        Iw_b = (Ib[0] * wb[0], Ib[1] * wb[1], Ib[2] * wb[2])
+        gyro_b = _cross(wb, Iw_b)
+        Ia = _mv(R, (Ib[0] * ab[0] + gyro_b[0], Ib[1] * ab[1] + gyro_b[1], Ib[2] * ab[2] + gyro_b[2]))
+        Fe = [m * a[i] - Fs[i] for i in range(3)]
+        Te_com = [Ia[i] - Ts[i] for i in range(3)]
+        rxF = _cross(r_com, Fe)
+        b = self._bias
+        self._wrench = [Fe[0] - b[0], Fe[1] - b[1], Fe[2] - b[2],
+                        Te_com[0] + rxF[0] - b[3], Te_com[1] + rxF[1] - b[4], Te_com[2] + rxF[2] - b[5]]
+        self._v_com_prev, self._w_prev = v_com, w
+        self._q, self._qd, self._p, self._quat, self._R = q, qd, p, quat, R
+        self._flange = flange
+        self._v, self._w = v, w
+        self._Jl, self._Ja, self._gc = list(Jl), list(Ja), gc
+        self._state = None
+
+    _read_stride = 1
+
+    # ------------------------------------------------------------------------------ state
+    def state(self) -> RobotState:
+        """State after the latest step (built once per step, on demand)."""
+        if self._state is None:
+            w = self._wrench
+            self._state = RobotState(
+                t=self.world.t,
+                position_world=np.array(self._p), quat_xyzw=np.array(self._quat),
+                linear_velocity_world=np.array(self._v), angular_velocity_world=np.array(self._w),
+                force_world=np.array(w[:3]), torque_world=np.array(w[3:]),
+                q=np.array(self._q), qdot=np.array(self._qd))
+        return self._state
+
+    @property
+    def tcp_position(self):
+        return self._p
+
+    # ------------------------------------------------------------------------------ reset
+    def solve_ik(self, position_world, quat_xyzw, q_seed=None, tol=1e-7, max_iter=300):
+        """Joint angles putting the TCP at the pose (damped least squares, null-space pull to rest_q).
+
+        Leaves the robot at the solution with zero velocity. Returns (q (7,), position error m).
+        """
+        c = self.world.client
+        q = np.array(q_seed if q_seed is not None else self.spec.rest_q, float)
+        target = np.asarray(position_world, float)
+        Rt = _quat_to_rot(tuple(float(v) for v in quat_xyzw))
+        rest = np.array(self.spec.rest_q)
+        err = np.inf
+        for _ in range(max_iter):
+            for j in range(7):
+                c.resetJointState(self.body, j, float(q[j]), 0.0)
+            ls = c.getLinkState(self.body, self.tool_link, computeForwardKinematics=1)
+            R = _quat_to_rot(ls[5])
+            p = np.array(ls[4]) + self.tcp_offset * np.array([R[0][2], R[1][2], R[2][2]])
+            e = np.concatenate([target - p, rotation_error(Rt, R)])
+            err = float(np.linalg.norm(e[:3]))
+            if err < tol and np.linalg.norm(e[3:]) < 1e-6:
+                break
+            Jl, Ja = c.calculateJacobian(self.body, self.tool_link, self._tcp_local, q.tolist(),
+                                         self._zeros7, self._zeros7)
+            J = np.array(Jl + Ja)
+            JJt = J @ J.T + 1e-6 * np.eye(6)
+            Jpinv = J.T @ np.linalg.inv(JJt)
+            dq = Jpinv @ e + (np.eye(7) - Jpinv @ J) @ (0.2 * (rest - q))
+            n = np.linalg.norm(dq)
+            if n > 0.2:
+                dq *= 0.2 / n
+            q = q + dq
+        return q, err
+
+    def reset(self, position_world, quat_xyzw, settle_steps=20):
+        """Move to the pose (IK), zero velocities, settle for ``settle_steps`` steps holding the pose, zero the
+        sensor bias. Clears the wrench command and the teacher wrench. The whole world steps while settling."""
+        quat = np.asarray(quat_xyzw, float)
+        quat = quat / np.linalg.norm(quat)
+        q, err = self.solve_ik(position_world, quat)
+        if err > 1e-4:
+            raise ValueError(f"reset: pose {list(position_world)} unreachable (IK error {err * 1e3:.2f} mm)")
+        self._w_cmd = [0.0] * 6
+        self._w_teacher = [0.0] * 6
+        self._bias = [0.0] * 6
+        self._read(first=True)
+        self._nullT = None
+        was_holding = self._hold
+        self._hold = False
+        self.hold(True)
+        acc = [0.0] * 6
+        n_avg = max(1, settle_steps // 2)
+        for k in range(settle_steps):
+            self.world.step(1)
+            if k >= settle_steps - n_avg:
+                acc = [acc[i] + self._wrench[i] for i in range(6)]
+        self._hold = was_holding
+        q_now = self._q
+        for j in range(7):
+            self.world.client.resetJointState(self.body, j, q_now[j], 0.0)
+        self._read(first=True)
+        self._bias = [a / n_avg for a in acc]
+        self._read(first=True)
+        if was_holding:
+            self._hold = False
+            self.hold(True)
+        return self.state()
+
+    # ------------------------------------------------------------------------------ ground truth
+    def contact_wrench_truth(self):
+        """Summed contact force on the tool and its torque about the TCP, world frame (not in the hot loop)."""
+        F = [0.0, 0.0, 0.0]
+        T = [0.0, 0.0, 0.0]
+        p = self._p
+        for cp in self.world.client.getContactPoints(bodyA=self.body, linkIndexA=self.tool_link):
+            n, fn = cp[7], cp[9]
+            f1, d1, f2, d2 = cp[10], cp[11], cp[12], cp[13]
+            f = [fn * n[i] + f1 * d1[i] + f2 * d2[i] for i in range(3)]
+            r = [cp[5][i] - p[i] for i in range(3)]
+            rxf = _cross(r, f)
+            for i in range(3):
+                F[i] += f[i]
+                T[i] += rxf[i]
+        return np.array(F), np.array(T)
+
+
+# ---------------------------------------------------------------------------------------------- world
+class World:
+    """A physics world: one BulletClient, the spec's static bodies, robots; :meth:`step` advances it.
+
+    ``control_period`` > 1 computes the control (and reads the state) only every that many steps and
+    re-applies the same torques in between (faster; the sensor's inertia compensation then uses a
+    finite difference over the period).
+    """
+
+    def __init__(self, spec: WorldSpec | str, robots=(RobotSpec(),), *, gui=False, dt=1e-3, object_offset=None,
+                 control_period=1, null_refresh=10, solver_iterations=50):
+        spec = get_world(spec) if isinstance(spec, str) else spec
+        if object_offset is not None:
+            spec = perturbed(spec, object_offset)
+        self.spec = spec
+        self.dt = float(dt)
+        self.t = 0.0
+        self.steps = 0
+        self.control_period = int(control_period)
+        self.null_refresh = int(null_refresh)
+        self.client = bullet_client.BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+        c = self.client
+        c.setGravity(*GRAVITY)
+        c.setTimeStep(self.dt)
+        c.setPhysicsEngineParameter(numSolverIterations=solver_iterations)
+        if gui:
+            c.configureDebugVisualizer(pybullet.COV_ENABLE_GUI, 0)
+            c.resetDebugVisualizerCamera(0.6, 60, -25, (0.6, 0.0, 0.15))
+        self.body_ids = [self._add_body(b, gui) for b in spec.bodies]
+        self._tmp = tempfile.TemporaryDirectory(prefix="lmc_urdf_")
+        self.robots: list[Robot] = []
+        for i, rs in enumerate(robots):
+            r = Robot(self, rs, i, self._tmp.name)
+            r._read_stride = self.control_period
+            self.robots.append(r)
+        self._phase = 0
+
+    def _add_body(self, b, gui):
+        c = self.client
+        if b.shape == "box":
+            kw = {"halfExtents": list(b.size)}
+        elif b.shape == "sphere":
+            kw = {"radius": b.size[0]}
+        elif b.shape in ("cylinder", "capsule"):
+            kw = {"radius": b.size[0], "height": b.size[1]}
+        else:
+            raise ValueError(f"body shape {b.shape!r}: expected box, sphere, cylinder or capsule")
+        geom = {"box": pybullet.GEOM_BOX, "sphere": pybullet.GEOM_SPHERE, "cylinder": pybullet.GEOM_CYLINDER,
+                "capsule": pybullet.GEOM_CAPSULE}[b.shape]
+        col = c.createCollisionShape(geom, **kw)
+        vis = -1
+        if gui:
+            vkw = dict(kw)
+            if "height" in vkw:
+                vkw["length"] = vkw.pop("height")
+            vis = c.createVisualShape(geom, rgbaColor=list(b.rgba), **vkw)
+        bid = c.createMultiBody(0.0, col, vis, list(b.position), list(b.quat_xyzw))
+        mu = self.spec.mu if b.friction is None else b.friction
+        c.changeDynamics(bid, -1, lateralFriction=mu, spinningFriction=0.0, rollingFriction=0.0, restitution=0.0)
+        return bid
+
+    def step(self, n=1):
+        """Advance ``n`` physics steps of ``dt`` each (control computed every ``control_period`` steps)."""
+        c = self.client
+        robots = self.robots
+        cp = self.control_period
+        for _ in range(n):
+            if self._phase == 0:
+                for r in robots:
+                    r._apply()
+            else:
+                for r in robots:
+                    r._reapply()
+            c.stepSimulation()
+            self.steps += 1
+            self.t = self.steps * self.dt
+            self._phase += 1
+            if self._phase >= cp:
+                self._phase = 0
+                for r in robots:
+                    r._read()
+
+    def close(self):
+        """Disconnect the client and remove the generated URDFs."""
+        if self.client is not None:
+            try:
+                self.client.disconnect()
+            except pybullet.error:
+                pass
+            self.client = None
+        if self._tmp is not None:
+            self._tmp.cleanup()
+            self._tmp = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def contact_wrench_truth(self, i=0):
+        """(force3, torque3): summed contact forces on robot i's tool, world frame, torque about the TCP."""
+        return self.robots[i].contact_wrench_truth()
+
+    def task_geometry(self) -> dict:
+        """The actual (possibly perturbed) task geometry of the spec, world frame."""
+        return dict(self.spec.geometry)

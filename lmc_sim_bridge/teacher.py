@@ -1,0 +1,355 @@
+"""Scripted kinesthetic teacher: pushes the handle of the gravity-compensated robot toward its intention.
+
+Pure Python (no rclpy). The robot runs no wrench command; the teacher's hand wrench acts at the handle
+(flange, wrist side of the F/T sensor, so the sensor does not see it) and is, at every call,
+
+    F_hand = f(t) d(t) - D_hand v_handle,        T_hand = K_o e_R - D_o omega
+
+* ``d(t)``: the phase's intention (unit, world) turned by slowly varying direction noise (an
+  Ornstein-Uhlenbeck process, ``noise_deg`` standard deviation, ``noise_tau`` correlation time);
+* ``f(t)``: about ``force`` N, varying (OU, ``force_var`` relative), eased off when the speed exceeds
+  ``speed`` (that is how the speed is regulated near constant) and near the end of a scenario;
+* ``D_hand``: the hand's viscous resistance, isotropic, N s/m. A hand that only pushed along ``d`` could
+  not keep a constant speed on a 45 deg plate at 10 N (nothing would balance 0.57 f along the slope on a
+  zero-stiffness robot); the isotropic resistance also is the gentle free-space correction that makes the
+  steady motion follow ``d`` despite the arm's anisotropic inertia. In contact the push f d stays along the
+  intention, and the resistance points along -v, so -F_m = f d - D v (quasi-static) and d lies in the
+  sector between v and -F_m: the learner's sector test holds.
+* ``K_o e_R - D_o omega``: a small torque holding the tool orientation (``R_goal``), weak about the tool
+  axis (joint 7 plus the tool have ~1e-3 kg m^2: explicit damping there must stay below ~I/dt).
+
+One scenario per world (see :class:`Teacher`); :func:`run_demo_inprocess` drives World + Teacher without
+ROS at 1 kHz physics and records at 500 Hz.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from lmc_sim_bridge.worlds import TOOL_DOWN, WorldSpec, get_world
+
+
+@dataclass
+class TeacherOutput:
+    """wrench6: hand wrench, world frame (force at the handle N, torque N m); intent3: unit intention,
+    world frame; phase: scenario phase id; done: the scenario's goal is reached (and settled)."""
+
+    wrench6: np.ndarray
+    intent3: np.ndarray
+    phase: int
+    done: bool
+
+
+def _unit(v):
+    v = np.asarray(v, float)
+    return v / np.linalg.norm(v)
+
+
+def _perp_basis(d):
+    a = np.array([1.0, 0, 0]) if abs(d[0]) < 0.9 else np.array([0, 1.0, 0])
+    e1 = _unit(np.cross(d, a))
+    return e1, np.cross(d, e1)
+
+
+def _quat_to_R(q):
+    x, y, z, w = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def _R_to_quat(R):
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(R).as_quat()
+
+
+def _tilted(d, angle, azimuth):
+    """Unit vector ``d`` turned by ``angle`` toward the azimuth ``azimuth`` (rad) of its perpendicular plane."""
+    e1, e2 = _perp_basis(d)
+    return _unit(math.cos(angle) * d + math.sin(angle) * (math.cos(azimuth) * e1 + math.sin(azimuth) * e2))
+
+
+class Teacher:
+    """Scripted demonstrator for one demonstration of ``spec``'s scenario.
+
+    Parameters
+    ----------
+    spec : WorldSpec
+        The (possibly perturbed) world; the teacher knows its task geometry.
+    demo_index : int
+        Varies the start (valley / valley_slide: even above the +across plate, odd above the other; funnel:
+        even above the +x side, odd above the +y side).
+    rng : numpy.random.Generator
+        Start pose, tilt and noise.
+    force : float
+        Nominal push, N (10).
+    speed : float
+        Target speed, m/s; the push eases off above it.
+    hand_damping : float
+        The hand's viscous resistance D_hand, N s/m.
+    noise_deg, noise_tau : float
+        Direction noise standard deviation (deg) and correlation time (s).
+    force_var : float
+        Relative standard deviation of the push magnitude (slowly varying, ``noise_tau``).
+    tilt_deg : float
+        Maximum tilt of a "straight down" intention, deg (drawn per demonstration).
+    rot_stiffness, rot_damping : float
+        Orientation-holding torque K_o (N m/rad), D_o (N m s/rad) about axes across the tool.
+    axis_stiffness, axis_damping : float
+        The same about the tool axis (kept small, see the module docstring).
+    settle_time : float
+        The goal test must hold this long (s) before ``done``.
+    contact_force : float
+        |F| (N) above which the teacher feels contact.
+    """
+
+    def __init__(self, spec: WorldSpec, demo_index: int, rng: np.random.Generator, *, force=10.0, speed=0.04,
+                 hand_damping=150.0, noise_deg=3.0, noise_tau=0.4, force_var=0.15, tilt_deg=4.0,
+                 rot_stiffness=20.0, rot_damping=2.0, axis_stiffness=1.0, axis_damping=0.05,
+                 settle_time=0.2, contact_force=1.0):
+        if isinstance(spec, str):
+            spec = get_world(spec)
+        self.spec = spec
+        self.demo_index = int(demo_index)
+        self.rng = rng
+        self.force, self.speed, self.hand_damping = float(force), float(speed), float(hand_damping)
+        self.noise_sigma = math.tan(math.radians(noise_deg))
+        self.noise_tau, self.force_var = float(noise_tau), float(force_var)
+        self.tilt = math.radians(tilt_deg)
+        self.k_rot, self.d_rot = float(rot_stiffness), float(rot_damping)
+        self.k_axis, self.d_axis = float(axis_stiffness), float(axis_damping)
+        self.settle_time, self.contact_force = float(settle_time), float(contact_force)
+        self.tcp_offset = spec.tool.tcp_offset
+        self.geometry = spec.geometry
+        self.kind = spec.geometry["kind"]
+        self._noise = np.zeros(2)
+        self._fnoise = 0.0
+        self._t_prev = None
+        self.phase = 0
+        self._contact_time = 0.0
+        self._goal_time = 0.0
+        self.done = False
+        setup = getattr(self, f"_setup_{self.kind}")
+        start_position, self.R_goal = setup()
+        self.start_pose = (np.asarray(start_position, float), _R_to_quat(self.R_goal))
+        self.intent = _unit(self.intents[0])
+
+    # ---------------------------------------------------------------------------- scenarios
+    def _down_tilted(self):
+        return _tilted(np.array([0, 0, -1.0]), self.rng.uniform(0, self.tilt), self.rng.uniform(-math.pi, math.pi))
+
+    def _setup_valley(self):
+        g = self.geometry
+        side = 1.0 if self.demo_index % 2 == 0 else -1.0
+        across = np.array(g["across_dir"], float)
+        along = np.array(g["bottom_dir"], float)
+        off = self.rng.uniform(0.045, 0.06)
+        start = (np.array(g["bottom_point"]) + side * off * across + self.rng.uniform(-0.03, 0.03) * along
+                 + np.array([0, 0, off + self.rng.uniform(0.03, 0.045)]))
+        self.intents = [self._down_tilted()]
+        return start, _quat_to_R(TOOL_DOWN)
+
+    def _setup_valley_slide(self):
+        g = self.geometry
+        side = 1.0 if self.demo_index % 2 == 0 else -1.0
+        across = np.array(g["across_dir"], float)
+        along = np.array(g["bottom_dir"], float)
+        off = self.rng.uniform(0.045, 0.055)
+        start = (np.array(g["bottom_point"]) + side * off * across
+                 + (-0.5 * g["slide"] + self.rng.uniform(-0.01, 0.01)) * along
+                 + np.array([0, 0, off + self.rng.uniform(0.03, 0.04)]))
+        down = self._down_tilted()
+        slide_angle = math.radians(25.0)  # pressing into the V while sliding along it
+        slide = _tilted(_unit(math.cos(slide_angle) * along - math.sin(slide_angle) * np.array([0, 0, 1.0])),
+                        self.rng.uniform(0, 0.5 * self.tilt), self.rng.uniform(-math.pi, math.pi))
+        self.intents = [down, down, slide]
+        return start, _quat_to_R(TOOL_DOWN)
+
+    def _setup_funnel(self):
+        g = self.geometry
+        c = np.array(g["hole_center"], float)
+        n = np.array(g["side_normals"][0 if self.demo_index % 2 == 0 else 1], float)
+        outward = _unit([-n[0], -n[1], 0.0])
+        lateral = np.cross([0, 0, 1.0], outward)
+        off = self.rng.uniform(0.045, 0.055)
+        surface = (off - g["hole_half"]) * math.tan(math.radians(g["slope_deg"]))
+        start = c + off * outward + self.rng.uniform(-0.006, 0.006) * lateral + np.array(
+            [0, 0, surface + self.rng.uniform(0.03, 0.04)])
+        self.intents = [self._down_tilted()]
+        return start, _quat_to_R(TOOL_DOWN)
+
+    def _setup_peg_hole(self):
+        g = self.geometry
+        c = np.array(g["hole_center"], float)
+        axis = np.array(g["hole_axis"], float)
+        lat = self.rng.uniform(0.5e-3, 2.5e-3)
+        az = self.rng.uniform(-math.pi, math.pi)
+        e1, e2 = _perp_basis(axis)
+        start = c - axis * self.rng.uniform(0.010, 0.015) + lat * (math.cos(az) * e1 + math.sin(az) * e2)
+        # tool +z along the hole axis (pointing into the hole)
+        zt = axis
+        xt = _unit(np.cross([0, 1.0, 0], zt)) if abs(zt[1]) < 0.9 else _unit(np.cross([1.0, 0, 0], zt))
+        R_goal = np.column_stack([xt, np.cross(zt, xt), zt])
+        self._start_tilt = (self.rng.uniform(0, math.radians(2.0)), self.rng.uniform(-math.pi, math.pi))
+        self.intents = [_unit(c - start), axis]
+        self._peg_start = start
+        return start, R_goal
+
+    def _setup_table(self):
+        g = self.geometry
+        goal = np.array(g["goal_point"], float)
+        start = goal + np.array([-g["slide"] - self.rng.uniform(0.0, 0.01), self.rng.uniform(-0.01, 0.01),
+                                 self.rng.uniform(0.025, 0.035)])
+        ang = math.radians(35.0)
+        self.intents = [self._down_tilted(), _unit([math.cos(ang), 0.0, -math.sin(ang)])]
+        return start, _quat_to_R(TOOL_DOWN)
+
+    def _setup_free(self):
+        g = self.geometry
+        goal = np.array(g["goal_point"], float)
+        s = self.spec.start
+        start = np.array(s.center) + self.rng.uniform(-1, 1, 3) * np.array(s.half_size)
+        self.intents = [_unit(goal - start)]
+        return start, _quat_to_R(TOOL_DOWN)
+
+    # ---------------------------------------------------------------------------- phases
+    def _update_phase(self, p, v, F, dt):
+        g = self.geometry
+        in_contact = np.linalg.norm(F) > self.contact_force
+        self._contact_time = self._contact_time + dt if in_contact else 0.0
+        scale = 1.0  # push scale for ending a scenario
+        if self.kind == "valley_slide":
+            rel = p - np.array(g["bottom_point"])
+            at_bottom = abs(rel @ np.array(g["across_dir"])) < 0.003 and rel[2] < g["rest_height"] + 0.003
+            if self.phase == 0 and self._contact_time > 0.02:
+                self.phase = 1
+            elif self.phase == 1 and at_bottom:
+                self.phase = 2
+            if self.phase == 2:
+                remaining = (np.array(g["goal_point"]) - p) @ np.array(g["bottom_dir"])
+                scale = 0.0 if remaining < 0 else 1.0
+        elif self.kind == "table":
+            if self.phase == 0 and self._contact_time > 0.02:
+                self.phase = 1
+            if self.phase == 1:
+                remaining = g["goal_point"][0] - p[0]
+                scale = 0.0 if remaining < 0 else 1.0
+        elif self.kind == "peg_hole":
+            depth = (p - np.array(g["hole_center"])) @ np.array(g["hole_axis"])
+            if self.phase == 0 and depth > 0.002:
+                self.phase = 1
+        elif self.kind == "free":
+            dist = np.linalg.norm(np.array(g["goal_point"]) - p)
+            scale = min(1.0, dist / 0.03)
+        self.intent = _unit(self.intents[self.phase])
+        return scale
+
+    # ---------------------------------------------------------------------------- step
+    def step(self, t, state) -> TeacherOutput:
+        """Hand wrench for the robot state at sim time ``t`` (s).
+
+        ``state`` needs position_world (3,), quat_xyzw (4,), linear_velocity_world (3,),
+        angular_velocity_world (3,) and force_world (3,) (environment -> tool, world frame, at the TCP).
+        """
+        dt = 0.0 if self._t_prev is None else max(0.0, t - self._t_prev)
+        self._t_prev = t
+        p = np.asarray(state.position_world, float)
+        v = np.asarray(state.linear_velocity_world, float)
+        w = np.asarray(state.angular_velocity_world, float)
+        F = np.asarray(state.force_world, float)
+        R = _quat_to_R(np.asarray(state.quat_xyzw, float))
+        z_tool = R[:, 2]
+        scale = self._update_phase(p, v, F, dt)
+        # slowly varying noise (Ornstein-Uhlenbeck), direction and magnitude
+        if dt > 0:
+            a = dt / self.noise_tau
+            k = math.sqrt(2 * a)
+            self._noise += -a * self._noise + self.noise_sigma * k * self.rng.standard_normal(2)
+            self._fnoise += -a * self._fnoise + self.force_var * k * self.rng.standard_normal()
+        d = self.intent
+        e1, e2 = _perp_basis(d)
+        d_noisy = _unit(d + self._noise[0] * e1 + self._noise[1] * e2)
+        # handle (flange) velocity for the collocated hand resistance
+        r_handle = -self.tcp_offset * z_tool
+        v_handle = v + np.cross(w, r_handle)
+        speed = float(np.linalg.norm(v))
+        ease = min(1.0, max(0.0, 1.0 - 2.0 * (speed - self.speed) / self.speed))
+        f = self.force * max(0.3, 1.0 + self._fnoise) * ease * scale
+        force = f * d_noisy - self.hand_damping * v_handle
+        # orientation holding torque (weak about the tool axis)
+        e_R = 0.5 * sum(np.cross(R[:, i], self.R_goal[:, i]) for i in range(3))
+        w_ax = (w @ z_tool) * z_tool
+        e_ax = (e_R @ z_tool) * z_tool
+        torque = (self.k_rot * (e_R - e_ax) + self.k_axis * e_ax - self.d_rot * (w - w_ax) - self.d_axis * w_ax)
+        # goal
+        if self.spec.goal_reached(p, speed):
+            self._goal_time += dt
+        else:
+            self._goal_time = 0.0
+        if self._goal_time >= self.settle_time:
+            self.done = True
+        return TeacherOutput(np.concatenate([force, torque]), d.copy(), int(self.phase), bool(self.done))
+
+
+def start_quat_for(teacher: Teacher):
+    """Start orientation (quat_xyzw): the goal orientation, tilted for peg_hole's "align"."""
+    q = teacher.start_pose[1]
+    if teacher.kind == "peg_hole":
+        from scipy.spatial.transform import Rotation
+
+        ang, az = teacher._start_tilt
+        axis = np.array([math.cos(az), math.sin(az), 0.0])
+        q = (Rotation.from_rotvec(ang * axis) * Rotation.from_quat(q)).as_quat()
+    return q
+
+
+def run_demo_inprocess(world_name, demo_index, seed, max_time=15.0, *, world_overrides=None, object_offset=None,
+                       sample_rate=500.0, control_period=1, robot_spec=None, **teacher_params):
+    """One demonstration without ROS: World + Teacher at 1 kHz physics, samples at ``sample_rate`` Hz.
+
+    The teacher acts on every sample (500 Hz). Stops when the teacher is done or after ``max_time`` sim s.
+
+    Returns
+    -------
+    lmc_msgs_py.demo.Demo
+        Samples from the reset pose on; ``intent_world`` and ``phase`` are the teacher's ground truth;
+        ``meta`` holds world, demo_index, seed, done, duration and the teacher wrench (n, 6).
+    """
+    from lmc_msgs_py.demo import Demo
+    from lmc_sim_bridge.physics import RobotSpec, World
+
+    spec = get_world(world_name, **(world_overrides or {}))
+    world = World(spec, robots=(robot_spec or RobotSpec(),), object_offset=object_offset,
+                  control_period=control_period)
+    try:
+        robot = world.robots[0]
+        rng = np.random.default_rng([int(seed), int(demo_index)])
+        teacher = Teacher(world.spec, demo_index, rng, **teacher_params)
+        position, _ = teacher.start_pose
+        robot.reset(position, start_quat_for(teacher))
+        steps = max(1, int(round(1.0 / (sample_rate * world.dt))))
+        t0 = world.t
+        rows = []
+        while True:
+            s = robot.state()
+            out = teacher.step(world.t - t0, s)
+            rows.append((world.t - t0, s.position_world, s.quat_xyzw, s.force_world, s.torque_world,
+                         out.intent3, out.phase, out.wrench6))
+            if out.done or world.t - t0 >= max_time:
+                break
+            robot.set_teacher_wrench(out.wrench6)
+            world.step(steps)
+        cols = list(zip(*rows))
+        return Demo(t=np.array(cols[0]), position_world=np.array(cols[1]), quat_xyzw=np.array(cols[2]),
+                    force_world=np.array(cols[3]), torque_world=np.array(cols[4]),
+                    intent_world=np.array(cols[5]), phase=np.array(cols[6], dtype=int),
+                    name=f"{spec.name}_{demo_index}_seed{seed}",
+                    meta={"world": spec.name, "demo_index": int(demo_index), "seed": int(seed),
+                          "done": bool(teacher.done), "duration": float(cols[0][-1]),
+                          "object_offset": world.spec.object_offset, "teacher_wrench": np.array(cols[7]),
+                          "geometry": world.task_geometry()})
+    finally:
+        world.close()

@@ -1,0 +1,436 @@
+"""Task worlds as data: primitive static bodies, friction, tool, task geometry, start region, success test.
+
+A world is a :class:`WorldSpec` value; a new world is a new entry in :data:`WORLDS` (built by a small
+function of its parameters so that ``get_world("valley", mu=0.4)`` rebuilds it), not a new module.
+Nothing here imports pybullet: :mod:`lmc_sim_bridge.physics` turns a spec into bodies.
+
+Frames and units: world frame (z up, the robot base at the origin), metres, radians, quaternions in
+(x, y, z, w) order (PyBullet and ROS order). The tool points along its own +z; ``TOOL_DOWN`` points it
+along world -z.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+TOOL_DOWN = (1.0, 0.0, 0.0, 0.0)  # quat_xyzw: 180 deg about world x, tool +z -> world -z
+SQRT1_2 = math.sqrt(0.5)
+
+
+@dataclass(frozen=True)
+class Body:
+    """One static primitive.
+
+    shape : "box" (size = half extents, 3), "cylinder" / "capsule" (size = (radius, length); axis = local z),
+        "sphere" (size = (radius,)).
+    position, quat_xyzw : pose of the shape centre, world frame.
+    friction : lateral friction coefficient; None = the world's ``mu``. (Bullet multiplies the two bodies'
+        coefficients; the tool has 1.0, so this is the contact's mu.)
+    task_object : shifted/turned by an ``object_offset`` perturbation.
+    """
+
+    shape: str
+    size: tuple
+    position: tuple
+    quat_xyzw: tuple = (0.0, 0.0, 0.0, 1.0)
+    friction: float | None = None
+    task_object: bool = True
+    rgba: tuple = (0.6, 0.6, 0.65, 1.0)
+
+
+@dataclass(frozen=True)
+class ToolSpec:
+    """The tool behind the F/T sensor; its frame is the flange frame, +z along the tool.
+
+    kind : "ball" (a shaft of ``shaft_radius`` ending in a sphere of ``radius`` whose centre is the TCP) or
+        "peg" (a capsule of ``radius``: a cylinder with a hemispherical (rounded) tip; TCP = the tip point).
+    tcp_offset : flange -> TCP along the tool, m.
+    radius : ball radius or peg radius, m.
+    """
+
+    kind: str = "ball"
+    tcp_offset: float = 0.20
+    radius: float = 0.012
+    shaft_radius: float = 0.008
+
+    @property
+    def tip_to_surface(self) -> float:
+        """Distance TCP -> tool surface straight ahead (ball: radius; peg: 0, the TCP is the tip)."""
+        return self.radius if self.kind == "ball" else 0.0
+
+
+@dataclass(frozen=True)
+class StartRegion:
+    """Box of TCP start positions (centre +- half_size, world frame) with one default orientation."""
+
+    center: tuple
+    half_size: tuple = (0.0, 0.0, 0.0)
+    quat_xyzw: tuple = TOOL_DOWN
+
+
+@dataclass(frozen=True)
+class WorldSpec:
+    """A task world.
+
+    name : key in :data:`WORLDS`.
+    bodies : static primitives (see :class:`Body`).
+    mu : the world's friction coefficient (tool vs. task surfaces).
+    tool : the default tool for this world.
+    geometry : task geometry, world frame: points (keys in ``POINT_KEYS``), unit directions (``DIR_KEYS``)
+        and scalars (m). E.g. valley: bottom_point, bottom_dir, across_dir, plate_normals.
+    start : default start region of the TCP.
+    success : plain-words success test; :meth:`goal_reached` implements it.
+    params : the builder arguments this spec was made with (for ``get_world(name, **overrides)``).
+    object_offset : (dx, dy, dyaw) applied to the task objects and geometry (m, m, rad about ``pivot``).
+    """
+
+    name: str
+    bodies: tuple
+    mu: float
+    tool: ToolSpec
+    geometry: dict
+    start: StartRegion
+    success: str
+    params: dict = field(default_factory=dict)
+    object_offset: tuple = (0.0, 0.0, 0.0)
+    description: str = ""
+
+    def goal_reached(self, position_world, speed=0.0, tol=0.003, max_speed=0.005) -> bool:
+        """The success test of ``self.success`` for a TCP at ``position_world`` (3,) moving at ``speed`` m/s."""
+        g = self.geometry
+        p = [float(v) for v in position_world]
+        if speed > max_speed:
+            return False
+        kind = g.get("kind")
+        if kind in ("valley", "valley_slide"):
+            rel = _sub(p, g["bottom_point"])
+            across = _dot(rel, g["across_dir"])
+            height = rel[2]
+            ok = abs(across) < tol and height < g["rest_height"] + tol
+            if kind == "valley_slide":
+                ok = ok and _dot(_sub(p, g["goal_point"]), g["bottom_dir"]) > -0.01
+            return ok
+        if kind == "funnel":
+            rel = _sub(p, g["hole_center"])
+            return abs(rel[0]) < g["hole_half"] and abs(rel[1]) < g["hole_half"] and rel[2] < -g["goal_depth"]
+        if kind == "peg_hole":
+            rel = _sub(p, g["hole_center"])
+            radial = math.hypot(rel[0], rel[1])
+            return radial < 0.002 and -rel[2] > g["goal_depth"]
+        if kind == "table":
+            rel = _sub(p, g["goal_point"])
+            return math.hypot(rel[0], rel[1]) < 0.005 and rel[2] < tol
+        if kind == "free":
+            return math.dist(p, g["goal_point"]) < 0.005
+        raise ValueError(f"world {self.name!r}: no success test for kind {kind!r}")
+
+
+POINT_KEYS = ("bottom_point", "goal_point", "hole_center", "pivot")
+DIR_KEYS = ("bottom_dir", "across_dir", "hole_axis")
+DIR_LIST_KEYS = ("plate_normals", "side_normals")
+
+
+def _sub(a, b):
+    return [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _quat_mul(a, b):
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz)
+
+
+def _quat_axis_angle(axis, angle):
+    s = math.sin(angle / 2)
+    n = math.sqrt(_dot(axis, axis))
+    return (axis[0] / n * s, axis[1] / n * s, axis[2] / n * s, math.cos(angle / 2))
+
+
+# ----------------------------------------------------------------------------------------------- worlds
+def _plate(point_on_surface, slope_dir, along_dir, normal, width, length, thickness, s_from=0.0, **kw):
+    """A box plate whose top face contains ``point_on_surface`` and spans slope s in [s_from, width]."""
+    s_mid = 0.5 * (s_from + width)
+    c = [point_on_surface[i] + s_mid * slope_dir[i] - 0.5 * thickness * normal[i] for i in range(3)]
+    # box axes: x = slope_dir, y = along_dir, z = normal -> quaternion from that rotation matrix
+    q = _quat_from_axes(slope_dir, along_dir, normal)
+    return Body("box", (0.5 * (width - s_from), 0.5 * length, 0.5 * thickness), tuple(c), q, **kw)
+
+
+def _quat_from_axes(x, y, z):
+    """quat_xyzw of the rotation whose columns are the unit vectors x, y, z (right-handed)."""
+    m00, m10, m20 = x
+    m01, m11, m21 = y
+    m02, m12, m22 = z
+    tr = m00 + m11 + m22
+    if tr > 0:
+        s = math.sqrt(tr + 1.0) * 2
+        return ((m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s, 0.25 * s)
+    if m00 > m11 and m00 > m22:
+        s = math.sqrt(1.0 + m00 - m11 - m22) * 2
+        return (0.25 * s, (m01 + m10) / s, (m02 + m20) / s, (m21 - m12) / s)
+    if m11 > m22:
+        s = math.sqrt(1.0 + m11 - m00 - m22) * 2
+        return ((m01 + m10) / s, 0.25 * s, (m12 + m21) / s, (m02 - m20) / s)
+    s = math.sqrt(1.0 + m22 - m00 - m11) * 2
+    return ((m02 + m20) / s, (m12 + m21) / s, 0.25 * s, (m10 - m01) / s)
+
+
+TASK_X = 0.60  # task objects sit 0.6 m in front of the robot base
+
+
+def make_free(goal=(TASK_X, 0.08, 0.30), mu=0.2):
+    """No bodies at all: gravity-compensated motion from the start region toward a goal point."""
+    return WorldSpec(
+        name="free", bodies=(), mu=mu, tool=ToolSpec(),
+        geometry={"kind": "free", "goal_point": tuple(goal), "pivot": tuple(goal)},
+        start=StartRegion((TASK_X, -0.05, 0.35), (0.03, 0.03, 0.02)),
+        success="TCP within 5 mm of goal_point",
+        params={"goal": tuple(goal), "mu": mu},
+        description="empty space (no contact): free-space motion and F/T zero checks")
+
+
+def make_table(mu=0.2, top_z=0.10, slide=0.06):
+    """A table top at ``top_z``; the scenario touches down and slides ``slide`` m along +x."""
+    tool = ToolSpec()
+    body = Body("box", (0.25, 0.35, 0.05), (TASK_X, 0.0, top_z - 0.05), rgba=(0.55, 0.45, 0.35, 1))
+    rest = top_z + tool.radius
+    return WorldSpec(
+        name="table", bodies=(body,), mu=mu, tool=tool,
+        geometry={"kind": "table", "top_z": top_z, "rest_height": rest, "pivot": (TASK_X, 0.0, top_z),
+                  "goal_point": (TASK_X + slide, 0.0, rest), "slide": slide},
+        start=StartRegion((TASK_X - 0.04, 0.0, rest + 0.03), (0.01, 0.03, 0.005)),
+        success="TCP (ball centre) resting on the table within 5 mm of goal_point (in x, y)",
+        params={"mu": mu, "top_z": top_z, "slide": slide},
+        description="flat table: pressing and sliding on a plane")
+
+
+def make_valley(mu=0.2, bottom_z=0.10, width=0.12, length=0.30, thickness=0.01, name="valley",
+                slide=0.0):
+    """Two plates at +-45 deg forming a V whose bottom line runs along world y at x = TASK_X, z = bottom_z.
+
+    The plates rise toward +x and -x; ``width`` is each plate's extent along its slope, m.
+    """
+    tool = ToolSpec()
+    bottom = (TASK_X, 0.0, bottom_z)
+    along = (0.0, 1.0, 0.0)
+    bodies = []
+    normals = []
+    for side in (+1, -1):
+        slope = (side * SQRT1_2, 0.0, SQRT1_2)
+        normal = (-side * SQRT1_2, 0.0, SQRT1_2)  # up and toward the bottom line
+        # the box axes (slope, along, normal) must be right-handed: flip `along` for one side
+        al = along if side > 0 else (0.0, -1.0, 0.0)
+        # start 5 mm past the bottom line so the edges are buried under the other plate
+        bodies.append(_plate(bottom, slope, al, normal, width, length, thickness, s_from=-0.005,
+                             rgba=(0.5, 0.6, 0.75, 1)))
+        normals.append(normal)
+    rest = tool.radius * math.sqrt(2.0)
+    geom = {"kind": "valley_slide" if slide > 0 else "valley", "bottom_point": bottom, "bottom_dir": along,
+            "across_dir": (1.0, 0.0, 0.0), "plate_normals": tuple(normals), "rest_height": rest,
+            "plate_width": width, "length": length, "pivot": bottom}
+    if slide > 0:
+        geom["goal_point"] = (TASK_X, slide / 2, bottom_z + rest)
+        geom["slide"] = slide
+        start = StartRegion((TASK_X, -slide / 2, bottom_z + 0.085), (0.0, 0.01, 0.005))
+        success = ("TCP at the valley bottom (|across| < 3 mm, height < rest + 3 mm), at or past goal_point "
+                   "along bottom_dir, speed < 5 mm/s")
+    else:
+        start = StartRegion((TASK_X, 0.0, bottom_z + 0.085), (0.0, 0.03, 0.005))
+        success = "TCP at the valley bottom (|across| < 3 mm, height < rest + 3 mm), speed < 5 mm/s"
+    return WorldSpec(
+        name=name, bodies=tuple(bodies), mu=mu, tool=tool, geometry=geom, start=start, success=success,
+        params={"mu": mu, "bottom_z": bottom_z, "width": width, "length": length, "thickness": thickness,
+                **({"slide": slide} if slide > 0 else {})},
+        description="V valley of two 45 deg plates, bottom along y" + (", long, for sliding along the bottom"
+                                                                      if slide > 0 else ""))
+
+
+def make_valley_slide(mu=0.2, bottom_z=0.10, width=0.12, length=0.50, thickness=0.01, slide=0.20):
+    """The valley, long enough (``length`` along y) to slide ``slide`` m along the bottom."""
+    return make_valley(mu=mu, bottom_z=bottom_z, width=width, length=length, thickness=thickness,
+                       name="valley_slide", slide=slide)
+
+
+def make_funnel(mu=0.2, bottom_z=0.10, hole_half=0.018, width=0.10, slope_deg=45.0, tube_depth=0.04,
+                thickness=0.01):
+    """Four plates sloping at ``slope_deg`` toward a square hole (half size ``hole_half``) at ``bottom_z``,
+    a square tube of ``tube_depth`` below it with a floor. Side k rises toward +x, +y, -x, -y."""
+    tool = ToolSpec()
+    c = (TASK_X, 0.0, bottom_z)
+    a = math.radians(slope_deg)
+    bodies, normals = [], []
+    for k in range(4):
+        ang = k * math.pi / 2
+        ox, oy = math.cos(ang), math.sin(ang)  # outward horizontal direction of this side
+        slope = (ox * math.cos(a), oy * math.cos(a), math.sin(a))
+        normal = (-ox * math.sin(a), -oy * math.sin(a), math.cos(a))
+        along = (-oy, ox, 0.0)  # z x outward... chosen so (slope, along, normal) is right-handed
+        if _dot(_cross(slope, along), normal) < 0:
+            along = (oy, -ox, 0.0)
+        edge = (c[0] + ox * hole_half, c[1] + oy * hole_half, c[2])
+        half_len = hole_half + width * math.cos(a) + 0.01
+        bodies.append(_plate(edge, slope, along, normal, width, 2 * half_len, thickness,
+                             rgba=(0.55, 0.7, 0.55, 1)))
+        normals.append(normal)
+        # tube wall below the hole edge
+        wall_t = 0.01
+        bodies.append(Body("box", (0.5 * wall_t, hole_half + wall_t, 0.5 * tube_depth),
+                           (c[0] + ox * (hole_half + 0.5 * wall_t), c[1] + oy * (hole_half + 0.5 * wall_t),
+                            c[2] - 0.5 * tube_depth - 0.0005),
+                           _quat_axis_angle((0, 0, 1), ang), rgba=(0.45, 0.6, 0.45, 1)))
+    bodies.append(Body("box", (hole_half + 0.01, hole_half + 0.01, 0.005),
+                       (c[0], c[1], c[2] - tube_depth - 0.005), rgba=(0.45, 0.6, 0.45, 1)))
+    return WorldSpec(
+        name="funnel", bodies=tuple(bodies), mu=mu, tool=tool,
+        geometry={"kind": "funnel", "hole_center": c, "hole_half": hole_half, "hole_axis": (0.0, 0.0, -1.0),
+                  "side_normals": tuple(normals), "slope_deg": slope_deg, "tube_depth": tube_depth,
+                  "goal_depth": 0.015, "plate_width": width, "pivot": c},
+        start=StartRegion((TASK_X + 0.05, 0.0, bottom_z + 0.09), (0.0, 0.005, 0.005)),
+        success="TCP inside the hole (|dx|, |dy| < hole_half) more than goal_depth below the rim, settled",
+        params={"mu": mu, "bottom_z": bottom_z, "hole_half": hole_half, "width": width, "slope_deg": slope_deg,
+                "tube_depth": tube_depth, "thickness": thickness},
+        description="four-sided funnel (45 deg sides) with a square hole and a tube below")
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def make_peg_hole(mu=0.2, top_z=0.10, peg_radius=0.0165, peg_length=0.080, clearance=0.00025,
+                  depth=0.035, chamfer=0.002, n_segments=32, wall=0.015, goal_depth=0.030):
+    """A round hole (radius peg_radius + clearance, ``depth`` deep, with a 45 deg chamfer of ``chamfer``)
+    in a block whose top face is at ``top_z``, built from primitives only: ``n_segments`` wall boxes whose
+    inner faces are tangent to the hole circle (the clearance holds at the face centres), ``n_segments``
+    boxes tilted 45 deg whose faces form the chamfer, a ring of top boxes and a floor. Tool: a capsule peg
+    (cylinder + hemispherical rounded tip), TCP at the tip."""
+    tool = ToolSpec(kind="peg", tcp_offset=peg_length, radius=peg_radius)
+    c = (TASK_X, 0.0, top_z)
+    r_in = peg_radius + clearance
+    bodies = []
+    half_ang = math.pi / n_segments
+    rgba = (0.7, 0.55, 0.4, 1)
+    wall_z = depth - chamfer  # straight wall from the floor up to the chamfer's lower edge
+    for k in range(n_segments):
+        ang = 2 * math.pi * k / n_segments
+        ox, oy = math.cos(ang), math.sin(ang)
+        qz = _quat_axis_angle((0, 0, 1), ang)
+        # straight wall
+        r_out = r_in + wall
+        half_w = r_out * math.tan(half_ang) + 0.0005
+        rc = r_in + 0.5 * wall
+        bodies.append(Body("box", (0.5 * wall, half_w, 0.5 * wall_z),
+                           (c[0] + ox * rc, c[1] + oy * rc, c[2] - depth + 0.5 * wall_z), qz, rgba=rgba))
+        # chamfer: face from (r_in, top - chamfer) to (r_in + chamfer, top), box 5 mm thick behind it
+        th = 0.005
+        s_len = chamfer * math.sqrt(2.0)
+        slope = (ox * SQRT1_2, oy * SQRT1_2, SQRT1_2)
+        normal = (-ox * SQRT1_2, -oy * SQRT1_2, SQRT1_2)
+        mid = (c[0] + ox * (r_in + 0.5 * chamfer), c[1] + oy * (r_in + 0.5 * chamfer), c[2] - 0.5 * chamfer)
+        cen = tuple(mid[i] - 0.5 * th * normal[i] for i in range(3))
+        along = _cross(normal, slope)
+        q = _quat_from_axes(slope, along, normal)
+        half_wc = (r_in + chamfer) * math.tan(half_ang) + 0.0005
+        bodies.append(Body("box", (0.5 * s_len, half_wc, 0.5 * th), cen, q, rgba=rgba))
+        # top ring from r_in + chamfer outward
+        r0, r1 = r_in + chamfer, r_in + chamfer + 0.04
+        bodies.append(Body("box", (0.5 * (r1 - r0), r1 * math.tan(half_ang) + 0.0005, 0.005),
+                           (c[0] + ox * 0.5 * (r0 + r1), c[1] + oy * 0.5 * (r0 + r1), c[2] - 0.005), qz,
+                           rgba=rgba))
+    bodies.append(Body("cylinder", (r_in + 0.005, 0.01), (c[0], c[1], c[2] - depth - 0.005), rgba=rgba))
+    return WorldSpec(
+        name="peg_hole", bodies=tuple(bodies), mu=mu, tool=tool,
+        geometry={"kind": "peg_hole", "hole_center": c, "hole_axis": (0.0, 0.0, -1.0), "hole_radius": r_in,
+                  "peg_radius": peg_radius, "clearance": clearance, "depth": depth, "chamfer": chamfer,
+                  "goal_depth": goal_depth, "pivot": c, "n_segments": n_segments},
+        start=StartRegion((TASK_X, 0.0, top_z + 0.015), (0.003, 0.003, 0.003)),
+        success="peg tip on the hole axis (< 2 mm) more than goal_depth below the top face, settled",
+        params={"mu": mu, "top_z": top_z, "peg_radius": peg_radius, "peg_length": peg_length,
+                "clearance": clearance, "depth": depth, "chamfer": chamfer, "n_segments": n_segments,
+                "wall": wall, "goal_depth": goal_depth},
+        description="peg-in-hole: 16.5 mm capsule peg, 0.25 mm clearance, 45 deg chamfer, primitives only")
+
+
+BUILDERS = {
+    "free": make_free,
+    "table": make_table,
+    "valley": make_valley,
+    "funnel": make_funnel,
+    "peg_hole": make_peg_hole,
+    "valley_slide": make_valley_slide,
+}
+
+WORLDS: dict[str, WorldSpec] = {name: build() for name, build in BUILDERS.items()}
+
+
+def get_world(name, **overrides) -> WorldSpec:
+    """The world ``name``, rebuilt with builder parameters ``overrides`` (e.g. ``mu=0.4``).
+
+    ``object_offset=(dx, dy, dyaw)`` among the overrides perturbs the task objects (see :func:`perturbed`).
+    Unknown names or parameters raise ValueError listing what exists.
+    """
+    if isinstance(name, WorldSpec):
+        return name
+    if name not in BUILDERS:
+        raise ValueError(f"unknown world {name!r}; worlds: {', '.join(BUILDERS)}")
+    offset = overrides.pop("object_offset", None)
+    if overrides:
+        import inspect
+
+        allowed = list(inspect.signature(BUILDERS[name]).parameters)
+        bad = [k for k in overrides if k not in allowed]
+        if bad:
+            raise ValueError(f"world {name!r}: unknown parameter(s) {bad}; parameters: {allowed}")
+        spec = BUILDERS[name](**overrides)
+    else:
+        spec = WORLDS[name]
+    return perturbed(spec, offset) if offset is not None else spec
+
+
+def _transform(point, pivot, dx, dy, c, s):
+    x, y = point[0] - pivot[0], point[1] - pivot[1]
+    return (pivot[0] + c * x - s * y + dx, pivot[1] + s * x + c * y + dy, point[2])
+
+
+def _rotate(vec, c, s):
+    return (c * vec[0] - s * vec[1], s * vec[0] + c * vec[1], vec[2])
+
+
+def perturbed(spec: WorldSpec, object_offset) -> WorldSpec:
+    """``spec`` with its task objects and task geometry shifted by (dx, dy) and turned by dyaw about
+    ``geometry["pivot"]`` (world frame, m, rad). The start region is not moved (the teacher's start is
+    relative to the world, so a perturbed world tests generalisation)."""
+    if object_offset is None:
+        return spec
+    dx, dy, dyaw = (float(v) for v in object_offset)
+    if dx == dy == dyaw == 0.0 and spec.object_offset == (0.0, 0.0, 0.0):
+        return spec
+    if spec.object_offset != (0.0, 0.0, 0.0):
+        raise ValueError(f"world {spec.name!r} is already perturbed by {spec.object_offset}")
+    pivot = spec.geometry["pivot"]
+    c, s = math.cos(dyaw), math.sin(dyaw)
+    qyaw = _quat_axis_angle((0, 0, 1), dyaw) if dyaw else (0.0, 0.0, 0.0, 1.0)
+    bodies = []
+    for b in spec.bodies:
+        if b.task_object:
+            b = dataclasses.replace(b, position=_transform(b.position, pivot, dx, dy, c, s),
+                                    quat_xyzw=_quat_mul(qyaw, b.quat_xyzw))
+        bodies.append(b)
+    geom = dict(spec.geometry)
+    for k in POINT_KEYS:
+        if k in geom:
+            geom[k] = _transform(geom[k], pivot, dx, dy, c, s)
+    for k in DIR_KEYS:
+        if k in geom:
+            geom[k] = _rotate(geom[k], c, s)
+    for k in DIR_LIST_KEYS:
+        if k in geom:
+            geom[k] = tuple(_rotate(v, c, s) for v in geom[k])
+    return dataclasses.replace(spec, bodies=tuple(bodies), geometry=geom, object_offset=(dx, dy, dyaw))
