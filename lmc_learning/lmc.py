@@ -952,8 +952,8 @@ class LMCLearner:
                                       force_threshold=self.force_threshold, torque_threshold=self.torque_threshold,
                                       impact_skip_s=self.impact_skip_s))
         for p in preps:
-            mt = p.dt[(p.labels_trans != STATIONARY) & ~p.exclude].sum()
-            mr = p.dt[(p.labels_rot != STATIONARY) & ~p.exclude].sum()
+            mt = p.dt[(p.labels_trans != STATIONARY) & ~p.exclude_trans].sum()
+            mr = p.dt[(p.labels_rot != STATIONARY) & ~p.exclude_rot].sum()
             if mt < self.min_motion_s and mr < self.min_motion_s:
                 label = f"demonstration {p.index} ({p.name!r})" if p.name else f"demonstration {p.index}"
                 vmax = float(np.linalg.norm(p.velocity, axis=1).max())
@@ -964,7 +964,7 @@ class LMCLearner:
                                 f"{np.rad2deg(self.rot_speed_threshold):.1f} deg/s")
         cat = lambda attr: np.concatenate([getattr(p, attr) for p in preps])  # noqa: E731
         demo_index = np.concatenate([np.full(len(p), p.index) for p in preps])
-        use = ~cat("exclude")
+        use_t, use_r = ~cat("exclude_trans"), ~cat("exclude_rot")
         dt = cat("dt")
         J = len(preps)
         common = dict(eps=np.deg2rad(self.eps_deg),
@@ -973,16 +973,16 @@ class LMCLearner:
                       min_motion_s=self.min_motion_s, max_samples_per_demo=self.max_samples_per_demo)
         v, om = cat("velocity"), cat("omega")
         lt, lr = cat("labels_trans"), cat("labels_rot")
-        self.translation_ = learn_motion("translation", v, cat("force"), lt, use, dt, demo_index, J,
+        self.translation_ = learn_motion("translation", v, cat("force"), lt, use_t, dt, demo_index, J,
                                          sigma=self.sigma, stiffness=self.stiffness, mass=self.mass,
                                          compliant_damping=self.compliant_damping, min_work=self.min_work, **common)
-        self.rotation_ = learn_motion("rotation", om, cat("torque"), lr, use, dt, demo_index, J,
+        self.rotation_ = learn_motion("rotation", om, cat("torque"), lr, use_r, dt, demo_index, J,
                                       sigma=self.sigma if self.rot_sigma is None else self.rot_sigma,
                                       stiffness=self.rot_stiffness, mass=self.inertia,
                                       compliant_damping=self.rot_compliant_damping, min_work=self.min_rot_work,
                                       **common)
-        self.pitch_, self.mean_speed_, self.mean_rot_speed_ = pitch(v, om, use & (lt != STATIONARY),
-                                                                    use & (lr != STATIONARY), dt)
+        self.pitch_, self.mean_speed_, self.mean_rot_speed_ = pitch(v, om, use_t & (lt != STATIONARY),
+                                                                    use_r & (lr != STATIONARY), dt)
         # speeds consistent with the pitch when both directions exist (condition 4)
         tr, ro = self.translation_, self.rotation_
         if tr.desired_direction_ is not None and ro.desired_direction_ is not None and self.pitch_:

@@ -236,8 +236,10 @@ class PreparedDemo:
     omega : (n, 3) rad/s.     force : (n, 3) N.     torque : (n, 3) N m (both lightly smoothed).
     labels_trans, labels_rot : (n,) int
         :data:`FREE` / :data:`CONTACT` / :data:`STATIONARY` for translation and rotation.
-    exclude : (n,) bool
-        Samples next to contact transitions (impacts), left out of learning.
+    exclude_trans, exclude_rot : (n,) bool
+        Samples left out of learning: next to contact transitions (impact spikes, velocity blended across
+        the kink) and next to starts and stops of the motion (SG velocity there is small and its direction
+        is mostly noise).
     dt : (n,) s
         Time each sample stands for (for work and mean speeds).
     n_dropped_nan : int
@@ -253,7 +255,8 @@ class PreparedDemo:
     torque: np.ndarray
     labels_trans: np.ndarray
     labels_rot: np.ndarray
-    exclude: np.ndarray
+    exclude_trans: np.ndarray
+    exclude_rot: np.ndarray
     dt: np.ndarray
     n_dropped_nan: int = 0
     intent: np.ndarray | None = None
@@ -314,10 +317,12 @@ def prepare_demo(demo, index=0, *, window_s=0.1, polyorder=2, force_window_s=0.0
     lr = classify_samples(omega, tq, rot_speed_threshold, torque_threshold)
     in_contact = np.linalg.norm(f, axis=1) > force_threshold
     exclude = transition_mask(t, in_contact, before_s=window_s / 2, after_s=impact_skip_s)
+    ex_t = exclude | transition_mask(t, lt != STATIONARY, before_s=window_s / 2, after_s=window_s / 2)
+    ex_r = exclude | transition_mask(t, lr != STATIONARY, before_s=window_s / 2, after_s=window_s / 2)
     dt = np.gradient(t)
     intent = None if demo.intent_world is None else np.asarray(demo.intent_world, dtype=float)[keep]
     meta = dict(demo.meta or {})
     meta["n_samples_total"] = int(len(demo.t))
     return PreparedDemo(index=index, name=demo.name, t=t, position=x, velocity=v, omega=omega, force=f,
-                        torque=tq, labels_trans=lt, labels_rot=lr, exclude=exclude, dt=dt, n_dropped_nan=n_nan,
+                        torque=tq, labels_trans=lt, labels_rot=lr, exclude_trans=ex_t, exclude_rot=ex_r, dt=dt, n_dropped_nan=n_nan,
                         intent=intent, meta=meta)

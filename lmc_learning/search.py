@@ -758,17 +758,63 @@ def nearest_neighbour_2opt(dist, start_index=0, max_passes=100):
     return order
 
 
-def tsp_open_path(points, start_index=0, yaw_scale=0.05, runs=1):
-    """Shortest open path from ``points[start_index]`` through all points (end free).
+def lkh_tour(points, runs=1, max_trials=50, initial_period=50):
+    """Closed TSP tour by LKH (``elkai``) on Euclidean coordinates.
 
-    Solved with LKH (``elkai.DistanceMatrix``) on the integer distance matrix of the points plus one
-    dummy node at distance 0 from the start and ``M = 2 max(dist) + 1`` from every other node: moving the
-    start to an end of a path costs at most ``max(dist)``, so an optimal tour uses exactly one ``M`` edge
-    and cutting the dummy out leaves the optimal open path from the start. Distances are scaled to
-    integers (LKH reads integer weights; elkai 2.0 truncates floats) with a resolution of 1e-5 of the
-    largest distance: LKH multiplies weights by its PRECISION (100) in C ``int``, and larger weights
-    overflow and abort the process in an assertion, which no ``except`` can catch. If elkai raises (or has
-    fewer than 3 nodes) the fallback is :func:`nearest_neighbour_2opt`.
+    The TSPLIB problem is ``EUC_2D`` (d = 2) or ``EUC_3D`` (d = 3) with the coordinates scaled so the box
+    diagonal is ``_LKH_MAX_WEIGHT`` integer units (LKH rounds each distance to an integer and multiplies it
+    by its PRECISION, 100, in C ``int``: much larger values overflow and abort the whole process in an
+    assertion, which no ``except`` can catch). The problem is handed to ``elkai._elkai.solve_problem``, the
+    function elkai's public ``Coordinates2D.solve_tsp`` wraps, because only it takes LKH parameters:
+    LKH's defaults (``MAX_TRIALS = n``, ``INITIAL_PERIOD = n/2``) took 0.7 s for 300 points here, 50/50
+    takes 0.08 s and gave the same tour length on 300 and 500 Gaussian points. If that function is not
+    there, the public ``Coordinates2D`` API is used (2-D only).
+
+    Parameters
+    ----------
+    points : array, shape (n, d)
+        Coordinates in one length unit (scale yaw before).
+    runs, max_trials, initial_period : int
+        LKH's RUNS, MAX_TRIALS, INITIAL_PERIOD.
+
+    Returns
+    -------
+    tour : list of int, length n
+        A cyclic order of ``0..n-1`` (no repeat of the first).
+    """
+    import elkai
+
+    p = np.asarray(points, dtype=float)
+    n, d = p.shape
+    if n < 3:
+        raise ValueError("LKH needs at least 3 points")
+    if d not in (2, 3):
+        raise ValueError(f"LKH tour: expected 2-D or 3-D points, got {d}-D")
+    span = float(np.linalg.norm(p.max(axis=0) - p.min(axis=0)))
+    if not span > 0:
+        raise ValueError("all points coincide")
+    q = np.rint((p - p.min(axis=0)) * (_LKH_MAX_WEIGHT / span)).astype(np.int64)
+    low = getattr(getattr(elkai, "_elkai", None), "solve_problem", None)
+    if low is None:
+        if d != 2:
+            raise RuntimeError("elkai without solve_problem: only 2-D tours")
+        sol = elkai.Coordinates2D({i: (float(x), float(y)) for i, (x, y) in enumerate(q)}).solve_tsp(runs=runs)
+        return [int(i) for i in sol[:-1]]
+    params = (f"RUNS = {int(runs)}\nPROBLEM_FILE = :stdin:\nMAX_TRIALS = {int(max_trials)}\n"
+              f"INITIAL_PERIOD = {int(initial_period)}\n")
+    problem = (f"TYPE : TSP\nDIMENSION : {n}\nEDGE_WEIGHT_TYPE : EUC_{d}D\nNODE_COORD_SECTION\n"
+               + "".join(f"{i + 1} " + " ".join(str(int(v)) for v in row) + "\n" for i, row in enumerate(q)))
+    sol = low(params, problem)
+    return [int(i) - 1 for i in sol]
+
+
+def tsp_open_path(points, start_index=0, yaw_scale=0.05, runs=1):
+    """Short open path from ``points[start_index]`` through all points (end free).
+
+    LKH's closed tour (:func:`lkh_tour`) cut at the start, dropping the longer of the start's two tour
+    edges: at most one edge longer than the optimal open path (a dummy node at distance 0 from the start
+    would make it exact, but needs an explicit distance matrix, which made LKH 5-10 times slower). If LKH
+    raises, or there are fewer than 3 points, the fallback is :func:`nearest_neighbour_2opt`.
 
     Parameters
     ----------
@@ -778,43 +824,31 @@ def tsp_open_path(points, start_index=0, yaw_scale=0.05, runs=1):
     yaw_scale : float
         Length equivalent of one radian of yaw in the distance, m/rad (d = 3).
     runs : int
-        LKH runs (elkai's ``runs``).
+        LKH runs.
 
     Returns
     -------
     order : array of int, shape (n,)
         Permutation of ``0..n-1`` starting with ``start_index``.
     solver : str
-        ``"lkh"`` or ``"nn+2opt"``.
+        ``"lkh"``, ``"nn+2opt"`` or ``"trivial"`` (one point).
     """
     p = np.asarray(points, dtype=float)
     n = len(p)
     if n == 1:
         return np.array([start_index]), "trivial"
-    dist = _distance_matrix(p, _metric_scale(p.shape[1], yaw_scale))
+    scaled = p * _metric_scale(p.shape[1], yaw_scale)
     try:
-        import elkai
-
-        top = float(dist.max())
-        if not top > 0:
-            raise ValueError("all points coincide")
-        weights = np.rint(dist * (_LKH_MAX_WEIGHT / top)).astype(np.int64)
-        big = 2 * _LKH_MAX_WEIGHT + 1  # > any saving from not starting at the start, see docstring
-        full = np.zeros((n + 1, n + 1), dtype=np.int64)
-        full[:n, :n] = weights
-        full[n, :n] = big
-        full[:n, n] = big
-        full[n, start_index] = full[start_index, n] = 0
-        tour = list(elkai.DistanceMatrix(full.tolist()).solve_tsp(runs=int(runs)))[:-1]  # closed, drop repeat
-        k = tour.index(n)
-        cyc = tour[k + 1:] + tour[:k]  # dummy removed; the start is at one end
-        if cyc[0] != start_index:
-            cyc = cyc[::-1]
-        order = np.asarray(cyc, dtype=int)
-        if order[0] != start_index or sorted(order.tolist()) != list(range(n)):
-            raise RuntimeError("elkai returned a tour that is not a permutation through the start")
-        return order, "lkh"
+        tour = lkh_tour(scaled, runs)
+        if sorted(tour) != list(range(n)):
+            raise RuntimeError("LKH returned a tour that is not a permutation")
+        k = tour.index(start_index)
+        cyc = tour[k:] + tour[:k]  # starts at the start; its tour neighbours are cyc[1] and cyc[-1]
+        if np.linalg.norm(scaled[cyc[1]] - scaled[start_index]) > np.linalg.norm(scaled[cyc[-1]] - scaled[start_index]):
+            cyc = [cyc[0]] + cyc[1:][::-1]  # drop the longer edge: leave along the shorter one
+        return np.asarray(cyc, dtype=int), "lkh"
     except Exception:  # noqa: BLE001 - any solver failure falls back, by design
+        dist = _distance_matrix(p, _metric_scale(p.shape[1], yaw_scale))
         return nearest_neighbour_2opt(dist, start_index), "nn+2opt"
 
 

@@ -438,19 +438,20 @@ class Robot:
         was_holding = self._hold
         self._hold = False
         self.hold(True)
-        acc = [0.0] * 6
-        n_avg = max(1, settle_steps // 2)
-        for k in range(settle_steps):
-            self.world.step(1)
-            if k >= settle_steps - n_avg:
-                acc = [acc[i] + self._wrench[i] for i in range(6)]
-        self._hold = was_holding
+        self.world.step(settle_steps)
         q_now = self._q
         for j in range(7):
             self.world.client.resetJointState(self.body, j, q_now[j], 0.0)
+        # one step at rest in pure gravity compensation: what the sensor then reads is its bias
         self._read(first=True)
-        self._bias = [a / n_avg for a in acc]
+        self._hold = False
+        self.world.step(1)
+        self._bias = list(self._wrench)
+        for j in range(7):
+            self.world.client.resetJointState(self.body, j, self._q[j], 0.0)
         self._read(first=True)
+        self._wrench = [0.0] * 6
+        self._hold = was_holding
         if was_holding:
             self._hold = False
             self.hold(True)

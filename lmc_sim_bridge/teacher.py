@@ -235,15 +235,15 @@ class Teacher:
             if self.phase == 0 and self._contact_time > 0.02:
                 self.phase = 1
             if self.phase == 1:
-                remaining = g["goal_point"][0] - p[0]
+                remaining = (np.array(g["goal_point"]) - p) @ np.array(g["slide_dir"])
                 scale = 0.0 if remaining < 0 else 1.0
         elif self.kind == "peg_hole":
             depth = (p - np.array(g["hole_center"])) @ np.array(g["hole_axis"])
             if self.phase == 0 and depth > 0.002:
                 self.phase = 1
         elif self.kind == "free":
-            dist = np.linalg.norm(np.array(g["goal_point"]) - p)
-            scale = min(1.0, dist / 0.03)
+            remaining = (np.array(g["goal_point"]) - p) @ self.intents[0]
+            scale = min(1.0, max(0.0, remaining / 0.03))
         self.intent = _unit(self.intents[self.phase])
         return scale
 

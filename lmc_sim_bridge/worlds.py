@@ -120,14 +120,14 @@ class WorldSpec:
             return radial < 0.002 and -rel[2] > g["goal_depth"]
         if kind == "table":
             rel = _sub(p, g["goal_point"])
-            return math.hypot(rel[0], rel[1]) < 0.005 and rel[2] < tol
+            return _dot(rel, g["slide_dir"]) > -0.005 and rel[2] < tol
         if kind == "free":
-            return math.dist(p, g["goal_point"]) < 0.005
+            return math.dist(p, g["goal_point"]) < 0.01
         raise ValueError(f"world {self.name!r}: no success test for kind {kind!r}")
 
 
 POINT_KEYS = ("bottom_point", "goal_point", "hole_center", "pivot")
-DIR_KEYS = ("bottom_dir", "across_dir", "hole_axis")
+DIR_KEYS = ("bottom_dir", "across_dir", "hole_axis", "slide_dir")
 DIR_LIST_KEYS = ("plate_normals", "side_normals")
 
 
@@ -192,7 +192,7 @@ def make_free(goal=(TASK_X, 0.08, 0.30), mu=0.2):
         name="free", bodies=(), mu=mu, tool=ToolSpec(),
         geometry={"kind": "free", "goal_point": tuple(goal), "pivot": tuple(goal)},
         start=StartRegion((TASK_X, -0.05, 0.35), (0.03, 0.03, 0.02)),
-        success="TCP within 5 mm of goal_point",
+        success="TCP within 10 mm of goal_point, settled",
         params={"goal": tuple(goal), "mu": mu},
         description="empty space (no contact): free-space motion and F/T zero checks")
 
@@ -205,9 +205,10 @@ def make_table(mu=0.2, top_z=0.10, slide=0.06):
     return WorldSpec(
         name="table", bodies=(body,), mu=mu, tool=tool,
         geometry={"kind": "table", "top_z": top_z, "rest_height": rest, "pivot": (TASK_X, 0.0, top_z),
-                  "goal_point": (TASK_X + slide, 0.0, rest), "slide": slide},
+                  "goal_point": (TASK_X + slide, 0.0, rest), "slide": slide,
+                  "slide_dir": (1.0, 0.0, 0.0)},
         start=StartRegion((TASK_X - 0.04, 0.0, rest + 0.03), (0.01, 0.03, 0.005)),
-        success="TCP (ball centre) resting on the table within 5 mm of goal_point (in x, y)",
+        success="TCP (ball centre) resting on the table, at or past goal_point along slide_dir (-5 mm), settled",
         params={"mu": mu, "top_z": top_z, "slide": slide},
         description="flat table: pressing and sliding on a plane")
 
@@ -253,7 +254,7 @@ def make_valley(mu=0.2, bottom_z=0.10, width=0.12, length=0.30, thickness=0.01, 
                                                                       if slide > 0 else ""))
 
 
-def make_valley_slide(mu=0.2, bottom_z=0.10, width=0.12, length=0.50, thickness=0.01, slide=0.20):
+def make_valley_slide(mu=0.2, bottom_z=0.10, width=0.12, length=0.50, thickness=0.01, slide=0.12):
     """The valley, long enough (``length`` along y) to slide ``slide`` m along the bottom."""
     return make_valley(mu=mu, bottom_z=bottom_z, width=width, length=length, thickness=thickness,
                        name="valley_slide", slide=slide)

@@ -33,20 +33,8 @@ def _cmd_record(a):
 
 def _add_bag_info(sub):
     p = sub.add_parser("bag-info", help="topics, counts, rates, duration and contact fraction of a bag",
-                       description="Summarise a rosbag2 bag; --repair rebuilds a bag whose writer was killed.")
-    p.add_argument("bag", help="bag directory (or .mcap file)")
-    p.add_argument("--repair", action="store_true", help="rebuild index and metadata.yaml after a crash")
-    p.set_defaults(func=_cmd_bag_info)
-
-
-def _cmd_bag_info(a):
-    from lmc_msgs_py.bags import bag_info, format_bag_info, repair_bag
-
-    if a.repair:
-        report = repair_bag(a.bag)
-        print(f"repaired {a.bag}: {report}")
-    print(format_bag_info(bag_info(a.bag)))
-    return 0
+                       add_help=False)  # its own parser (lmc_msgs_py.bags.main) answers --help
+    p.add_argument("args", nargs=argparse.REMAINDER, help="see `lmc bag-info --help`")
 
 
 def _add_plot_demo(sub):
@@ -69,7 +57,47 @@ def _cmd_plot_demo(a):
     return 0
 
 
-SUBCOMMANDS = [_add_record, _add_bag_info, _add_plot_demo]
+def _add_learn(sub):
+    p = sub.add_parser("learn", help="learn an LMC policy (directions, compliant axes, stiffness) from bags",
+                       description="Learn desired directions, compliant axes and stiffness from pose + wrench "
+                                   "bags and write an lmc-policy/1 YAML file; prints a short summary.")
+    p.add_argument("bags", nargs="+", metavar="BAG", help="bag directories (or a folder of bags)")
+    p.add_argument("-o", "--output", required=True, metavar="POLICY.yaml")
+    p.add_argument("--phases", default="1", help="1 (default), K, or auto (segmentation first)")
+    p.add_argument("--pose-topic", default=None, help="default: the topic ending in tcp_pose")
+    p.add_argument("--wrench-topic", default=None, help="default: the topic ending in ft_wrench")
+    p.add_argument("--plot", default=None, metavar="DIR", help="write PNGs of what was learned")
+    p.add_argument("--stiffness", type=float, default=None, help="N/m on the non-compliant axes")
+    p.add_argument("--rot-stiffness", type=float, default=None, help="N m/rad on the non-compliant axes")
+    p.set_defaults(func=_cmd_learn)
+
+
+def _parse_phases(text):
+    if text == "auto":
+        return "auto"
+    try:
+        k = int(text)
+    except ValueError:
+        raise ValueError(f"--phases: expected an integer 1..10 or 'auto', got {text!r}") from None
+    if not 1 <= k <= 10:
+        raise ValueError(f"--phases: expected an integer 1..10 or 'auto', got {k}")
+    return k
+
+
+def _cmd_learn(a):
+    from lmc_learning.pipeline import learn_from_bags
+
+    res = learn_from_bags(a.bags, a.output, phases=_parse_phases(a.phases), pose_topic=a.pose_topic,
+                          wrench_topic=a.wrench_topic, plot_dir=a.plot, stiffness=a.stiffness,
+                          rot_stiffness=a.rot_stiffness)
+    print(res.summary)
+    print(f"wrote {res.policy_path}")
+    for p in res.plots:
+        print(f"wrote {p}")
+    return 0
+
+
+SUBCOMMANDS = [_add_record, _add_bag_info, _add_plot_demo, _add_learn]
 
 
 def build_parser():
@@ -89,6 +117,11 @@ def known_errors():
 def main(argv=None):
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("MPLBACKEND", "Agg")
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] == "bag-info":  # has its own parser (lmc_msgs_py.bags.main), --help included
+        from lmc_msgs_py.bags import main as bag_info_main
+
+        return bag_info_main(argv[1:])
     parser = build_parser()
     a = parser.parse_args(argv)
     if not getattr(a, "func", None):

@@ -18,7 +18,7 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
     """
     from std_msgs.msg import Bool
 
-    from lmc_msgs_py.bags import bag_info
+    from lmc_msgs_py.bags import bag_info, summary_line
     from lmc_sim_bridge.cli.procs import NodeGroup
     from lmc_sim_bridge.cli.ros_client import RosClient
     from lmc_sim_bridge.nodes.teacher_node import make_teacher
@@ -71,16 +71,8 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
                 info = bag_info(target)
                 bags.append(target)
                 say(f"[record-demos] demonstration {i + 1}/{count} done in {time.monotonic() - t0:.1f} s")
-                print(format_bag_line(target, info), flush=True)
+                print(summary_line(info), flush=True)
         finally:
             client.close()
     return bags
 
-
-def format_bag_line(path, info):
-    """One line per bag: messages, pose rate, duration, contact fraction."""
-    pose = next((t for t in info["topics"] if t["name"].endswith(names.TCP_POSE)), None)
-    rate = f"{pose['rate_hz']:.0f} Hz poses" if pose else "no pose topic"
-    contact = info.get("contact_fraction")
-    contact_txt = f"{100 * contact:.0f} % in contact" if contact is not None else "no wrench topic"
-    return (f"{path}: {info['message_count']} messages, {rate}, {info['duration']:.2f} s, {contact_txt}")
