@@ -1074,7 +1074,7 @@ def _merge_cost(model, data, stats, i, j):
     return float(cost / n)
 
 
-def merge_phases(model, demos, tol=0.05, max_merges=MAX_PHASES):
+def merge_phases(model, demos, tol=1.0, max_merges=MAX_PHASES):
     """Merge phases whose dynamics are indistinguishable, refitting after each merge.
 
     Two phases i, j are merged when fitting one mean law ``A, B`` to their pooled samples (weighted by
@@ -1138,7 +1138,7 @@ InputDrivenARHMM.get_params = _get_params
 InputDrivenARHMM.get_params.__doc__ = "Constructor arguments as a dict (sklearn style)."
 
 
-def select_n_phases(demos, k_max=6, criterion="bic", k_min=1, merge=True, merge_tol=0.05,
+def select_n_phases(demos, k_max=6, criterion="bic", k_min=1, merge=True, merge_tol=1.0,
                     convention="full", **kwargs):
     """Fit K = k_min..k_max, keep the lowest BIC (or AIC), then merge indistinguishable phases.
 

@@ -1,0 +1,119 @@
+"""One execution trial in one process: the simulator's physics and the executor's own core, no DDS.
+
+The loop is the lockstep protocol of the two nodes, step for step: the sim node publishes the robot state,
+the executor node feeds it to :class:`~lmc_control.executor_core.ExecutorCore` and answers with one
+``wrench_command``; the sim node then advances ``steps_per_command`` physics steps. Running the same
+objects here gives the same trajectory without DDS in between (a test checks it against the nodes).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lmc_control.executor_core import ExecutorCore
+from lmc_msgs_py.names import FT_WRENCH, TCP_POSE, TCP_TWIST, WORLD_FRAME
+
+FINISHED = ("done", "stopped", "fault")
+
+
+@dataclass
+class TrialResult:
+    """Outcome of one trial (plain types, JSON-ready through :meth:`as_dict`)."""
+
+    start: list
+    success: bool
+    time: float
+    peak_force: float
+    final_position: list
+    state: str
+    reason: str | None
+    object_offset: list
+    path: list = field(default_factory=list)
+
+    def as_dict(self, with_path=False):
+        d = {"start": self.start, "success": self.success, "time": round(self.time, 4),
+             "peak_force": round(self.peak_force, 3), "final_position": self.final_position,
+             "state": self.state, "reason": self.reason, "object_offset": self.object_offset}
+        if with_path:
+            d["path"] = self.path
+        return d
+
+
+def feed_state(core, state, stamp):
+    """Hand one robot state to the executor core exactly as the executor node does with the sim's messages."""
+    core.feed(TCP_POSE, stamp, WORLD_FRAME, stamp, state.position_world, state.quat_xyzw)
+    core.feed(TCP_TWIST, stamp, WORLD_FRAME, stamp, state.linear_velocity_world, state.angular_velocity_world)
+    core.feed(FT_WRENCH, stamp, WORLD_FRAME, stamp, state.force_world, state.torque_world)
+
+
+def run_trial(world, policy, start_position, start_quat_xyzw=None, *, method="lmc", demos=None,
+              object_offset=(0.0, 0.0, 0.0), max_time=25.0, settle_time=0.3, steps_per_command=2,
+              max_force=80.0, path_every=20, execution=None):
+    """Run one policy (or baseline) from one start pose and judge it against the world's success test.
+
+    Parameters
+    ----------
+    world : str
+        World name (``lmc_sim_bridge.worlds``).
+    policy : dict
+        Validated lmc-policy/1 dict.
+    start_position : array, shape (3,)
+        TCP start position, world frame, m.
+    start_quat_xyzw : array, shape (4,), optional
+        TCP start orientation (default: the world's start orientation).
+    method : {"lmc", "replay", "dmp", "stiff"}
+        Which controller runs the phases (baselines from ``lmc_control.baselines``).
+    demos : list of Demo, optional
+        Needed by ``replay`` and ``dmp``.
+    object_offset : (dx, dy, dyaw)
+        Perturbation of the task object, m, m, rad; unknown to every method.
+    max_time : float
+        Sim seconds before the trial counts as a timeout.
+    settle_time : float
+        Sim seconds the controller keeps holding after it reports done, before judging "settled".
+    """
+    from lmc_control.baselines import make_controller
+    from lmc_sim_bridge.physics import World
+    from lmc_sim_bridge.worlds import get_world
+
+    spec = get_world(world, object_offset=tuple(object_offset))
+    overrides = dict(execution or {})
+    factory = None
+    if method != "lmc":
+        def factory(phase, **kw):
+            return make_controller(method, phase, demos=demos, **kw)
+    with World(spec) as sim:
+        robot = sim.robots[0]
+        quat = spec.start.quat_xyzw if start_quat_xyzw is None else start_quat_xyzw
+        robot.reset(np.asarray(start_position, float), np.asarray(quat, float))
+        core = ExecutorCore(policy, lockstep=True, max_force=max_force, controller_factory=factory, **overrides)
+        t0 = sim.t
+        core.start(t0)
+        peak, path, k, done_at = 0.0, [], 0, None
+        while True:
+            s = robot.state()
+            fn = math.sqrt(float(s.force_world @ s.force_world))
+            if sim.t - t0 > 0.02:  # impact spikes of rigid contact: one step, not a real load
+                peak = max(peak, fn)
+            if k % path_every == 0:
+                path.append([round(float(v), 5) for v in s.position_world])
+            feed_state(core, s, sim.t)
+            robot.set_wrench_command(core.step(sim.t))
+            if core.state in FINISHED and done_at is None:
+                done_at = sim.t
+            if done_at is not None and (core.state != "done" or sim.t - done_at >= settle_time):
+                break
+            if sim.t - t0 >= max_time:
+                break
+            sim.step(steps_per_command)
+            k += 1
+        s = robot.state()
+        speed = float(np.linalg.norm(s.linear_velocity_world))
+        success = core.state in ("done", "running") and spec.goal_reached(s.position_world, speed)
+        reason = core.runner.current.reason if core.state == "done" else (core.last_fault or "timeout")
+        return TrialResult(start=[float(v) for v in start_position], success=bool(success),
+                           time=float((done_at or sim.t) - t0), peak_force=float(peak),
+                           final_position=[round(float(v), 5) for v in s.position_world], state=core.state,
+                           reason=reason, object_offset=[float(v) for v in object_offset], path=path)
