@@ -35,7 +35,6 @@ import warnings
 
 import numpy as np
 from scipy.cluster.vq import kmeans2
-from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
 __all__ = [
@@ -520,33 +519,57 @@ class InputDrivenARHMM:
                 B[j] = theta.T
         return A, B, covars
 
-    def _m_step_transitions(self, xi_std, zeta, W_std):
+    def _m_step_transitions(self, xi_std, zeta, W_std, n_newton=3):
+        """Weighted multinomial logistic regression, one softmax per previous phase i.
+
+        Maximises ``Σ_t Σ_j ζ_t(i, j) log softmax_j(W_ij^T ξ_t) - λ/2 |W_i|^2`` over ``W_ij, j != i``
+        (``W_ii = 0``) by a few damped Newton steps from the current value (the problem is concave; the
+        Hessian is only ((K-1) p)^2, so Newton is cheaper and more predictable than L-BFGS here).
+        """
         k = W_std.shape[0]
         if k == 1 or zeta is None or len(zeta) == 0:
             return W_std
         p = xi_std.shape[1]
         lam = float(self.transition_l2)
         W_new = W_std.copy()
+        xx = np.einsum("tp,tq->tpq", xi_std, xi_std)
         for i in range(k):
             C = zeta[:, i, :]
             n_i = C.sum(axis=1)
             if n_i.sum() < 1e-9:
                 continue
-            others = [j for j in range(k) if j != i]
+            others = np.array([j for j in range(k) if j != i])
 
-            def fun(w, C=C, n_i=n_i, i=i, others=others):
+            def objective(w, C=C, n_i=n_i, others=others):
                 Wi = np.zeros((k, p))
-                Wi[others] = w.reshape(k - 1, p)
+                Wi[others] = w
                 logits = xi_std @ Wi.T
                 lse = _logsumexp(logits, axis=1)
                 f = -np.sum(C * logits) + np.sum(n_i * lse) + 0.5 * lam * np.sum(w * w)
-                prob = np.exp(logits - lse[:, None])
-                g = -(C - n_i[:, None] * prob).T @ xi_std  # (k, p)
-                return f, g[others].ravel() + lam * w
+                return f, np.exp(logits - lse[:, None])
 
-            w0 = W_std[i, others].ravel()
-            res = minimize(fun, w0, jac=True, method="L-BFGS-B", options={"maxiter": 20})
-            W_new[i, others] = res.x.reshape(k - 1, p)
+            w = W_std[i, others].copy()
+            f, prob = objective(w)
+            for _ in range(n_newton):
+                po = prob[:, others]
+                grad = -(C[:, others] - n_i[:, None] * po).T @ xi_std + lam * w  # (K-1, p)
+                cov = n_i[:, None, None] * (np.einsum("ta,ab->tab", po, np.eye(k - 1))
+                                            - po[:, :, None] * po[:, None, :])
+                H = np.einsum("tab,tpq->apbq", cov, xx).reshape((k - 1) * p, (k - 1) * p)
+                H += lam * np.eye((k - 1) * p)
+                step = np.linalg.solve(H, grad.ravel()).reshape(k - 1, p)
+                t = 1.0
+                while t > 1e-4:
+                    f_new, prob_new = objective(w - t * step)
+                    if f_new <= f:
+                        break
+                    t *= 0.5
+                else:
+                    break
+                w, f, prob = w - t * step, f_new, prob_new
+                if np.max(np.abs(t * step)) < 1e-6:
+                    break
+            W_new[i, others] = w
         return W_new
 
     # ------------------------------------------------------------------ fitting

@@ -665,6 +665,8 @@ class MotionLMC:
     candidate_direction_ : array (3,) or None
         The Chebyshev centre even when rejected by the inlier test.
     inlier_fraction_ : float or None
+    eps_ : float or None
+        Pyramid half-width the vote ended with, rad.
     vote_ : SectorVote or None
     psi_ : array (J, 3)
         Mean motion directions per demonstration.
@@ -691,6 +693,7 @@ class MotionLMC:
     desired_direction_: np.ndarray | None = None
     candidate_direction_: np.ndarray | None = None
     inlier_fraction_: float | None = None
+    eps_: float | None = None
     vote_: SectorVote | None = None
     psi_: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     compliant_axes_: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
@@ -709,7 +712,7 @@ class MotionLMC:
         return len(self.compliant_axes_)
 
 
-def learn_motion(kind, motion, env, labels, use, dt, demo_index, n_demos, *, eps, eps_in_plane, grid_size,
+def learn_motion(kind, motion, env, labels, use, dt, demo_index, n_demos, *, eps, eps_in_plane, max_eps, grid_size,
                  min_inlier_fraction, sigma, stiffness, mass, compliant_damping, min_work, min_motion_s,
                  max_samples_per_demo, rng=None):
     """Steps 2-5 of the LMC flow for translation or rotation, on the concatenated demonstrations.
@@ -778,18 +781,29 @@ def learn_motion(kind, motion, env, labels, use, dt, demo_index, n_demos, *, eps
     counts = np.bincount(demo_index[idx], minlength=n_demos).astype(float)
     n_moved = int(np.count_nonzero(counts))
     w = 1.0 / (counts[demo_index[idx]] * n_moved)
-    vote = desired_direction_by_sectors(a, b, w, demo_index[idx], is_free, eps, eps_in_plane, grid_size)
+    # widen the pyramids step by step (x1.5) until enough votes agree or max_eps is reached: a small
+    # tolerance makes the estimate a robust mode of the sectors, the widening degrades gracefully with noise
+    e = eps
+    while True:
+        ein = None if eps_in_plane is None else max(eps_in_plane, e)
+        vote = desired_direction_by_sectors(a, b, w, demo_index[idx], is_free, e, ein, grid_size)
+        if vote.inlier_fraction >= min_inlier_fraction or e >= max_eps - 1e-12:
+            break
+        e = min(e * 1.5, max_eps)
     out.vote_ = vote
+    out.eps_ = e
     out.inlier_fraction_ = vote.inlier_fraction
     out.candidate_direction_ = vote.direction
     if vote.inlier_fraction >= min_inlier_fraction:
         out.desired_direction_ = vote.direction
-        if vote.inlier_fraction < min_inlier_fraction + 0.1:
-            out.warnings_.append(f"{kind}: inlier fraction {vote.inlier_fraction:.2f} is close to the threshold "
-                                 f"{min_inlier_fraction:.2f}; the desired direction is uncertain")
-    elif vote.inlier_fraction >= min_inlier_fraction - 0.1:
+        if e > eps:
+            out.warnings_.append(f"{kind}: sectors widened from {np.rad2deg(eps):.1f} to {np.rad2deg(e):.1f} deg "
+                                 f"before {min_inlier_fraction:.0%} of the votes agreed: noisy demonstrations, "
+                                 f"the direction is less certain")
+    elif vote.inlier_fraction >= min_inlier_fraction - 0.15:
         out.warnings_.append(f"{kind}: no desired direction, but the inlier fraction {vote.inlier_fraction:.2f} "
-                             f"is close to the threshold {min_inlier_fraction:.2f}")
+                             f"(sectors widened to {np.rad2deg(e):.1f} deg) is close to the threshold "
+                             f"{min_inlier_fraction:.2f}")
 
     # 4. compliant axes
     dd = out.desired_direction_
@@ -830,10 +844,15 @@ class LMCLearner:
     Parameters
     ----------
     eps_deg : float
-        Out-of-plane widening of each sector (deg): tolerates the teacher's direction noise. 8 deg covers
-        about 2.5 sigma of a 3 deg teacher.
+        Initial widening of each sector, out of plane and in plane (deg). Small on purpose: the winning
+        cell of the vote is then a robust mode of the sectors and the Chebyshev centre of the inliers'
+        intersection stays near it (a wide tolerance makes every sample an inlier and the centre a
+        midrange of the noise).
+    max_eps_deg : float
+        The widening grows by x1.5 up to this (deg) until ``min_inlier_fraction`` of the votes agree;
+        if they never do there is no desired direction.
     eps_in_plane_deg : float or None
-        In-plane widening (deg); None: ``eps_deg``.
+        In-plane widening (deg); None: the current out-of-plane one.
     grid_size : int
         Coarse voting grid (refined 16 x 16 around the best cell).
     min_inlier_fraction : float
@@ -872,12 +891,13 @@ class LMCLearner:
     warnings_ : list of str
     """
 
-    def __init__(self, eps_deg=8.0, eps_in_plane_deg=None, grid_size=64, min_inlier_fraction=0.6, sigma=0.1,
+    def __init__(self, eps_deg=4.0, max_eps_deg=16.0, eps_in_plane_deg=None, grid_size=64, min_inlier_fraction=0.6, sigma=0.1,
                  rot_sigma=None, stiffness=500.0, rot_stiffness=20.0, mass=2.0, inertia=0.05, compliant_damping=20.0,
                  rot_compliant_damping=0.5, window_s=0.1, polyorder=2, speed_threshold=0.003,
                  rot_speed_threshold=0.05, force_threshold=1.5, torque_threshold=0.1, impact_skip_s=0.02,
                  min_work=0.02, min_rot_work=0.01, min_motion_s=0.2, max_samples_per_demo=200):
         self.eps_deg = eps_deg
+        self.max_eps_deg = max_eps_deg
         self.eps_in_plane_deg = eps_in_plane_deg
         self.grid_size = grid_size
         self.min_inlier_fraction = min_inlier_fraction
@@ -901,7 +921,7 @@ class LMCLearner:
         self.min_motion_s = min_motion_s
         self.max_samples_per_demo = max_samples_per_demo
 
-    _PARAMS = ("eps_deg", "eps_in_plane_deg", "grid_size", "min_inlier_fraction", "sigma", "rot_sigma", "stiffness",
+    _PARAMS = ("eps_deg", "max_eps_deg", "eps_in_plane_deg", "grid_size", "min_inlier_fraction", "sigma", "rot_sigma", "stiffness",
                "rot_stiffness", "mass", "inertia", "compliant_damping", "rot_compliant_damping", "window_s",
                "polyorder", "speed_threshold", "rot_speed_threshold", "force_threshold", "torque_threshold",
                "impact_skip_s", "min_work", "min_rot_work", "min_motion_s", "max_samples_per_demo")
@@ -967,7 +987,7 @@ class LMCLearner:
         use_t, use_r = ~cat("exclude_trans"), ~cat("exclude_rot")
         dt = cat("dt")
         J = len(preps)
-        common = dict(eps=np.deg2rad(self.eps_deg),
+        common = dict(eps=np.deg2rad(self.eps_deg), max_eps=np.deg2rad(max(self.max_eps_deg, self.eps_deg)),
                       eps_in_plane=None if self.eps_in_plane_deg is None else np.deg2rad(self.eps_in_plane_deg),
                       grid_size=self.grid_size, min_inlier_fraction=self.min_inlier_fraction,
                       min_motion_s=self.min_motion_s, max_samples_per_demo=self.max_samples_per_demo)

@@ -261,46 +261,50 @@ class Robot:
 
     # ------------------------------------------------------------------------------ hot loop
     def _apply(self):
-        """Compute and set the joint torques from the cached state."""
-        F = list(self._w_cmd[:3])
-        T = list(self._w_cmd[3:])
+        """Compute and set the joint torques from the cached state (plain floats: this is the hot loop)."""
         v, w = self._v, self._w
         if self._hold:
             (ph, Rh) = self._hold_pose
             (kp, ko), (dp, do) = self.spec.hold_stiffness, self.spec.hold_damping
             e = rotation_error(Rh, self._R)
             p = self._p
-            F = [kp * (ph[i] - p[i]) - dp * v[i] for i in range(3)]
-            T = [ko * e[i] - do * w[i] for i in range(3)]
+            F0, F1, F2 = (kp * (ph[i] - p[i]) - dp * v[i] for i in range(3))
+            T0, T1, T2 = (ko * e[i] - do * w[i] for i in range(3))
+        else:
+            F0, F1, F2, T0, T1, T2 = self._w_cmd
         wt = self._w_teacher
         if wt[0] or wt[1] or wt[2] or wt[3] or wt[4] or wt[5]:
-            Ft = wt[:3]
-            r = (self._flange[0] - self._p[0], self._flange[1] - self._p[1], self._flange[2] - self._p[2])
-            rxF = _cross(r, Ft)
-            F = [F[i] + Ft[i] for i in range(3)]
-            T = [T[i] + wt[3 + i] + rxF[i] for i in range(3)]
+            # force at the handle (flange) = the same force at the TCP + (flange - tcp) x force
+            fx, fy, fz = wt[0], wt[1], wt[2]
+            fl, p = self._flange, self._p
+            rx, ry, rz = fl[0] - p[0], fl[1] - p[1], fl[2] - p[2]
+            F0 += fx
+            F1 += fy
+            F2 += fz
+            T0 += wt[3] + ry * fz - rz * fy
+            T1 += wt[4] + rz * fx - rx * fz
+            T2 += wt[5] + rx * fy - ry * fx
         dr = self.spec.rot_damping
         if dr:
-            T = [T[i] - dr * w[i] for i in range(3)]
+            T0 -= dr * w[0]
+            T1 -= dr * w[1]
+            T2 -= dr * w[2]
         dl = self.spec.lin_damping
         if dl:
-            F = [F[i] - dl * v[i] for i in range(3)]
-        Jl, Ja = self._Jl, self._Ja
-        tau = list(self._gc)
-        for i in range(3):
-            fi, ti = F[i], T[i]
-            jli, jai = Jl[i], Ja[i]
-            for k in range(7):
-                tau[k] += jli[k] * fi + jai[k] * ti
-        dn = self.spec.null_damping
-        if dn:
-            if self._nullT is None or self._null_count <= 0:
+            F0 -= dl * v[0]
+            F1 -= dl * v[1]
+            F2 -= dl * v[2]
+        Jl0, Jl1, Jl2 = self._Jl
+        Ja0, Ja1, Ja2 = self._Ja
+        tau = [g + a0 * F0 + a1 * F1 + a2 * F2 + b0 * T0 + b1 * T1 + b2 * T2
+               for g, a0, a1, a2, b0, b1, b2 in zip(self._gc, Jl0, Jl1, Jl2, Ja0, Ja1, Ja2)]
+        if self.spec.null_damping:
+            if self._null_count <= 0:
                 self._refresh_null()
             self._null_count -= 1
-            qd = self._qd
-            for k, row in enumerate(self._nullT):
-                tau[k] -= dn * (row[0] * qd[0] + row[1] * qd[1] + row[2] * qd[2] + row[3] * qd[3]
-                                + row[4] * qd[4] + row[5] * qd[5] + row[6] * qd[6])
+            q0, q1, q2, q3, q4, q5, q6 = self._qd
+            tau = [t - (r0 * q0 + r1 * q1 + r2 * q2 + r3 * q3 + r4 * q4 + r5 * q5 + r6 * q6)
+                   for t, (r0, r1, r2, r3, r4, r5, r6) in zip(tau, self._nullT)]
         self._tau = tau
         self.world.client.setJointMotorControlArray(self.body, self.joints, pybullet.TORQUE_CONTROL,
                                                     forces=tau)
@@ -310,63 +314,80 @@ class Robot:
                                                     forces=self._tau)
 
     def _refresh_null(self):
-        """N^T = I - J^T Lambda J M^-1 (dynamically consistent), for the current q; numpy, every few steps."""
+        """D_null N^T with N^T = I - J^T Lambda J M^-1 (dynamically consistent) for the current q; numpy,
+        every ``World.null_refresh`` control steps (the configuration hardly changes in between)."""
         c = self.world.client
         M = np.array(c.calculateMassMatrix(self.body, self._q))
         J = np.array(self._Jl + self._Ja)
         Minv = np.linalg.inv(M)
-        Lam = np.linalg.pinv(J @ Minv @ J.T, rcond=1e-6)
-        NT = np.eye(7) - J.T @ Lam @ J @ Minv
-        self._nullT = NT.tolist()
+        JMinv = J @ Minv
+        NT = np.eye(7) - J.T @ np.linalg.solve(JMinv @ J.T + 1e-9 * np.eye(6), JMinv)
+        self._nullT = (self.spec.null_damping * NT).tolist()
         self._null_count = self.world.null_refresh
 
+    def jacobian(self) -> np.ndarray:
+        """array, shape (6, 7): the TCP Jacobian used for control at the latest step (linear; angular)."""
+        return np.array(self._Jl + self._Ja)
+
     def _read(self, first=False):
-        """Read joint states, kinematics and the F/T sensor after a step; compute the environment wrench."""
+        """Read joint states, kinematics and the F/T sensor after a step; compute the environment wrench.
+
+        Environment wrench on the tool (Newton-Euler of the tool; the sensor reads the flange's wrench on the
+        tool in the tool frame, moment about the tool COM): F_env = m (a_com - g) - F_s,
+        T_env,com = I alpha + w x I w - T_s, moved to the TCP, minus the bias taken at reset.
+        """
         c = self.world.client
         body = self.body
         js = c.getJointStates(body, self.joints)
         q = [s[0] for s in js]
         qd = [s[1] for s in js]
-        ls = c.getLinkState(body, self.tool_link, computeForwardKinematics=1)
-        com = ls[0]
-        flange = ls[4]
-        quat = ls[5]
-        R = _quat_to_rot(quat)
-        tl = self._tcp_local
-        p = (flange[0] + R[0][2] * tl[2], flange[1] + R[1][2] * tl[2], flange[2] + R[2][2] * tl[2])
-        Jl, Ja = c.calculateJacobian(body, self.tool_link, tl, q, self._zeros7, self._zeros7)
-        v = tuple(sum(Jl[i][k] * qd[k] for k in range(7)) for i in range(3))
-        w = tuple(sum(Ja[i][k] * qd[k] for k in range(7)) for i in range(3))
+        com, _, _, _, flange, quat, vc, w = c.getLinkState(body, 7, 1, 1)
+        x, y, z, qw = quat
+        xx, yy, zz = x * x, y * y, z * z
+        xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, qw * x, qw * y, qw * z
+        R = ((1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)),
+             (2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)),
+             (2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)))
+        zx, zy, zz_ = R[0][2], R[1][2], R[2][2]  # tool axis, world
+        L = self.tcp_offset
+        p = (flange[0] + L * zx, flange[1] + L * zy, flange[2] + L * zz_)
+        w0, w1, w2 = w
+        # TCP velocity from the COM velocity: v = v_com + w x (p - com)
+        rx, ry, rz = p[0] - com[0], p[1] - com[1], p[2] - com[2]
+        v = (vc[0] + w1 * rz - w2 * ry, vc[1] + w2 * rx - w0 * rz, vc[2] + w0 * ry - w1 * rx)
+        Jl, Ja = c.calculateJacobian(body, 7, self._tcp_local, q, self._zeros7, self._zeros7)
         gc = c.calculateInverseDynamics(body, q, qd, self._zeros7)
-        r_com = (com[0] - p[0], com[1] - p[1], com[2] - p[2])
-        wxr = _cross(w, r_com)
-        v_com = (v[0] + wxr[0], v[1] + wxr[1], v[2] + wxr[2])
         ft = c.getJointState(body, self.ft_joint)[2]
         if first:
-            self._v_com_prev, self._w_prev = v_com, w
-        dt = self.world.dt * self._read_stride
-        a = [(v_com[i] - self._v_com_prev[i]) / dt - GRAVITY[i] for i in range(3)]
-        alpha = [(w[i] - self._w_prev[i]) / dt for i in range(3)]
-        Fs = _mv(R, ft[:3])
-        Ts = _mv(R, ft[3:])
+            self._v_com_prev, self._w_prev = vc, w
+        inv_dt = 1.0 / (self.world.dt * self._read_stride)
+        vp, wp = self._v_com_prev, self._w_prev
         m = self.tool_mass
-        Ib = self._I_body
-        wb = _mtv(R, w)
-        ab = _mtv(R, alpha)
-        Iw_b = (Ib[0] * wb[0], Ib[1] * wb[1], Ib[2] * wb[2])
-        gyro_b = _cross(wb, Iw_b)
-        Ia = _mv(R, (Ib[0] * ab[0] + gyro_b[0], Ib[1] * ab[1] + gyro_b[1], Ib[2] * ab[2] + gyro_b[2]))
-        Fe = [m * a[i] - Fs[i] for i in range(3)]
-        Te_com = [Ia[i] - Ts[i] for i in range(3)]
-        rxF = _cross(r_com, Fe)
+        fs0, fs1, fs2, ts0, ts1, ts2 = ft
+        # force: m (a - g) - R F_s
+        F0 = m * ((vc[0] - vp[0]) * inv_dt) - (R[0][0] * fs0 + R[0][1] * fs1 + R[0][2] * fs2)
+        F1 = m * ((vc[1] - vp[1]) * inv_dt) - (R[1][0] * fs0 + R[1][1] * fs1 + R[1][2] * fs2)
+        F2 = m * ((vc[2] - vp[2]) * inv_dt + 9.81) - (R[2][0] * fs0 + R[2][1] * fs1 + R[2][2] * fs2)
+        # torque about the COM: I alpha + w x I w - R T_s, with I = Ixx 1 + (Izz - Ixx) z z^T (axisymmetric)
+        ixx, _, izz = self._I_body
+        dI = izz - ixx
+        a0, a1, a2 = (w0 - wp[0]) * inv_dt, (w1 - wp[1]) * inv_dt, (w2 - wp[2]) * inv_dt
+        za = dI * (zx * a0 + zy * a1 + zz_ * a2)
+        zw = dI * (zx * w0 + zy * w1 + zz_ * w2)
+        T0 = ixx * a0 + za * zx + zw * (w1 * zz_ - w2 * zy) - (R[0][0] * ts0 + R[0][1] * ts1 + R[0][2] * ts2)
+        T1 = ixx * a1 + za * zy + zw * (w2 * zx - w0 * zz_) - (R[1][0] * ts0 + R[1][1] * ts1 + R[1][2] * ts2)
+        T2 = ixx * a2 + za * zz_ + zw * (w0 * zy - w1 * zx) - (R[2][0] * ts0 + R[2][1] * ts1 + R[2][2] * ts2)
+        # about the TCP: T_tcp = T_com + (com - p) x F
+        cx, cy, cz = -rx, -ry, -rz
         b = self._bias
-        self._wrench = [Fe[0] - b[0], Fe[1] - b[1], Fe[2] - b[2],
-                        Te_com[0] + rxF[0] - b[3], Te_com[1] + rxF[1] - b[4], Te_com[2] + rxF[2] - b[5]]
-        self._v_com_prev, self._w_prev = v_com, w
+        self._wrench = [F0 - b[0], F1 - b[1], F2 - b[2],
+                        T0 + cy * F2 - cz * F1 - b[3], T1 + cz * F0 - cx * F2 - b[4],
+                        T2 + cx * F1 - cy * F0 - b[5]]
+        self._v_com_prev, self._w_prev = vc, w
         self._q, self._qd, self._p, self._quat, self._R = q, qd, p, quat, R
         self._flange = flange
         self._v, self._w = v, w
-        self._Jl, self._Ja, self._gc = list(Jl), list(Ja), gc
+        self._Jl, self._Ja, self._gc = Jl, Ja, gc
         self._state = None
 
     _read_stride = 1
@@ -434,7 +455,7 @@ class Robot:
         self._w_teacher = [0.0] * 6
         self._bias = [0.0] * 6
         self._read(first=True)
-        self._nullT = None
+        self._null_count = 0
         was_holding = self._hold
         self._hold = False
         self.hold(True)

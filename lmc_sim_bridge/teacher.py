@@ -224,7 +224,7 @@ class Teacher:
         if self.kind == "valley_slide":
             rel = p - np.array(g["bottom_point"])
             at_bottom = abs(rel @ np.array(g["across_dir"])) < 0.003 and rel[2] < g["rest_height"] + 0.003
-            if self.phase == 0 and self._contact_time > 0.02:
+            if self.phase == 0 and in_contact:
                 self.phase = 1
             elif self.phase == 1 and at_bottom:
                 self.phase = 2
@@ -232,7 +232,7 @@ class Teacher:
                 remaining = (np.array(g["goal_point"]) - p) @ np.array(g["bottom_dir"])
                 scale = 0.0 if remaining < 0 else 1.0
         elif self.kind == "table":
-            if self.phase == 0 and self._contact_time > 0.02:
+            if self.phase == 0 and in_contact:
                 self.phase = 1
             if self.phase == 1:
                 remaining = (np.array(g["goal_point"]) - p) @ np.array(g["slide_dir"])

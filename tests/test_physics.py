@@ -162,7 +162,7 @@ def test_teacher_wrench_not_seen_by_sensor(table):
 
 
 def test_jacobian_twist_matches_finite_difference(table):
-    """state().linear/angular velocity (J qdot at the TCP) vs. finite differences of the TCP pose."""
+    """J qdot (the control Jacobian at the TCP; also the reported twist) vs. finite differences of the pose."""
     r = table.robots[0]
     r.reset((0.55, 0.0, 0.25), DOWN)
     r.set_teacher_wrench([3.0, -2.0, 1.0, 0.3, -0.2, 0.4])
@@ -173,8 +173,11 @@ def test_jacobian_twist_matches_finite_difference(table):
     vs, ws = [], []
     for _ in range(k):
         table.step(1)
-        vs.append(r.state().linear_velocity_world)
-        ws.append(r.state().angular_velocity_world)
+        twist_J = r.jacobian() @ r.state().qdot  # the control Jacobian at the TCP
+        assert np.allclose(twist_J[:3], r.state().linear_velocity_world, atol=1e-6)
+        assert np.allclose(twist_J[3:], r.state().angular_velocity_world, atol=1e-6)
+        vs.append(twist_J[:3])
+        ws.append(twist_J[3:])
     s1 = r.state()
     # semi-implicit Euler: x_k = x_{k-1} + v_k dt, so the mean of the k post-step velocities
     v_fd = (s1.position_world - p0) / (k * table.dt)

@@ -97,7 +97,47 @@ def _cmd_learn(a):
     return 0
 
 
-SUBCOMMANDS = [_add_record, _add_bag_info, _add_plot_demo, _add_learn]
+def _add_bench(sub):
+    p = sub.add_parser("bench", help="benchmarks: convergence (lmc vs replay, dmp, stiff)",
+                       description="Benchmarks that measure what the method buys.")
+    bsub = p.add_subparsers(dest="bench", metavar="BENCH")
+    c = bsub.add_parser("convergence", help="one learned policy from many start poses, object moved per trial",
+                        description="Learn from demonstrations, then run every method from a grid of start "
+                                    "poses with the task object perturbed per trial (unknown to every method).")
+    c.add_argument("--world", default="valley", help="valley | funnel | peg_hole | valley_slide")
+    c.add_argument("--starts", type=int, default=36, help="number of start poses (default 36)")
+    c.add_argument("--methods", default="lmc,replay,dmp,stiff", help="comma-separated subset")
+    c.add_argument("--object-offset", type=float, default=1.0,
+                   help="scale of the object perturbation (1 = full, 0 = off)")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--workers", type=int, default=None, help="parallel trials (default: the cores)")
+    c.add_argument("--bags", nargs="*", default=None, help="learn from these bags instead of fresh demos")
+    c.add_argument("--max-time", type=float, default=20.0, help="sim seconds per trial")
+    c.add_argument("--json", default=None, metavar="OUT")
+    c.add_argument("--plot", default=None, metavar="FILE.png")
+    c.set_defaults(func=_cmd_bench_convergence)
+    p.set_defaults(func=lambda a: p.print_help() or 2)
+
+
+def _cmd_bench_convergence(a):
+    from lmc_sim_bridge.cli import convergence as cv
+
+    if a.starts < 1:
+        raise ValueError(f"--starts: expected at least 1, got {a.starts}")
+    res = cv.bench_convergence(a.world, n_starts=a.starts, methods=[m for m in a.methods.split(",") if m],
+                               object_offset_scale=a.object_offset, seed=a.seed, workers=a.workers,
+                               bags=a.bags, max_time=a.max_time)
+    print(cv.format_table(res))
+    if a.json:
+        cv.write_json(res, a.json)
+        print(f"wrote {a.json}")
+    if a.plot:
+        cv.plot_map(res, a.plot)
+        print(f"wrote {a.plot}")
+    return 0
+
+
+SUBCOMMANDS = [_add_record, _add_bag_info, _add_plot_demo, _add_learn, _add_bench]
 
 
 def build_parser():

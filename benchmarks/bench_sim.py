@@ -1,0 +1,128 @@
+"""Simulator step rate: raw ``stepSimulation`` vs. ``World.step`` for one robot sliding in the valley.
+
+Not a test. Run: ``python benchmarks/bench_sim.py [--steps N]``. Prints steps/s, real-time factor and the
+ratio to the raw rate, for control at 1 kHz and at 500 Hz (torques re-applied for two 1 ms steps), plus the
+in-process teacher demo rate and the peg_hole effective clearance. CPU time (``time.process_time``) is
+reported next to wall time because the machine may be shared.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import numpy as np
+import pybullet
+
+from lmc_sim_bridge.physics import RobotSpec, World
+from lmc_sim_bridge.worlds import get_world
+
+DOWN = (1.0, 0.0, 0.0, 0.0)
+
+
+def _on_plate(world):
+    g = world.task_geometry()
+    n = np.array(g["plate_normals"][0])
+    up = np.array([math.sqrt(0.5), 0, math.sqrt(0.5)])
+    return np.array(g["bottom_point"]) + 0.075 * up + n * (world.spec.tool.radius + 0.0003)
+
+
+def _sliding_world(control_period=1):
+    w = World("valley", control_period=control_period)
+    r = w.robots[0]
+    r.reset(_on_plate(w), DOWN)
+    # push down with damping: the tool slides down the plate at ~0.02 m/s for the whole run
+    r.set_wrench_command([0.0, 0.0, -10.0, 0, 0, 0])
+    r.spec.lin_damping = 250.0
+    w.step(50)
+    return w, r
+
+
+def bench_raw(steps):
+    w, r = _sliding_world()
+    c = w.client
+    tau = r._tau
+    t0, c0 = time.perf_counter(), time.process_time()
+    for _ in range(steps):
+        c.setJointMotorControlArray(r.body, r.joints, pybullet.TORQUE_CONTROL, forces=tau)
+        c.stepSimulation()
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    w.close()
+    return steps / wall, steps / cpu
+
+
+def bench_world(steps, control_period):
+    w, r = _sliding_world(control_period)
+    p0 = r.state().position_world.copy()
+    t0, c0 = time.perf_counter(), time.process_time()
+    w.step(steps)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    moved = np.linalg.norm(r.state().position_world - p0)
+    F = r.state().force_world
+    w.close()
+    return steps / wall, steps / cpu, moved, float(np.linalg.norm(F))
+
+
+def bench_demo():
+    from lmc_sim_bridge.teacher import run_demo_inprocess
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    d = run_demo_inprocess("valley", 0, seed=3)
+    return d.meta["duration"], time.perf_counter() - t0, time.process_time() - c0
+
+
+def measure_clearance(n_dirs=8):
+    """Peg inserted 15 mm, pushed sideways (2 N) in ``n_dirs`` directions: the effective clearance is half
+    the travel between opposite walls (the peg radius is 16.5 mm; geometric clearance 0.25 mm)."""
+    spec = get_world("peg_hole")
+    g = spec.geometry
+    w = World(spec)
+    r = w.robots[0]
+    c = np.array(g["hole_center"])
+    r.reset(c + np.array([0, 0, -0.015]), DOWN)
+    travel = []
+    for k in range(n_dirs):
+        a = 2 * math.pi * k / n_dirs
+        u = np.array([math.cos(a), math.sin(a), 0.0])
+        ext = []
+        for sgn in (1, -1):
+            for _ in range(300):
+                s = r.state()
+                # lateral push at the TCP and the flange (no tilt), orientation held, damped
+                r.set_wrench_command(list(sgn * 2.0 * u - 60 * s.linear_velocity_world)
+                                     + list(-0.5 * s.angular_velocity_world + 2.0 * np.cross(
+                                         _tool_z(s.quat_xyzw), [0, 0, -1.0])))
+                w.step(1)
+            ext.append((r.state().position_world - c) @ u)
+        travel.append(ext[0] - ext[1])
+    w.close()
+    travel = np.array(travel)
+    return travel / 2, g["clearance"]
+
+
+def _tool_z(q):
+    x, y, z, ww = q
+    return np.array([2 * (x * z + y * ww), 2 * (y * z - x * ww), 1 - 2 * (x * x + y * y)])
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=5000)
+    args = ap.parse_args()
+    raw_wall, raw_cpu = bench_raw(args.steps)
+    print(f"raw stepSimulation (valley, tool sliding): {raw_wall:8.0f} steps/s wall, {raw_cpu:8.0f} steps/s cpu")
+    for cp in (1, 2):
+        sw, sc, moved, F = bench_world(args.steps, cp)
+        print(f"World.step, control every {cp} ms:        {sw:8.0f} steps/s wall ({sw / 1000:5.1f}x real time, "
+              f"{100 * sw / raw_wall:4.0f} % of raw), {sc:8.0f} cpu ({100 * sc / raw_cpu:4.0f} % of raw); "
+              f"slid {1e3 * moved:.0f} mm, |F| {F:.2f} N")
+    dur, wall, cpu = bench_demo()
+    print(f"valley demo in-process (teacher at 500 Hz): {dur:.2f} s sim in {wall:.2f} s wall "
+          f"({dur / wall:.1f}x), {cpu:.2f} s cpu ({dur / cpu:.1f}x)")
+    half, geo = measure_clearance()
+    print(f"peg_hole effective clearance (radial, per direction): mean {1e3 * half.mean():.3f} mm, "
+          f"min {1e3 * half.min():.3f}, max {1e3 * half.max():.3f} (geometric {1e3 * geo:.3f} mm)")
+
+
+if __name__ == "__main__":
+    main()
