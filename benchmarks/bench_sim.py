@@ -8,13 +8,14 @@ reported next to wall time because the machine may be shared.
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import time
 
 import numpy as np
 import pybullet
 
-from lmc_sim_bridge.physics import RobotSpec, World
+from lmc_sim_bridge.physics import World
 from lmc_sim_bridge.worlds import get_world
 
 DOWN = (1.0, 0.0, 0.0, 0.0)
@@ -39,13 +40,18 @@ def _sliding_world(control_period=1):
 
 
 def bench_raw(steps):
+    """Bare loop on the same scene: set the (constant) torques and step, with the pybullet functions bound
+    to the client id (going through BulletClient.__getattr__ costs ~5 us a call)."""
     w, r = _sliding_world()
-    c = w.client
     tau = r._tau
+    cid = w.client._client
+    set_torques = functools.partial(pybullet.setJointMotorControlArray, r.body, r.joints,
+                                    pybullet.TORQUE_CONTROL, physicsClientId=cid)
+    step = functools.partial(pybullet.stepSimulation, physicsClientId=cid)
     t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(steps):
-        c.setJointMotorControlArray(r.body, r.joints, pybullet.TORQUE_CONTROL, forces=tau)
-        c.stepSimulation()
+        set_torques(forces=tau)
+        step()
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     w.close()
     return steps / wall, steps / cpu
@@ -71,15 +77,16 @@ def bench_demo():
     return d.meta["duration"], time.perf_counter() - t0, time.process_time() - c0
 
 
-def measure_clearance(n_dirs=8):
-    """Peg inserted 15 mm, pushed sideways (2 N) in ``n_dirs`` directions: the effective clearance is half
-    the travel between opposite walls (the peg radius is 16.5 mm; geometric clearance 0.25 mm)."""
+def measure_clearance(n_dirs=8, depth=0.030, probe=0.025):
+    """Peg tip ``depth`` deep in the hole, pushed sideways (2 N, held vertical) toward ``n_dirs`` directions;
+    the effective radial clearance is half the travel, between opposite walls, of the axis point ``probe``
+    above the tip (on the cylindrical part: the rounded tip is 16.5 mm long). Geometric: 0.25 mm."""
     spec = get_world("peg_hole")
     g = spec.geometry
     w = World(spec)
     r = w.robots[0]
     c = np.array(g["hole_center"])
-    r.reset(c + np.array([0, 0, -0.015]), DOWN)
+    r.reset(c + np.array([0, 0, -depth]), DOWN)
     travel = []
     for k in range(n_dirs):
         a = 2 * math.pi * k / n_dirs
@@ -88,16 +95,15 @@ def measure_clearance(n_dirs=8):
         for sgn in (1, -1):
             for _ in range(300):
                 s = r.state()
-                # lateral push at the TCP and the flange (no tilt), orientation held, damped
+                z = _tool_z(s.quat_xyzw)
                 r.set_wrench_command(list(sgn * 2.0 * u - 60 * s.linear_velocity_world)
-                                     + list(-0.5 * s.angular_velocity_world + 2.0 * np.cross(
-                                         _tool_z(s.quat_xyzw), [0, 0, -1.0])))
+                                     + list(20.0 * np.cross(z, [0, 0, -1.0]) - 1.0 * s.angular_velocity_world))
                 w.step(1)
-            ext.append((r.state().position_world - c) @ u)
+            s = r.state()
+            ext.append((s.position_world - probe * _tool_z(s.quat_xyzw) - c) @ u)
         travel.append(ext[0] - ext[1])
     w.close()
-    travel = np.array(travel)
-    return travel / 2, g["clearance"]
+    return np.array(travel) / 2, g["clearance"]
 
 
 def _tool_z(q):
@@ -108,11 +114,13 @@ def _tool_z(q):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=5000)
+    ap.add_argument("--repeat", type=int, default=3, help="best of this many runs")
     args = ap.parse_args()
-    raw_wall, raw_cpu = bench_raw(args.steps)
+    best = lambda runs: tuple(max(col) for col in zip(*runs))  # noqa: E731 (best of the repeats)
+    raw_wall, raw_cpu = best([bench_raw(args.steps) for _ in range(args.repeat)])
     print(f"raw stepSimulation (valley, tool sliding): {raw_wall:8.0f} steps/s wall, {raw_cpu:8.0f} steps/s cpu")
     for cp in (1, 2):
-        sw, sc, moved, F = bench_world(args.steps, cp)
+        sw, sc, moved, F = best([bench_world(args.steps, cp) for _ in range(args.repeat)])
         print(f"World.step, control every {cp} ms:        {sw:8.0f} steps/s wall ({sw / 1000:5.1f}x real time, "
               f"{100 * sw / raw_wall:4.0f} % of raw), {sc:8.0f} cpu ({100 * sc / raw_cpu:4.0f} % of raw); "
               f"slid {1e3 * moved:.0f} mm, |F| {F:.2f} N")

@@ -38,7 +38,8 @@ from scipy.cluster.vq import kmeans2
 from scipy.spatial.transform import Rotation
 
 __all__ = [
-    "MAX_PHASES", "HMMConvergenceWarning", "InsufficientDataError", "demo_features", "predict_step", "condition_step",
+    "MAX_PHASES", "HMMConvergenceWarning", "InsufficientDataError", "demo_features", "predict_step",
+    "condition_step",
     "forward_filter", "backward_pass", "viterbi", "n_parameters", "InputDrivenARHMM", "OnlinePhaseFilter",
     "select_n_phases", "segments",
 ]
@@ -133,6 +134,11 @@ def _logsumexp(z, axis=-1):
     return np.squeeze(out, axis=axis)
 
 
+def _safe_log(x):
+    """log that maps 0 to -inf without a warning."""
+    return np.log(x, out=np.full(x.shape, -np.inf), where=x > 0)
+
+
 def predict_step(log_alpha_prev, log_trans_t):
     """One prediction step of the forward algorithm (eq. 6.5), in log space.
 
@@ -148,12 +154,9 @@ def predict_step(log_alpha_prev, log_trans_t):
     log_pred : array, shape (..., K)
         ``log p(ρ_t = j | data up to t-1) = logsumexp_i(log_alpha_prev[i] + log_trans_t[i, j])``.
     """
-    m = np.max(log_alpha_prev, axis=-1, keepdims=True)
-    m = np.where(np.isfinite(m), m, 0.0)
-    p = np.exp(log_alpha_prev - m)
-    pred = np.matmul(p[..., None, :], np.exp(log_trans_t))[..., 0, :]
-    with np.errstate(divide="ignore"):
-        return np.log(pred) + m
+    m = log_alpha_prev.max(axis=-1, keepdims=True)  # finite: at least one phase is possible
+    pred = np.matmul(np.exp(log_alpha_prev - m)[..., None, :], np.exp(log_trans_t))[..., 0, :]
+    return _safe_log(pred) + m
 
 
 def condition_step(log_pred, log_lik_t):
@@ -174,8 +177,9 @@ def condition_step(log_pred, log_lik_t):
         ``log p(s_{t+1} | data up to t)``; summed over t it is the log-likelihood.
     """
     z = log_pred + log_lik_t
-    log_norm = _logsumexp(z, axis=-1)
-    return z - log_norm[..., None], log_norm
+    m = z.max(axis=-1, keepdims=True)
+    log_norm = np.log(np.exp(z - m).sum(axis=-1, keepdims=True)) + m
+    return z - log_norm, log_norm[..., 0]
 
 
 def forward_filter(log_startprob, log_trans, log_lik):
@@ -225,13 +229,12 @@ def backward_pass(log_trans, log_lik, log_norm):
     """
     n_t = log_lik.shape[-2]
     log_beta = np.zeros_like(log_lik)
+    trans = np.exp(log_trans)
     for t in range(n_t - 1, 0, -1):
         z = log_lik[..., t, :] + log_beta[..., t, :]
-        m = np.max(z, axis=-1, keepdims=True)
-        m = np.where(np.isfinite(m), m, 0.0)
-        v = np.matmul(np.exp(log_trans[..., t, :, :]), np.exp(z - m)[..., :, None])[..., 0]
-        with np.errstate(divide="ignore"):
-            log_beta[..., t - 1, :] = np.log(v) + m - log_norm[..., t, None]
+        m = z.max(axis=-1, keepdims=True)
+        v = np.matmul(trans[..., t, :, :], np.exp(z - m)[..., :, None])[..., 0]
+        log_beta[..., t - 1, :] = _safe_log(v) + m - log_norm[..., t, None]
     return log_beta
 
 
@@ -291,7 +294,8 @@ def n_parameters(n_phases, n_state, n_input, transitions="input", autoregression
     if convention != "full":
         raise ValueError(f"convention must be 'full' or 'thesis', got {convention!r}")
     p = {"input": n_input + 1, "state": n_state + 1, "fixed": 1}[transitions]
-    per_phase = n_state * (n_input + 1) + (n_state * (n_state + 1) // 2 if covariance_type == "full" else n_state)
+    n_cov = n_state * (n_state + 1) // 2 if covariance_type == "full" else n_state
+    per_phase = n_state * (n_input + 1) + n_cov
     if autoregression == "full":
         per_phase += n_state * n_state
     return (k - 1) + k * (k - 1) * p + k * per_phase
@@ -329,6 +333,10 @@ class InputDrivenARHMM:
         Which parts of pose and wrench form ``s`` and ``a`` (see :func:`demo_features`).
     rate_hz : float or None
         Downsampling rate for EM and filtering (default 50 Hz).
+    covariance_type : {'diag', 'full'}
+        Shape of ``Σ_k``. ``'diag'`` (default): a contact suppresses motion noise along its normal, and a
+        full ``Σ`` then tells the left plate from the right one by the orientation of that flat noise
+        ellipsoid alone (over-segmentation); per-axis variances are the same for mirror-image contacts.
     n_restarts : int
         EM runs from different seeded k-means initialisations; the best log-likelihood wins.
     max_iter, tol : int, float
@@ -362,8 +370,8 @@ class InputDrivenARHMM:
     """
 
     def __init__(self, n_phases=3, transitions="input", autoregression="identity", state=("position",),
-                 inputs=("force",), rate_hz=50.0, covariance_type="diag", n_restarts=3, max_iter=100, tol=1e-4,
-                 ridge=1e-3, transition_l2=1.0, covar_floor=1e-3, random_state=None):
+                 inputs=("force",), rate_hz=50.0, covariance_type="diag", n_restarts=3, max_iter=100,
+                 tol=1e-4, ridge=1e-3, transition_l2=1.0, covar_floor=1e-3, random_state=None):
         self.n_phases = n_phases
         self.transitions = transitions
         self.autoregression = autoregression
@@ -378,6 +386,13 @@ class InputDrivenARHMM:
         self.transition_l2 = transition_l2
         self.covar_floor = covar_floor
         self.random_state = random_state
+
+    _PARAMS = ("n_phases", "transitions", "autoregression", "state", "inputs", "rate_hz", "covariance_type",
+               "n_restarts", "max_iter", "tol", "ridge", "transition_l2", "covar_floor", "random_state")
+
+    def get_params(self):
+        """Constructor arguments as a dict (sklearn style)."""
+        return {name: getattr(self, name) for name in self._PARAMS}
 
     # ------------------------------------------------------------------ validation and features
     def _check_params(self):
@@ -532,7 +547,8 @@ class InputDrivenARHMM:
         p = xi_std.shape[1]
         lam = float(self.transition_l2)
         W_new = W_std.copy()
-        xx = np.einsum("tp,tq->tpq", xi_std, xi_std)
+        xx = (xi_std[:, :, None] * xi_std[:, None, :]).reshape(len(xi_std), p * p)
+        eye = np.eye(k - 1)
         for i in range(k):
             C = zeta[:, i, :]
             n_i = C.sum(axis=1)
@@ -553,9 +569,9 @@ class InputDrivenARHMM:
             for _ in range(n_newton):
                 po = prob[:, others]
                 grad = -(C[:, others] - n_i[:, None] * po).T @ xi_std + lam * w  # (K-1, p)
-                cov = n_i[:, None, None] * (np.einsum("ta,ab->tab", po, np.eye(k - 1))
-                                            - po[:, :, None] * po[:, None, :])
-                H = np.einsum("tab,tpq->apbq", cov, xx).reshape((k - 1) * p, (k - 1) * p)
+                cov = n_i[:, None, None] * (po[:, :, None] * eye - po[:, :, None] * po[:, None, :])
+                H = (cov.reshape(len(po), -1).T @ xx).reshape(k - 1, k - 1, p, p)
+                H = H.transpose(0, 2, 1, 3).reshape((k - 1) * p, (k - 1) * p)
                 H += lam * np.eye((k - 1) * p)
                 step = np.linalg.solve(H, grad.ravel()).reshape(k - 1, p)
                 t = 1.0
@@ -927,7 +943,8 @@ class InputDrivenARHMM:
             "covariance_type": self.covariance_type,
             "startprob": self.startprob_.tolist(),
             "transition_weights": self.transition_weights_.tolist(),
-            "dynamics": [{"A": self.A_[k].tolist(), "B": self.B_[k].tolist(), "covar": self.covars_[k].tolist()}
+            "dynamics": [{"A": self.A_[k].tolist(), "B": self.B_[k].tolist(),
+                          "covar": self.covars_[k].tolist()}
                          for k in range(self.n_phases_)],
             "log_likelihood": float(self.log_likelihood_),
             "converged": bool(self.converged_),
@@ -938,7 +955,8 @@ class InputDrivenARHMM:
         """Inverse of :meth:`to_dict`; checks shapes and says which field is wrong."""
         try:
             k = int(d["n_phases"])
-            model = cls(n_phases=k, transitions=d["transitions"], autoregression=d.get("autoregression", "identity"),
+            model = cls(n_phases=k, transitions=d["transitions"],
+                        autoregression=d.get("autoregression", "identity"),
                         state=tuple(d["state"]), inputs=tuple(d["inputs"]), rate_hz=d.get("rate_hz"),
                         covariance_type=d.get("covariance_type", "full"))
         except KeyError as exc:
@@ -962,7 +980,8 @@ class InputDrivenARHMM:
             raise ValueError(f"hmm.dynamics: expected {k} entries, got {len(dyn)}")
         model.A_ = np.stack([arr(e["A"], (ds, ds), f"dynamics[{i}].A") for i, e in enumerate(dyn)])
         model.B_ = np.stack([arr(e["B"], (ds, da + 1), f"dynamics[{i}].B") for i, e in enumerate(dyn)])
-        model.covars_ = np.stack([arr(e["covar"], (ds, ds), f"dynamics[{i}].covar") for i, e in enumerate(dyn)])
+        model.covars_ = np.stack([arr(e["covar"], (ds, ds), f"dynamics[{i}].covar")
+                                  for i, e in enumerate(dyn)])
         for i, c in enumerate(model.covars_):
             if np.any(np.linalg.eigvalsh(0.5 * (c + c.T)) <= 0):
                 raise ValueError(f"hmm.dynamics[{i}].covar: not positive definite")
@@ -995,6 +1014,7 @@ class OnlinePhaseFilter:
         self._log_pi = np.log(model.startprob_)
         self._W = np.ascontiguousarray(model.transition_weights_.transpose(2, 0, 1).reshape(-1, k * k).T)
         self._A = model.A_
+        self._A_is_identity = bool(np.all(model.A_ == np.eye(model.A_.shape[1])))
         self._Bf = np.ascontiguousarray(model.B_[:, :, :-1])
         self._c = model.B_[:, :, -1]
         chol = np.linalg.cholesky(model.covars_)
@@ -1012,9 +1032,10 @@ class OnlinePhaseFilter:
 
     def log_likelihoods(self, s_prev, s, a):
         """``log N(s; A_k s_prev + B_k [a; 1], Σ_k)`` for every phase, array of shape (K,)."""
-        mean = self._A @ s_prev + self._Bf @ a + self._c
+        mean = self._Bf @ a + self._c
+        mean += s_prev if self._A_is_identity else self._A @ s_prev
         z = np.matmul(self._Linv, (s - mean)[:, :, None])[:, :, 0]
-        return self._const - 0.5 * np.einsum("ki,ki->k", z, z)
+        return self._const - 0.5 * (z * z).sum(axis=1)
 
     def log_transitions(self, s_prev, a):
         """Log transition matrix into the current step, array of shape (K, K)."""
@@ -1025,7 +1046,8 @@ class OnlinePhaseFilter:
         else:
             xi = np.ones(1)
         logits = (self._W @ xi).reshape(self._k, self._k)
-        return logits - _logsumexp(logits, axis=1)[:, None]
+        m = logits.max(axis=1, keepdims=True)
+        return logits - (np.log(np.exp(logits - m).sum(axis=1, keepdims=True)) + m)
 
     def update(self, s_prev, s, a):
         """Condition on the transition ``s_prev -> s`` under input ``a`` (all at the model's rate).
@@ -1151,16 +1173,6 @@ def merge_phases(model, demos, tol=1.0, max_merges=MAX_PHASES):
     return model
 
 
-def _get_params(self):
-    return {name: getattr(self, name) for name in (
-        "n_phases", "transitions", "autoregression", "state", "inputs", "rate_hz", "covariance_type", "n_restarts", "max_iter",
-        "tol", "ridge", "transition_l2", "covar_floor", "random_state")}
-
-
-InputDrivenARHMM.get_params = _get_params
-InputDrivenARHMM.get_params.__doc__ = "Constructor arguments as a dict (sklearn style)."
-
-
 def select_n_phases(demos, k_max=6, criterion="bic", k_min=1, merge=True, merge_tol=1.0,
                     convention="full", **kwargs):
     """Fit K = k_min..k_max, keep the lowest BIC (or AIC), then merge indistinguishable phases.
@@ -1250,4 +1262,5 @@ def segments(labels, t):
     change = np.flatnonzero(labels[1:] != labels[:-1]) + 1
     starts = np.concatenate([[0], change])
     ends = np.concatenate([change, [len(labels) - 1]])
-    return [{"phase": int(labels[s]), "t_start": float(t[s]), "t_end": float(t[e])} for s, e in zip(starts, ends)]
+    return [{"phase": int(labels[s]), "t_start": float(t[s]), "t_end": float(t[e])}
+            for s, e in zip(starts, ends)]

@@ -30,7 +30,7 @@ __all__ = ["LMCLearner", "MotionLMC", "SectorVote", "DemoError", "LearningError"
            "three_dof_test", "sector_bounding_vectors", "projection_basis", "project_to_disc", "lift_from_disc",
            "quads_to_halfplanes", "points_in_polygons", "vote_on_grid", "chebyshev_center", "polygon_vertices",
            "desired_direction_by_sectors", "mean_motion_directions", "compliant_axes_bic", "stiffness_damping",
-           "learn_motion", "bic_parameter_count"]
+           "learn_motion", "bic_parameter_count", "vote_weights"]
 
 AXIS_NAMES = ("x", "y", "z")
 
@@ -52,6 +52,10 @@ def _any_perpendicular(a):
 def pitch(velocity, omega, moving_trans, moving_rot, dt):
     """Pitch of a demonstration: mean translational speed over mean rotational speed (condition 4).
 
+    Both means are taken over the same samples (those that translate *or* rotate), i.e. the pitch is
+    path length over rotation angle; this keeps it right when stop-and-go motion drops one part below its
+    stationary threshold before the other.
+
     Parameters
     ----------
     velocity : array, shape (n, 3)
@@ -68,16 +72,18 @@ def pitch(velocity, omega, moving_trans, moving_rot, dt):
     pitch : float or None
         m/rad; None if either translation or rotation never moves.
     nu, lam : float
-        Mean translational speed (m/s) and mean rotational speed (rad/s) over their moving samples
-        (0 where there is none).
+        Mean translational speed (m/s) over the translating samples and mean rotational speed (rad/s)
+        over the rotating samples (0 where there are none).
     """
     dt = np.asarray(dt, dtype=float)
+    sv, sw = np.linalg.norm(velocity, axis=1), np.linalg.norm(omega, axis=1)
     tt, tr = dt[moving_trans].sum(), dt[moving_rot].sum()
-    nu = float((np.linalg.norm(velocity[moving_trans], axis=1) * dt[moving_trans]).sum() / tt) if tt > 0 else 0.0
-    lam = float((np.linalg.norm(omega[moving_rot], axis=1) * dt[moving_rot]).sum() / tr) if tr > 0 else 0.0
+    nu = float((sv[moving_trans] * dt[moving_trans]).sum() / tt) if tt > 0 else 0.0
+    lam = float((sw[moving_rot] * dt[moving_rot]).sum() / tr) if tr > 0 else 0.0
     if nu <= 0 or lam <= 0:
         return None, nu, lam
-    return nu / lam, nu, lam
+    either = moving_trans | moving_rot
+    return float((sv[either] * dt[either]).sum() / (sw[either] * dt[either]).sum()), nu, lam
 
 
 # -------------------------------------------------------------------------------------- 2. virtual work
@@ -611,6 +617,11 @@ def compliant_axes_bic(psi, desired_direction=None, sigma=0.1, max_axes=None):
     return CompliantFit(axes=axes.reshape(-1, 3), n_axes=best, bic=bic, residual=res, margin=float(margin))
 
 
+def fit_psi_along(psi, axis):
+    """Components (J,) of the mean motion directions ``psi`` (J, 3) along a unit ``axis`` (3,)."""
+    return np.asarray(psi, float) @ np.asarray(axis, float)
+
+
 # ------------------------------------------------------------------------------------ 5. stiffness
 def stiffness_damping(compliant_axes, stiffness, mass, compliant_damping):
     """Stiffness zero along the compliant axes, ``stiffness`` elsewhere; damping critical for ``mass``.
@@ -712,8 +723,74 @@ class MotionLMC:
         return len(self.compliant_axes_)
 
 
+def vote_weights(demo_index, is_free, free_time, contact_time, min_time_s=0.2):
+    """Vote weights: every demonstration counts equally; within one, free-space and contact samples too.
+
+    A demonstration with at least ``min_time_s`` of both free-space and contact motion gives half its vote
+    to each kind (so the short free descent that pins the valley's across-direction is not outvoted by the
+    long slide, whose sectors bound that direction only loosely); otherwise its samples share its vote
+    equally.
+
+    Parameters
+    ----------
+    demo_index : array of int, shape (n,)
+        Source demonstration of each sector.
+    is_free : array of bool, shape (n,)
+    free_time, contact_time : array, shape (J,)
+        Seconds of free-space / contact motion of each demonstration (before any subsampling).
+
+    Returns
+    -------
+    weights : array, shape (n,)
+        Sum to 1.
+    n_voting : int
+        Demonstrations with at least one sector.
+    """
+    demo_index = np.asarray(demo_index)
+    is_free = np.asarray(is_free, bool)
+    w = np.zeros(len(demo_index))
+    voting = np.unique(demo_index)
+    for j in voting:
+        m = demo_index == j
+        mf, mc = m & is_free, m & ~is_free
+        if free_time[j] >= min_time_s and contact_time[j] >= min_time_s and mf.any() and mc.any():
+            w[mf] = 0.5 / np.count_nonzero(mf)
+            w[mc] = 0.5 / np.count_nonzero(mc)
+        else:
+            w[m] = 1.0 / np.count_nonzero(m)
+    return w / max(len(voting), 1), len(voting)
+
+
+def part_moved(motion, moving, dt, demo_index, n_demos, min_motion_s, min_displacement):
+    """Which demonstrations really moved in this part (translation or rotation).
+
+    Moved = moving for at least ``min_motion_s`` *and* a net displacement ``|sum(motion dt)|`` over the
+    moving samples of at least ``min_displacement`` (m or rad): the few degrees a held tool wobbles while
+    sliding are not a rotation.
+
+    Parameters
+    ----------
+    motion : array, shape (N, 3)
+        m/s or rad/s, world frame.
+    moving : array of bool, shape (N,)
+    dt : array, shape (N,)
+        s.
+    demo_index : array of int, shape (N,)
+
+    Returns
+    -------
+    moved : array of bool, shape (n_demos,)
+    """
+    out = np.zeros(n_demos, dtype=bool)
+    for j in range(n_demos):
+        m = moving & (demo_index == j)
+        disp = np.linalg.norm((motion[m] * dt[m, None]).sum(0)) if m.any() else 0.0
+        out[j] = dt[m].sum() >= min_motion_s and disp >= min_displacement
+    return out
+
+
 def learn_motion(kind, motion, env, labels, use, dt, demo_index, n_demos, *, eps, eps_in_plane, max_eps, grid_size,
-                 min_inlier_fraction, sigma, stiffness, mass, compliant_damping, min_work, min_motion_s,
+                 min_inlier_fraction, sigma, stiffness, mass, compliant_damping, min_work, min_motion_s, min_displacement,
                  max_samples_per_demo, rng=None):
     """Steps 2-5 of the LMC flow for translation or rotation, on the concatenated demonstrations.
 
@@ -741,8 +818,7 @@ def learn_motion(kind, motion, env, labels, use, dt, demo_index, n_demos, *, eps
     unit = "J" if kind == "translation" else "N m rad"
     out = MotionLMC(kind_=kind)
     moving = use & (labels != STATIONARY)
-    moved_time = np.array([dt[moving & (demo_index == j)].sum() for j in range(n_demos)])
-    moved = moved_time >= min_motion_s
+    moved = part_moved(motion, moving, dt, demo_index, n_demos, min_motion_s, min_displacement)
     K_stiff, D_stiff = stiffness_damping(np.zeros((0, 3)), stiffness, mass, compliant_damping)
     out.stiffness_, out.damping_ = K_stiff, D_stiff
     if not moved.any():
@@ -778,9 +854,9 @@ def learn_motion(kind, motion, env, labels, use, dt, demo_index, n_demos, *, eps
     b = np.where(is_free[:, None], a, -_unit(env[idx]))
     ok = np.einsum("ij,ij->i", a, b) > np.cos(np.deg2rad(170.0))  # antiparallel: no sector
     idx, a, b, is_free = idx[ok], a[ok], b[ok], is_free[ok]
-    counts = np.bincount(demo_index[idx], minlength=n_demos).astype(float)
-    n_moved = int(np.count_nonzero(counts))
-    w = 1.0 / (counts[demo_index[idx]] * n_moved)
+    t_free = np.array([dt[sel & (demo_index == j) & (labels == FREE)].sum() for j in range(n_demos)])
+    t_cont = np.array([dt[sel & (demo_index == j) & (labels == CONTACT)].sum() for j in range(n_demos)])
+    w, n_moved = vote_weights(demo_index[idx], is_free, t_free, t_cont, min_motion_s)
     # widen the pyramids step by step (x1.5) until enough votes agree or max_eps is reached: a small
     # tolerance makes the estimate a robust mode of the sectors, the widening degrades gracefully with noise
     e = eps
@@ -817,10 +893,15 @@ def learn_motion(kind, motion, env, labels, use, dt, demo_index, n_demos, *, eps
             f"demonstrations and with one (ln n = 0) any axis fits its mean motion exactly; using the residual "
             f"direction as a best guess ({fit.n_axes} axis/axes). Give two or more demonstrations that use the "
             f"environment differently.")
-    elif fit.margin < 2.0:
+    elif fit.margin < min(2.0, 0.5 * np.log(n_demos)):  # with few demos the largest possible gap is ln J
         second = sorted(fit.bic, key=fit.bic.get)[1]
         out.warnings_.append(f"{kind}: weak evidence for {fit.n_axes} compliant axes (BIC gap {fit.margin:.1f} to "
                              f"{second}); check sigma ({sigma}) or add demonstrations")
+    if n_demos >= 2 and fit.n_axes > 0:
+        weakest = float(np.abs(fit_psi_along(out.psi_, fit.axes[-1])).max())
+        if weakest < 3 * sigma:
+            out.warnings_.append(f"{kind}: compliant axis {fit.n_axes} rests on mean motions of at most "
+                                 f"{weakest:.2f} along it, under 3 sigma ({3 * sigma:.2f}); it may be teacher noise")
     if n_demos >= 2 and fit.n_axes > n_moved:
         out.warnings_.append(f"{kind}: {fit.n_axes} compliant axes from {n_moved} demonstrations that moved; "
                              f"the count is not well determined")
@@ -876,7 +957,9 @@ class LMCLearner:
     min_work, min_rot_work : float
         Minimum surplus of environment work (J, N m rad) for 3-DoF compliance.
     min_motion_s : float
-        A demonstration moved in a part only if it moved for this long, s.
+        A demonstration moved in a part only if it moved for this long, s ...
+    min_travel_m, min_rotation_deg : float
+        ... and its net translation / rotation over the moving samples reached this (m, deg).
     max_samples_per_demo : int
         Sectors used per demonstration (evenly spaced); keeps learning fast.
 
@@ -895,7 +978,8 @@ class LMCLearner:
                  rot_sigma=None, stiffness=500.0, rot_stiffness=20.0, mass=2.0, inertia=0.05, compliant_damping=20.0,
                  rot_compliant_damping=0.5, window_s=0.1, polyorder=2, speed_threshold=0.003,
                  rot_speed_threshold=0.05, force_threshold=1.5, torque_threshold=0.1, impact_skip_s=0.02,
-                 min_work=0.02, min_rot_work=0.01, min_motion_s=0.2, max_samples_per_demo=200):
+                 min_work=0.02, min_rot_work=0.01, min_motion_s=0.2, min_travel_m=0.005, min_rotation_deg=5.0,
+                 max_samples_per_demo=200):
         self.eps_deg = eps_deg
         self.max_eps_deg = max_eps_deg
         self.eps_in_plane_deg = eps_in_plane_deg
@@ -919,12 +1003,15 @@ class LMCLearner:
         self.min_work = min_work
         self.min_rot_work = min_rot_work
         self.min_motion_s = min_motion_s
+        self.min_travel_m = min_travel_m
+        self.min_rotation_deg = min_rotation_deg
         self.max_samples_per_demo = max_samples_per_demo
 
     _PARAMS = ("eps_deg", "max_eps_deg", "eps_in_plane_deg", "grid_size", "min_inlier_fraction", "sigma", "rot_sigma", "stiffness",
                "rot_stiffness", "mass", "inertia", "compliant_damping", "rot_compliant_damping", "window_s",
                "polyorder", "speed_threshold", "rot_speed_threshold", "force_threshold", "torque_threshold",
-               "impact_skip_s", "min_work", "min_rot_work", "min_motion_s", "max_samples_per_demo")
+               "impact_skip_s", "min_work", "min_rot_work", "min_motion_s", "min_travel_m", "min_rotation_deg",
+               "max_samples_per_demo")
 
     def get_params(self):
         """Constructor arguments as a dict."""
@@ -972,16 +1059,20 @@ class LMCLearner:
                                       force_threshold=self.force_threshold, torque_threshold=self.torque_threshold,
                                       impact_skip_s=self.impact_skip_s))
         for p in preps:
-            mt = p.dt[(p.labels_trans != STATIONARY) & ~p.exclude_trans].sum()
-            mr = p.dt[(p.labels_rot != STATIONARY) & ~p.exclude_rot].sum()
-            if mt < self.min_motion_s and mr < self.min_motion_s:
+            one = np.zeros(len(p), dtype=int)
+            mov_t = (p.labels_trans != STATIONARY) & ~p.exclude_trans
+            mov_r = (p.labels_rot != STATIONARY) & ~p.exclude_rot
+            if not (part_moved(p.velocity, mov_t, p.dt, one, 1, self.min_motion_s, self.min_travel_m)[0]
+                    or part_moved(p.omega, mov_r, p.dt, one, 1, self.min_motion_s,
+                                  np.deg2rad(self.min_rotation_deg))[0]):
                 label = f"demonstration {p.index} ({p.name!r})" if p.name else f"demonstration {p.index}"
-                vmax = float(np.linalg.norm(p.velocity, axis=1).max())
-                wmax = float(np.linalg.norm(p.omega, axis=1).max())
-                raise DemoError(f"{label} has no motion: it moves for {mt:.2f} s (peak {vmax * 1000:.1f} mm/s) and "
-                                f"rotates for {mr:.2f} s (peak {np.rad2deg(wmax):.1f} deg/s), below "
+                travel = float(np.linalg.norm((p.velocity[mov_t] * p.dt[mov_t, None]).sum(0)))
+                turn = float(np.linalg.norm((p.omega[mov_r] * p.dt[mov_r, None]).sum(0)))
+                raise DemoError(f"{label} has no motion: it moves {travel * 1000:.1f} mm in {p.dt[mov_t].sum():.2f} s and "
+                                f"turns {np.rad2deg(turn):.1f} deg in {p.dt[mov_r].sum():.2f} s (needs "
+                                f"{self.min_travel_m * 1000:.0f} mm or {self.min_rotation_deg:.0f} deg over at least "
                                 f"{self.min_motion_s} s above {self.speed_threshold * 1000:.0f} mm/s / "
-                                f"{np.rad2deg(self.rot_speed_threshold):.1f} deg/s")
+                                f"{np.rad2deg(self.rot_speed_threshold):.1f} deg/s)")
         cat = lambda attr: np.concatenate([getattr(p, attr) for p in preps])  # noqa: E731
         demo_index = np.concatenate([np.full(len(p), p.index) for p in preps])
         use_t, use_r = ~cat("exclude_trans"), ~cat("exclude_rot")
@@ -995,16 +1086,19 @@ class LMCLearner:
         lt, lr = cat("labels_trans"), cat("labels_rot")
         self.translation_ = learn_motion("translation", v, cat("force"), lt, use_t, dt, demo_index, J,
                                          sigma=self.sigma, stiffness=self.stiffness, mass=self.mass,
-                                         compliant_damping=self.compliant_damping, min_work=self.min_work, **common)
+                                         compliant_damping=self.compliant_damping, min_work=self.min_work,
+                                         min_displacement=self.min_travel_m, **common)
         self.rotation_ = learn_motion("rotation", om, cat("torque"), lr, use_r, dt, demo_index, J,
                                       sigma=self.sigma if self.rot_sigma is None else self.rot_sigma,
                                       stiffness=self.rot_stiffness, mass=self.inertia,
                                       compliant_damping=self.rot_compliant_damping, min_work=self.min_rot_work,
-                                      **common)
+                                      min_displacement=np.deg2rad(self.min_rotation_deg), **common)
         self.pitch_, self.mean_speed_, self.mean_rot_speed_ = pitch(v, om, use_t & (lt != STATIONARY),
                                                                     use_r & (lr != STATIONARY), dt)
-        # speeds consistent with the pitch when both directions exist (condition 4)
         tr, ro = self.translation_, self.rotation_
+        if not (tr.moved_ and ro.moved_):
+            self.pitch_ = None
+        # speeds consistent with the pitch when both directions exist (condition 4)
         if tr.desired_direction_ is not None and ro.desired_direction_ is not None and self.pitch_:
             ro.speed_ = tr.speed_ / self.pitch_
         self.n_demos_ = J

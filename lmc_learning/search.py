@@ -908,7 +908,8 @@ def savgol_smooth_path(waypoints, spacing, window, polyorder=3, yaw_scale=0.05):
 
 
 def plan_tshix(distribution, start_xy, rng, n_samples=300, spacing=0.25e-3, smooth_window=2e-3, polyorder=3,
-               yaw_scale=0.05, tsp_runs=1, workspace=None, info=None):
+               yaw_scale=0.05, tsp_runs=1, duration=None, speed=DEFAULT_SPEED, yaw_speed=DEFAULT_YAW_SPEED,
+               workspace=None, info=None):
     """TSHIX: sample the exploration distribution, order the samples by TSP, smooth the tour.
 
     Parameters
@@ -928,10 +929,17 @@ def plan_tshix(distribution, start_xy, rng, n_samples=300, spacing=0.25e-3, smoo
     yaw_scale : float
         m/rad weight of yaw in the TSP distance and the arc length (d = 3).
     tsp_runs : int
+    duration : float or None
+        None (default, the thesis): one tour. A time budget in s: when a tour ends before it, another
+        ``n_samples`` are drawn and toured from where the last one ended, until the path lasts
+        ``duration`` at ``speed`` / ``yaw_speed``.
+    speed, yaw_speed : float
+        m/s, rad/s; only used with ``duration``.
     workspace : (lo, hi) or None
         World x-y box (m); the start must be inside, the path is clipped to it.
     info : dict or None
-        Filled with ``samples_world`` (N, d), ``tour_world`` (N+1, d), ``tsp_solver``, ``tour_length`` (m).
+        Filled with ``samples_world`` (N, d), ``tour_world`` (N+1, d), ``tsp_solver``, ``tour_length`` (m)
+        of the first tour, and ``n_tours``.
 
     Returns
     -------
@@ -941,15 +949,27 @@ def plan_tshix(distribution, start_xy, rng, n_samples=300, spacing=0.25e-3, smoo
     start = _check_start(start_xy, distribution.dim, workspace)
     if n_samples < 1:
         raise ValueError(f"n_samples must be >= 1, got {n_samples}")
-    samples = distribution.sample(int(n_samples), rng)
-    pts = np.vstack([np.zeros((1, distribution.dim)), samples])
-    order, solver = tsp_open_path(pts, 0, yaw_scale, tsp_runs)
-    tour = pts[order]
-    smoothed = savgol_smooth_path(tour, spacing, smooth_window, polyorder, yaw_scale)
+    here = np.zeros(distribution.dim)
+    pieces, n_tours = [], 0
+    while True:
+        samples = distribution.sample(int(n_samples), rng)
+        pts = np.vstack([here[None], samples])
+        order, solver = tsp_open_path(pts, 0, yaw_scale, tsp_runs)
+        tour = pts[order]
+        smoothed = savgol_smooth_path(tour, spacing, smooth_window, polyorder, yaw_scale)
+        if n_tours == 0 and info is not None:
+            info.update(samples_world=samples + start, tour_world=tour + start, tsp_solver=solver,
+                        tour_length=open_path_length(tour, np.arange(len(tour)),
+                                                     _metric_scale(tour.shape[1], yaw_scale)))
+        pieces.append(smoothed if n_tours == 0 else smoothed[1:])
+        here = smoothed[-1]
+        n_tours += 1
+        path = np.vstack(pieces)
+        if duration is None or time_parametrize(path, speed, yaw_speed)[-1] >= duration or n_tours >= 1000:
+            break
     if info is not None:
-        info.update(samples_world=samples + start, tour_world=tour + start, tsp_solver=solver,
-                    tour_length=open_path_length(tour, np.arange(len(tour)), _metric_scale(tour.shape[1], yaw_scale)))
-    return _clip_to_workspace(smoothed + start, workspace)
+        info["n_tours"] = n_tours
+    return _clip_to_workspace(path + start, workspace)
 
 
 # ----------------------------------------------------------------------------------------------------

@@ -127,11 +127,13 @@ def valley_slide_demo(side="left", seed=0, rate_hz=500.0, duration=None, gain=0.
     quat = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
     torque = 0.01 * rng.standard_normal((n, 3))
     return Demo(t=t, position_world=pos, quat_xyzw=quat, force_world=np.array(F), torque_world=torque,
-                intent_world=np.array(I), phase=np.array(PH, dtype=int), name=f"valley_slide/{side}/seed{seed}",
+                intent_world=np.array(I), phase=np.array(PH, dtype=int),
+                name=f"valley_slide/{side}/seed{seed}",
                 meta={"t_switch": t_switch, "side": side, "phase_names": list(VALLEY_PHASES),
                       "rate_hz": rate_hz})
 
 
 def valley_slide_demos(n=2, seed=0, **kwargs):
     """``n`` demos alternating left, right, left ...; demo i uses seed ``1000 * seed + i``."""
-    return [valley_slide_demo(side=("left", "right")[i % 2], seed=1000 * seed + i, **kwargs) for i in range(n)]
+    return [valley_slide_demo(side=("left", "right")[i % 2], seed=1000 * seed + i, **kwargs)
+            for i in range(n)]

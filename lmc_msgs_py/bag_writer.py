@@ -68,7 +68,7 @@ class ThreadedBagWriter:
     Use ``put(topic, msgtype, data, stamp_ns)`` from any thread, then ``close()``.
     """
 
-    def __init__(self, bag_dir, flush_interval: float = 0.05):
+    def __init__(self, bag_dir, flush_interval: float = 0.01):
         from rosbags.rosbag2 import StoragePlugin, Writer
         self.path = Path(bag_dir)
         if self.path.exists():

@@ -21,7 +21,7 @@ def print_help(prog, description, parameters):
           "ROS_AUTOMATIC_DISCOVERY_RANGE is set.")
 
 
-def run_node(factory, prog, description, parameters=(), args=None, executor="events"):
+def run_node(factory, prog, description, parameters=(), args=None, executor="single"):
     """Create the node with ``factory()`` and spin it until Ctrl-C / SIGTERM / external shutdown.
 
     Parameters
@@ -31,9 +31,11 @@ def run_node(factory, prog, description, parameters=(), args=None, executor="eve
         Shown by ``--help``.
     parameters : sequence of (name, default, description)
         Shown by ``--help``.
-    executor : {"events", "multi"}
-        ``events``: rclpy.experimental.EventsExecutor (fastest here); ``multi``: MultiThreadedExecutor
-        (for nodes whose callbacks block, e.g. service calls made from callbacks).
+    executor : {"single", "multi"}
+        ``single``: SingleThreadedExecutor; ``multi``: MultiThreadedExecutor (for nodes whose callbacks
+        block). Not rclpy.experimental.EventsExecutor: faster here, but with the Jazzy 7.1 wheels it left
+        service requests unanswered (measured: a Trigger call timed out, the same node answered under
+        SingleThreadedExecutor).
     """
     argv = sys.argv[1:] if args is None else list(args)
     user_args = argv[:argv.index("--ros-args")] if "--ros-args" in argv else argv
@@ -42,19 +44,14 @@ def run_node(factory, prog, description, parameters=(), args=None, executor="eve
         return 0
     ensure_loopback_env()
     import rclpy
-    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 
     rclpy.init(args=[prog] + argv)
     signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
     node = None
     try:
         node = factory()
-        if executor == "events":
-            from rclpy.experimental import EventsExecutor
-
-            ex = EventsExecutor()
-        else:
-            ex = MultiThreadedExecutor(num_threads=4)
+        ex = SingleThreadedExecutor() if executor == "single" else MultiThreadedExecutor(num_threads=4)
         ex.add_node(node)
         ex.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -13,6 +13,7 @@ The hot loop avoids numpy on tiny arrays (see docs/PYBULLET_NOTES.md): plain flo
 """
 from __future__ import annotations
 
+import functools
 import math
 import os
 import tempfile
@@ -28,6 +29,8 @@ from lmc_sim_bridge.worlds import ToolSpec, WorldSpec, get_world, perturbed
 GRAVITY = (0.0, 0.0, -9.81)
 FLANGE_Z = 0.045  # lbr_iiwa_link_7 frame -> flange face (link_7.stl ends at z = 0.0450)
 ARM_JOINT_NAMES = [f"lbr_iiwa_joint_{i}" for i in range(1, 8)]
+_EYE7 = np.eye(7)
+_EPS_EYE6 = 1e-9 * np.eye(6)
 REST_Q = (0.0, 0.55, 0.0, -1.65, 0.0, 0.95, 0.0)  # elbow up, tool pointing down in front of the base
 
 
@@ -222,6 +225,19 @@ class Robot:
         self._null_count = 0
         self._tau = [0.0] * 7
         self._state = None
+        # hot-loop calls bound to this world's client id: BulletClient.__getattr__ costs ~5 us per call
+        cid = c._client
+        self._getJointStates = functools.partial(pybullet.getJointStates, self.body, self.joints,
+                                                 physicsClientId=cid)
+        self._getLinkState = functools.partial(pybullet.getLinkState, self.body, self.tool_link, 1, 1,
+                                               physicsClientId=cid)
+        self._calculateJacobian = functools.partial(pybullet.calculateJacobian, self.body, self.tool_link,
+                                                    physicsClientId=cid)
+        self._calculateInverseDynamics = functools.partial(pybullet.calculateInverseDynamics, self.body,
+                                                           physicsClientId=cid)
+        self._getFT = functools.partial(pybullet.getJointState, self.body, self.ft_joint, physicsClientId=cid)
+        self._setTorques = functools.partial(pybullet.setJointMotorControlArray, self.body, self.joints,
+                                             pybullet.TORQUE_CONTROL, physicsClientId=cid)
         q0 = list(spec.rest_q)
         for j in range(7):
             c.resetJointState(self.body, j, q0[j], 0.0)
@@ -306,12 +322,10 @@ class Robot:
             tau = [t - (r0 * q0 + r1 * q1 + r2 * q2 + r3 * q3 + r4 * q4 + r5 * q5 + r6 * q6)
                    for t, (r0, r1, r2, r3, r4, r5, r6) in zip(tau, self._nullT)]
         self._tau = tau
-        self.world.client.setJointMotorControlArray(self.body, self.joints, pybullet.TORQUE_CONTROL,
-                                                    forces=tau)
+        self._setTorques(forces=tau)
 
     def _reapply(self):
-        self.world.client.setJointMotorControlArray(self.body, self.joints, pybullet.TORQUE_CONTROL,
-                                                    forces=self._tau)
+        self._setTorques(forces=self._tau)
 
     def _refresh_null(self):
         """D_null N^T with N^T = I - J^T Lambda J M^-1 (dynamically consistent) for the current q; numpy,
@@ -321,7 +335,7 @@ class Robot:
         J = np.array(self._Jl + self._Ja)
         Minv = np.linalg.inv(M)
         JMinv = J @ Minv
-        NT = np.eye(7) - J.T @ np.linalg.solve(JMinv @ J.T + 1e-9 * np.eye(6), JMinv)
+        NT = _EYE7 - J.T @ np.linalg.solve(JMinv @ J.T + _EPS_EYE6, JMinv)
         self._nullT = (self.spec.null_damping * NT).tolist()
         self._null_count = self.world.null_refresh
 
@@ -336,12 +350,10 @@ class Robot:
         tool in the tool frame, moment about the tool COM): F_env = m (a_com - g) - F_s,
         T_env,com = I alpha + w x I w - T_s, moved to the TCP, minus the bias taken at reset.
         """
-        c = self.world.client
-        body = self.body
-        js = c.getJointStates(body, self.joints)
+        js = self._getJointStates()
         q = [s[0] for s in js]
         qd = [s[1] for s in js]
-        com, _, _, _, flange, quat, vc, w = c.getLinkState(body, 7, 1, 1)
+        com, _, _, _, flange, quat, vc, w = self._getLinkState()
         x, y, z, qw = quat
         xx, yy, zz = x * x, y * y, z * z
         xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, qw * x, qw * y, qw * z
@@ -355,9 +367,9 @@ class Robot:
         # TCP velocity from the COM velocity: v = v_com + w x (p - com)
         rx, ry, rz = p[0] - com[0], p[1] - com[1], p[2] - com[2]
         v = (vc[0] + w1 * rz - w2 * ry, vc[1] + w2 * rx - w0 * rz, vc[2] + w0 * ry - w1 * rx)
-        Jl, Ja = c.calculateJacobian(body, 7, self._tcp_local, q, self._zeros7, self._zeros7)
-        gc = c.calculateInverseDynamics(body, q, qd, self._zeros7)
-        ft = c.getJointState(body, self.ft_joint)[2]
+        Jl, Ja = self._calculateJacobian(self._tcp_local, q, self._zeros7, self._zeros7)
+        gc = self._calculateInverseDynamics(q, qd, self._zeros7)
+        ft = self._getFT()[2]
         if first:
             self._v_com_prev, self._w_prev = vc, w
         inv_dt = 1.0 / (self.world.dt * self._read_stride)
@@ -524,6 +536,7 @@ class World:
         if gui:
             c.configureDebugVisualizer(pybullet.COV_ENABLE_GUI, 0)
             c.resetDebugVisualizerCamera(0.6, 60, -25, (0.6, 0.0, 0.15))
+        self._stepSimulation = functools.partial(pybullet.stepSimulation, physicsClientId=c._client)
         self.body_ids = [self._add_body(b, gui) for b in spec.bodies]
         self._tmp = tempfile.TemporaryDirectory(prefix="lmc_urdf_")
         self.robots: list[Robot] = []
@@ -559,7 +572,7 @@ class World:
 
     def step(self, n=1):
         """Advance ``n`` physics steps of ``dt`` each (control computed every ``control_period`` steps)."""
-        c = self.client
+        step_sim = self._stepSimulation
         robots = self.robots
         cp = self.control_period
         for _ in range(n):
@@ -569,7 +582,7 @@ class World:
             else:
                 for r in robots:
                     r._reapply()
-            c.stepSimulation()
+            step_sim()
             self.steps += 1
             self.t = self.steps * self.dt
             self._phase += 1

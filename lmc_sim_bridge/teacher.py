@@ -42,6 +42,13 @@ class TeacherOutput:
     done: bool
 
 
+def _cross(a, b):
+    """Cross product of two 3-vectors (np.cross costs ~15 us on tiny arrays)."""
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
+    return np.array((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0))
+
+
 def _unit(v):
     v = np.asarray(v, float)
     return v / np.linalg.norm(v)
@@ -49,8 +56,8 @@ def _unit(v):
 
 def _perp_basis(d):
     a = np.array([1.0, 0, 0]) if abs(d[0]) < 0.9 else np.array([0, 1.0, 0])
-    e1 = _unit(np.cross(d, a))
-    return e1, np.cross(d, e1)
+    e1 = _unit(_cross(d, a))
+    return e1, _cross(d, e1)
 
 
 def _quat_to_R(q):
@@ -134,7 +141,14 @@ class Teacher:
         self.done = False
         setup = getattr(self, f"_setup_{self.kind}")
         start_position, self.R_goal = setup()
-        self.start_pose = (np.asarray(start_position, float), _R_to_quat(self.R_goal))
+        q_start = _R_to_quat(self.R_goal)
+        if self.kind == "peg_hole":  # start tilted: the teacher's torque aligns the peg ("align")
+            from scipy.spatial.transform import Rotation
+
+            ang, az = self._start_tilt
+            q_start = (Rotation.from_rotvec(ang * np.array([math.cos(az), math.sin(az), 0.0]))
+                       * Rotation.from_quat(q_start)).as_quat()
+        self.start_pose = (np.asarray(start_position, float), np.asarray(q_start, float))
         self.intent = _unit(self.intents[0])
 
     # ---------------------------------------------------------------------------- scenarios
@@ -173,7 +187,7 @@ class Teacher:
         c = np.array(g["hole_center"], float)
         n = np.array(g["side_normals"][0 if self.demo_index % 2 == 0 else 1], float)
         outward = _unit([-n[0], -n[1], 0.0])
-        lateral = np.cross([0, 0, 1.0], outward)
+        lateral = _cross([0, 0, 1.0], outward)
         off = self.rng.uniform(0.045, 0.055)
         surface = (off - g["hole_half"]) * math.tan(math.radians(g["slope_deg"]))
         start = c + off * outward + self.rng.uniform(-0.006, 0.006) * lateral + np.array(
@@ -191,8 +205,8 @@ class Teacher:
         start = c - axis * self.rng.uniform(0.010, 0.015) + lat * (math.cos(az) * e1 + math.sin(az) * e2)
         # tool +z along the hole axis (pointing into the hole)
         zt = axis
-        xt = _unit(np.cross([0, 1.0, 0], zt)) if abs(zt[1]) < 0.9 else _unit(np.cross([1.0, 0, 0], zt))
-        R_goal = np.column_stack([xt, np.cross(zt, xt), zt])
+        xt = _unit(_cross([0, 1.0, 0], zt)) if abs(zt[1]) < 0.9 else _unit(_cross([1.0, 0, 0], zt))
+        R_goal = np.column_stack([xt, _cross(zt, xt), zt])
         self._start_tilt = (self.rng.uniform(0, math.radians(2.0)), self.rng.uniform(-math.pi, math.pi))
         self.intents = [_unit(c - start), axis]
         self._peg_start = start
@@ -274,13 +288,14 @@ class Teacher:
         d_noisy = _unit(d + self._noise[0] * e1 + self._noise[1] * e2)
         # handle (flange) velocity for the collocated hand resistance
         r_handle = -self.tcp_offset * z_tool
-        v_handle = v + np.cross(w, r_handle)
+        v_handle = v + _cross(w, r_handle)
         speed = float(np.linalg.norm(v))
         ease = min(1.0, max(0.0, 1.0 - 2.0 * (speed - self.speed) / self.speed))
         f = self.force * max(0.3, 1.0 + self._fnoise) * ease * scale
         force = f * d_noisy - self.hand_damping * v_handle
         # orientation holding torque (weak about the tool axis)
-        e_R = 0.5 * sum(np.cross(R[:, i], self.R_goal[:, i]) for i in range(3))
+        e_R = 0.5 * (_cross(R[:, 0], self.R_goal[:, 0]) + _cross(R[:, 1], self.R_goal[:, 1])
+                     + _cross(R[:, 2], self.R_goal[:, 2]))
         w_ax = (w @ z_tool) * z_tool
         e_ax = (e_R @ z_tool) * z_tool
         torque = (self.k_rot * (e_R - e_ax) + self.k_axis * e_ax - self.d_rot * (w - w_ax) - self.d_axis * w_ax)
@@ -292,18 +307,6 @@ class Teacher:
         if self._goal_time >= self.settle_time:
             self.done = True
         return TeacherOutput(np.concatenate([force, torque]), d.copy(), int(self.phase), bool(self.done))
-
-
-def start_quat_for(teacher: Teacher):
-    """Start orientation (quat_xyzw): the goal orientation, tilted for peg_hole's "align"."""
-    q = teacher.start_pose[1]
-    if teacher.kind == "peg_hole":
-        from scipy.spatial.transform import Rotation
-
-        ang, az = teacher._start_tilt
-        axis = np.array([math.cos(az), math.sin(az), 0.0])
-        q = (Rotation.from_rotvec(ang * axis) * Rotation.from_quat(q)).as_quat()
-    return q
 
 
 def run_demo_inprocess(world_name, demo_index, seed, max_time=15.0, *, world_overrides=None, object_offset=None,
@@ -328,8 +331,8 @@ def run_demo_inprocess(world_name, demo_index, seed, max_time=15.0, *, world_ove
         robot = world.robots[0]
         rng = np.random.default_rng([int(seed), int(demo_index)])
         teacher = Teacher(world.spec, demo_index, rng, **teacher_params)
-        position, _ = teacher.start_pose
-        robot.reset(position, start_quat_for(teacher))
+        position = teacher.start_pose[0]
+        robot.reset(position, teacher.start_pose[1])
         steps = max(1, int(round(1.0 / (sample_rate * world.dt))))
         t0 = world.t
         rows = []

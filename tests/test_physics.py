@@ -217,3 +217,17 @@ def test_hold_keeps_pose_against_push(table):
     r.hold(False)
     table.step(100)
     assert r.state().position_world[0] > 0.56
+
+
+def test_peg_hole_effective_clearance():
+    """The capsule peg in the 32-face primitive hole: half the wall-to-wall travel is ~0.25 mm."""
+    import importlib.util
+    import pathlib
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "bench_sim.py"
+    spec = importlib.util.spec_from_file_location("bench_sim", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    half, geometric = bench.measure_clearance(n_dirs=3)
+    assert geometric == 0.00025
+    assert np.all(half > 0.00020) and np.all(half < 0.00030), half

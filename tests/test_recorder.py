@@ -189,10 +189,18 @@ def test_no_drops_then_sigterm_finalises(tmp_path, namespace):
 
 def test_refuses_overwrite_and_repairs_after_sigkill(tmp_path, namespace):
     (tmp_path / "taken").mkdir()
-    proc = start_recorder(namespace, tmp_path, "bag_name:=taken")
+    topics = "[" + ", ".join(f"'{t}'" for t in TOPICS + ["chatter"]) + "]"
+    proc = start_recorder(namespace, tmp_path, "bag_name:=taken", f"topics:={topics}")
     h = Harness(namespace)
     try:
         h.wait_matched()
+        # a topic outside our table: its type comes from the graph once a publisher shows up
+        from std_msgs.msg import String
+        chatter = h.node.create_publisher(String, "chatter", 10)
+        deadline = time.monotonic() + 10
+        while chatter.get_subscription_count() < 1 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert chatter.get_subscription_count() >= 1, "recorder did not discover chatter's type"
         res = h.call(h.start_cli)
         assert not res.success and "exists" in res.message, res.message
         assert list((tmp_path / "taken").iterdir()) == []  # untouched
@@ -200,9 +208,10 @@ def test_refuses_overwrite_and_repairs_after_sigkill(tmp_path, namespace):
         res = h.call(h.start_cli)
         assert res.success, res.message
         bag = Path(res.message)
+        for i in range(10):
+            chatter.publish(String(data=f"hello {i}"))
         h.publish_for(2.0)
-        time.sleep(0.3)
-        proc.send_signal(signal.SIGKILL)
+        proc.send_signal(signal.SIGKILL)  # mid-stream: the recorder is still receiving
         proc.communicate(timeout=10)
         assert not (bag / "metadata.yaml").exists()
         with pytest.raises(bags.BagError, match="repair"):
@@ -210,11 +219,12 @@ def test_refuses_overwrite_and_repairs_after_sigkill(tmp_path, namespace):
         result = bags.repair_bag(bag)
         assert result["repaired"]
         got = bag_counts(bag)
-        published = sum(h.published.values())
+        published = sum(h.published.values()) + 10
         print(f"after SIGKILL: {sum(got.values())} of {published} published messages recovered; {result}")
         assert sum(got.values()) >= 0.99 * published
         for t in TOPICS:
             assert got[f"{namespace}/{t}"] >= 0.99 * h.published[t]
+        assert got[f"{namespace}/chatter"] == 10
         info = bags.bag_info(bag)
         assert info["message_count"] == sum(got.values())
         assert bags.read_demo(bag).meta["n_wrench"] == got[f"{namespace}/ft_wrench"]

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
@@ -45,7 +46,7 @@ class RecorderNode(Node):
         self.declare_parameter("output_dir", "bags", _desc("directory under which bags are created"))
         self.declare_parameter("bag_name", "", _desc("name of the next bag; '' gives demo_<date>_<time>"))
         self.declare_parameter("queue_depth", 10000, _desc("subscription queue depth (reliable, keep last)"))
-        self.declare_parameter("flush_interval", 0.05, _desc("s between MCAP chunk flushes to disk"))
+        self.declare_parameter("flush_interval", 0.01, _desc("s between MCAP chunk flushes to disk"))
         topics = list(self.get_parameter("topics").value)
         depth = int(self.get_parameter("queue_depth").value)
         self._flush_interval = float(self.get_parameter("flush_interval").value)
@@ -158,19 +159,18 @@ def _desc(text: str):
 
 def main(args=None):
     rclpy.init(args=args)
-    node = None
+    node = RecorderNode()
+    # EventsExecutor: ~5x the message rate of the SingleThreadedExecutor (docs: RCLPY_PERF). Its spin() and
+    # spin_once() without a timeout never run a callback in this build (rclpy 7.1 wheels): poll with one.
+    executor = EventsExecutor()
+    executor.add_node(node)
     try:
-        node = RecorderNode()
-        # EventsExecutor: ~5x the message rate of the SingleThreadedExecutor (docs: RCLPY_PERF)
-        from rclpy.experimental import EventsExecutor
-        executor = EventsExecutor()
-        executor.add_node(node)
-        executor.spin()
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.2)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if node is not None:
-            node.destroy_node()
+        node.destroy_node()
         rclpy.try_shutdown()
 
 

@@ -37,9 +37,12 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
     say = (lambda msg: print(msg, file=sys.stderr, flush=True)) if progress else (lambda msg: None)
     bags = []
     with NodeGroup(log_dir=log_dir) as group:
-        group.start("sim", "sim", {"world": world, "gui": gui})
+        # lockstep on the teacher: every teacher_wrench advances 2 ms, so the teacher's 500 Hz loop sees no
+        # DDS delay and a (world, seed) gives the same demonstrations on any machine load
+        group.start("sim", "sim", {"world": world, "gui": gui, "lockstep": True,
+                                   "lockstep_topic": names.TEACHER_WRENCH, "steps_per_command": 2})
         group.start("teacher", "teacher", {"world": world, "seed": int(seed)})
-        group.start("recorder", "recorder", {"output_dir": str(out.resolve())})
+        group.start("recorder", "recorder", {"output_dir": str(out.resolve())}, name="lmc_recorder")
         client = RosClient()
         try:
             client.subscribe_latest(Bool, "/" + names.TEACHER_DONE, latched=True)

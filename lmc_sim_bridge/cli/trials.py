@@ -91,12 +91,12 @@ def run_trial(world, policy, start_position, start_quat_xyzw=None, *, method="lm
         core = ExecutorCore(policy, lockstep=True, max_force=max_force, controller_factory=factory, **overrides)
         t0 = sim.t
         core.start(t0)
-        peak, path, k, done_at = 0.0, [], 0, None
+        peak, prev, path, k, done_at = 0.0, 0.0, [], 0, None
         while True:
             s = robot.state()
             fn = math.sqrt(float(s.force_world @ s.force_world))
-            if sim.t - t0 > 0.02:  # impact spikes of rigid contact: one step, not a real load
-                peak = max(peak, fn)
+            peak = max(peak, min(fn, prev))  # as the sim node: a one-sample impact spike of rigid contact is no load
+            prev = fn
             if k % path_every == 0:
                 path.append([round(float(v), 5) for v in s.position_world])
             feed_state(core, s, sim.t)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import queue
 import threading
 import time
 
@@ -35,6 +36,8 @@ PARAMS = [
     ("real_time_factor", 1.0, "sim seconds per wall second in real-time mode; 0 = as fast as possible"),
     ("lockstep", False, "advance only when a wrench_command arrives"),
     ("steps_per_command", 2, "physics steps per wrench_command in lockstep"),
+    ("lockstep_topic", "wrench_command", "in lockstep, which input advances the world: wrench_command "
+                                         "(a controller) or teacher_wrench (the teacher, for recording)"),
     ("command_timeout", 0.1, "s without wrench_command (while a controller was active) before holding"),
     ("tcp_offset", 0.0, "TCP offset from the flange along the tool, m (0 = the world's tool default)"),
     ("tool_mass", 0.0, "tool mass, kg (0 = the world's tool default)"),
@@ -57,7 +60,7 @@ class SimNode(Node):
         self.world = World(spec, robots=[RobotSpec(namespace=ns, **robot_kw) for ns in namespaces],
                            gui=p["gui"], dt=p["dt"], object_offset=tuple(p["object_offset"]))
         self.p = p
-        self.lock = threading.Lock()
+        self.jobs = queue.Queue()  # real time: work the physics thread does between steps
         reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         self.ports = []
         for i, ns in enumerate(namespaces):
@@ -81,44 +84,70 @@ class SimNode(Node):
 
     # --- stepping -------------------------------------------------------------------------------------
     def real_time_loop(self):
+        """The physics thread (real-time mode): it alone touches the world; callbacks leave it work."""
         dt, rtf = self.world.dt, self.p["real_time_factor"]
         pub_every = max(1, round(1.0 / (self.p["publish_rate"] * dt)))
         wall0, sim0, k = time.perf_counter(), self.world.t, 0
         while self.running and rclpy.ok():
+            while not self.jobs.empty():
+                self.jobs.get_nowait()()
             if rtf > 0:
                 ahead = (self.world.t - sim0) / rtf - (time.perf_counter() - wall0)
                 if ahead > 0:
-                    time.sleep(min(ahead, 0.01))
+                    time.sleep(min(ahead, 0.005))
                     continue
-            with self.lock:
-                self.check_command_timeouts()
-                self.world.step(1)
-                k += 1
-                if k % pub_every == 0:
-                    self.publish_all()
+                if ahead < -0.2:  # cannot keep up: forget the backlog beyond 0.2 s instead of racing
+                    wall0 += -0.2 - ahead
+            self.check_command_timeouts()
+            self.world.step(1)
+            k += 1
+            if k % pub_every == 0:
+                self.publish_all()
+                time.sleep(0)  # let the executor thread take the GIL
+
+    def in_physics(self, fn, timeout=30.0):
+        """Run ``fn()`` where the world may be touched: at once in lockstep, else in the physics thread."""
+        if self.p["lockstep"]:
+            return fn()
+        done, box = threading.Event(), {}
+
+        def job():
+            try:
+                box["value"] = fn()
+            except Exception as exc:  # handed back to the caller
+                box["error"] = exc
+            done.set()
+        self.jobs.put(job)
+        if not done.wait(timeout):
+            raise TimeoutError("physics thread did not answer")
+        if "error" in box:
+            raise box["error"]
+        return box.get("value")
 
     def on_command(self, port, msg):
         if not (convert.is_finite_wrench(msg) and convert.has_frame(msg, names.WORLD_FRAME)):
             port.count_drop(msg)
             return
-        w = convert.wrench_to_numpy(msg)
-        with self.lock:
-            port.robot.set_wrench_command(w)
-            port.last_cmd_wall = time.perf_counter()
-            if port.holding:
-                port.robot.hold(False)
-                port.holding = False
-            port.active = True
-            if self.p["lockstep"]:
-                self.world.step(int(self.p["steps_per_command"]))
-                self.publish_all()
+        port.robot.set_wrench_command(convert.wrench_to_numpy(msg))  # held until the next one
+        port.last_cmd_wall = time.perf_counter()
+        port.active = True
+        if port.holding:
+            self.in_physics(lambda: port.robot.hold(False))
+            port.holding = False
+        self.lockstep_tick(names.WRENCH_COMMAND)
 
     def on_teacher(self, port, msg):
         if not (convert.is_finite_wrench(msg) and convert.has_frame(msg, names.WORLD_FRAME)):
             port.count_drop(msg)
             return
-        with self.lock:
-            port.robot.set_teacher_wrench(convert.wrench_to_numpy(msg))
+        port.robot.set_teacher_wrench(convert.wrench_to_numpy(msg))
+        port.last_cmd_wall = time.perf_counter()
+        self.lockstep_tick(names.TEACHER_WRENCH)
+
+    def lockstep_tick(self, topic):
+        if self.p["lockstep"] and topic == self.p["lockstep_topic"]:
+            self.world.step(int(self.p["steps_per_command"]))
+            self.publish_all()
 
     def check_command_timeouts(self):
         now = time.perf_counter()
@@ -127,14 +156,14 @@ class SimNode(Node):
                 port.robot.set_wrench_command([0.0] * 6)
                 port.robot.hold(True)
                 port.holding = True
+                port.active = False
                 self.get_logger().warn(f"{port.pre}wrench_command silent for > {self.p['command_timeout']} s: "
                                        "holding the pose")
 
     def idle_publish(self):
-        with self.lock:
-            now = time.perf_counter()
-            if all(now - port.last_cmd_wall > 0.2 for port in self.ports):
-                self.publish_all()
+        now = time.perf_counter()
+        if all(now - port.last_cmd_wall > 0.2 for port in self.ports):
+            self.publish_all()
 
     # --- publishing -----------------------------------------------------------------------------------
     def publish_all(self):
@@ -152,31 +181,41 @@ class SimNode(Node):
         status = {"t": self.world.t, "world": self.world.spec.name,
                   "robots": {port.pre.rstrip("/") or "/": {"controller_active": port.active,
                                                            "holding": port.holding,
-                                                           "dropped_messages": port.dropped}
+                                                           "dropped_messages": port.dropped,
+                                                           "peak_force": port.peak_force,
+                                                           "tcp_position": port.last_position}
                              for port in self.ports}}
         self.status_pub.publish(String(data=json.dumps(status)))
 
     def on_reset(self, request, response):
         pose = list(self.get_parameter("start_pose").value)
-        with self.lock:
+        custom = any(abs(v) > 0 for v in pose)
+        if custom:
+            n = math.sqrt(sum(q * q for q in pose[3:]))
+            if not all(math.isfinite(v) for v in pose) or n < 1e-6:
+                response.success = False
+                response.message = f"start_pose: expected x y z qx qy qz qw (finite, quaternion norm > 0), got {pose}"
+                return response
+            pose = pose[:3] + [q / n for q in pose[3:]]
+
+        def reset_all():
             for port in self.ports:
-                if any(abs(v) > 0 for v in pose):
-                    position, quat = pose[:3], pose[3:]
-                    n = math.sqrt(sum(q * q for q in quat))
-                    if not all(math.isfinite(v) for v in pose) or n < 1e-6:
-                        response.success, response.message = False, f"start_pose: expected x y z qx qy qz qw, got {pose}"
-                        return response
-                    quat = [q / n for q in quat]
-                else:
-                    position, quat = port.robot.default_start_pose()
+                position, quat = (pose[:3], pose[3:]) if custom else port.robot.default_start_pose()
                 port.robot.set_wrench_command([0.0] * 6)
                 port.robot.set_teacher_wrench([0.0] * 6)
                 port.robot.hold(False)
                 port.active = port.holding = False
+                port.peak_force = 0.0
                 port.robot.reset(position, quat)
             self.publish_all()
+            return self.world.t
+        try:
+            t = self.in_physics(reset_all)
+        except (ValueError, RuntimeError, TimeoutError) as exc:
+            response.success, response.message = False, f"reset failed: {exc}"
+            return response
         response.success = True
-        response.message = json.dumps({"t": self.world.t})
+        response.message = json.dumps({"t": t})
         return response
 
     def close(self):
@@ -194,6 +233,9 @@ class _RobotPort:
         self.active = self.holding = False
         self.last_cmd_wall = 0.0
         self.dropped = 0
+        self.peak_force = 0.0  # N, largest |ft_wrench force| held for 2 samples since the last reset
+        self._prev_force = 0.0
+        self.last_position = None
         self._last_drop_log = 0.0
         self.pose_pub = node.create_publisher(PoseStamped, pre + names.TCP_POSE, qos)
         self.twist_pub = node.create_publisher(TwistStamped, pre + names.TCP_TWIST, qos)
@@ -222,6 +264,11 @@ class _RobotPort:
         convert.fill_pose(self.pose, s.position_world, s.quat_xyzw)
         convert.fill_twist(self.twist, s.linear_velocity_world, s.angular_velocity_world)
         convert.fill_wrench(self.ft, s.force_world, s.torque_world)
+        f = s.force_world
+        fn = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+        self.peak_force = max(self.peak_force, min(fn, self._prev_force))  # a one-sample impact spike is no load
+        self._prev_force = fn
+        self.last_position = [float(v) for v in s.position_world]
         self.js.name = list(s.joint_names)
         self.js.position = [float(v) for v in s.q]
         self.js.velocity = [float(v) for v in s.qdot]

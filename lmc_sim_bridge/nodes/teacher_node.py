@@ -1,5 +1,7 @@
 """``lmc-teacher``: a scripted person doing kinesthetic teaching on the simulated robot.
 
+It answers every ``ft_wrench`` sample with one ``teacher_wrench`` (zero when idle), so a simulator in
+lockstep on ``teacher_wrench`` runs the demonstration deterministically, free of DDS delays.
 On ``~/start`` it builds the scenario of ``world`` for demonstration ``demo_index`` (seeded by ``seed``)
 and, at every ``ft_wrench`` sample, pushes the handle (``teacher_wrench``) toward its intention. It
 publishes its ground truth, ``teacher/intent`` and ``teacher/phase``, and latches ``teacher/done`` when the
@@ -85,7 +87,12 @@ class TeacherNode(Node):
         self.state.linear_velocity_world, self.state.angular_velocity_world = tw[:3], tw[3:]
 
     def on_wrench(self, msg):
-        if self.teacher is None or self.state.position_world is None:
+        if self.teacher is None:
+            # hands off, but answer every sample: a simulator in lockstep on teacher_wrench keeps running
+            self.wmsg.header.stamp = msg.header.stamp
+            self.wrench_pub.publish(self.wmsg)
+            return
+        if self.state.position_world is None:
             return
         w = convert.wrench_to_numpy(msg)
         if not np.all(np.isfinite(w)):
@@ -112,7 +119,6 @@ class TeacherNode(Node):
     def let_go(self, done):
         self.teacher = None
         convert.fill_wrench(self.wmsg, np.zeros(3), np.zeros(3))
-        self.wrench_pub.publish(self.wmsg)
         if done:
             self.done_pub.publish(Bool(data=True))
 

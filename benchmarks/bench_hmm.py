@@ -1,0 +1,63 @@
+"""Benchmark: EM with a BIC sweep K = 1..6 over 10 valley_slide demos x 10 s at 500 Hz (goal < 30 s), and
+the online phase filter's step time (goal < 50 µs).
+
+    /work/venv/bin/python benchmarks/bench_hmm.py [--k-max 6] [--demos 10] [--steps 20000]
+
+Prints wall and CPU (process) times: on a shared machine the wall time includes other people's load.
+"""
+import argparse
+import os
+
+# the arrays are small: a multi-threaded BLAS only adds contention (3x slower on a loaded 2-core machine)
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import time  # noqa: E402
+import warnings  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from lmc_learning import hmm  # noqa: E402
+from lmc_learning.synthetic_phases import valley_slide_demos  # noqa: E402
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--k-max", type=int, default=6)
+    ap.add_argument("--demos", type=int, default=10)
+    ap.add_argument("--duration", type=float, default=10.0)
+    ap.add_argument("--steps", type=int, default=20000)
+    args = ap.parse_args(argv)
+
+    demos = valley_slide_demos(args.demos, seed=0, duration=args.duration)
+    n = sum(len(d) for d in demos)
+    wall, cpu = time.perf_counter(), time.process_time()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", hmm.HMMConvergenceWarning)
+        model = hmm.select_n_phases(demos, k_max=args.k_max, random_state=0)
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    sel = model.selection_
+    print(f"EM + BIC sweep K=1..{args.k_max}: {args.demos} demos x {args.duration:g} s at 500 Hz "
+          f"({n} samples, {model.n_samples_} at {model.rate_hz:g} Hz): wall {wall:.2f} s, cpu {cpu:.2f} s "
+          f"(goal < 30 s) -> K_bic={sel['k_best']}, after merging K={model.n_phases_}")
+
+    filt = hmm.OnlinePhaseFilter(model)
+    s, a, _ = model.features(demos[0])
+    m = len(s) - 1
+    for t in range(min(100, m)):  # warm-up
+        filt.update(s[t], s[t + 1], a[t])
+    filt.reset()
+    times = np.empty(args.steps)
+    for i in range(args.steps):
+        t = i % m
+        if t == 0:
+            filt.reset()
+        t0 = time.perf_counter()
+        filt.update(s[t], s[t + 1], a[t])
+        times[i] = time.perf_counter() - t0
+    print(f"online filter step (K={model.n_phases_}): median {np.median(times) * 1e6:.1f} µs, "
+          f"p99 {np.percentile(times, 99) * 1e6:.1f} µs over {args.steps} steps (goal < 50 µs)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,110 @@
+"""Input-driven vs state-driven vs fixed transitions on the same synthetic valley_slide demos.
+
+For each seed: two demos (left and right plate). Reports, per transition model,
+  * auto  : BIC sweep K = 1..4 + merging (what `select_n_phases` does),
+  * K = 3 : plain EM with the true number of phases, no selection, no merging,
+and, for the input-driven model, which K each criterion picks before merging (BIC with our full
+parameter count, BIC with the thesis' p = K^2 + 2K - 1, AIC). Prints Markdown tables (docs/SEGMENTATION.md).
+
+    /work/venv/bin/python benchmarks/compare_transitions.py [--seeds 5]
+"""
+import argparse
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import warnings  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from lmc_learning import hmm  # noqa: E402
+from lmc_learning.synthetic_phases import valley_slide_demos  # noqa: E402
+
+TOL = 0.1  # s
+
+
+def score_segmentation(model, demos):
+    """Per-demo metrics of one fitted model."""
+    rows = []
+    for d in demos:
+        segs = hmm.segments(model.predict(d), d.t)
+        starts = np.array([s["t_start"] for s in segs[1:]])
+        t_contact, t_change = d.meta["t_switch"]
+        true = np.array([t_contact, t_change])
+        err = float(np.min(np.abs(starts - t_change))) if len(starts) else np.inf
+        spurious = int(sum(np.min(np.abs(true - b)) > TOL for b in starts))
+        rows.append({"n_seg": len(segs), "err": err, "contact_found": bool(np.any(np.abs(starts - t_contact) < TOL)),
+                     "spurious": spurious, "n_bound": len(starts), "labels": [s["phase"] for s in segs]})
+    return rows
+
+
+def summarise(per_seed):
+    rows = [r for seed_rows, _ in per_seed for r in seed_rows]
+    errs = np.array([r["err"] for r in rows])
+    n_b = sum(r["n_bound"] for r in rows)
+    return {
+        "K": sorted({k for _, k in per_seed}),
+        "segs": np.mean([r["n_seg"] for r in rows]),
+        "err_med": np.median(errs), "err_max": np.max(errs),
+        "within": np.mean(errs < TOL),
+        "contact": np.mean([r["contact_found"] for r in rows]),
+        "overseg": sum(r["spurious"] for r in rows) / max(n_b, 1),
+        "overseg_demos": np.mean([r["spurious"] > 0 for r in rows]),
+        "same": np.mean([seed_rows[0]["labels"] == seed_rows[1]["labels"] for seed_rows, _ in per_seed]),
+    }
+
+
+def fmt_ms(x):
+    return "∞" if not np.isfinite(x) else f"{1000 * x:.0f}"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--k-max", type=int, default=4)
+    args = ap.parse_args(argv)
+    warnings.simplefilter("ignore", hmm.HMMConvergenceWarning)
+    data = {seed: valley_slide_demos(2, seed=seed) for seed in range(args.seeds)}
+    results = {}
+    crit = {"bic (full count)": [], "bic (thesis count)": [], "aic": []}
+    for mode in ("input", "state", "fixed"):
+        auto, k3 = [], []
+        for seed, demos in data.items():
+            m = hmm.select_n_phases(demos, k_max=args.k_max, random_state=seed, transitions=mode)
+            auto.append((score_segmentation(m, demos), m.n_phases_))
+            if mode == "input":
+                n_obs = m.n_samples_
+                lls = {}
+                for k in range(1, args.k_max + 1):
+                    mk = hmm.InputDrivenARHMM(n_phases=k, random_state=seed, transitions=mode).fit(demos)
+                    lls[k] = (mk.log_likelihood_, mk.n_parameters("full"), mk.n_parameters("thesis"))
+                crit["bic (full count)"].append(min(lls, key=lambda k: -2 * lls[k][0] + lls[k][1] * np.log(n_obs)))
+                crit["bic (thesis count)"].append(min(lls, key=lambda k: -2 * lls[k][0] + lls[k][2] * np.log(n_obs)))
+                crit["aic"].append(min(lls, key=lambda k: -2 * lls[k][0] + 2 * lls[k][1]))
+            m3 = hmm.InputDrivenARHMM(n_phases=3, random_state=seed, transitions=mode).fit(demos)
+            k3.append((score_segmentation(m3, demos), 3))
+        results[mode] = (summarise(auto), summarise(k3))
+
+    print(f"{args.seeds} seeds x 2 demos (left, right); boundary = plate -> bottom (the intention change); "
+          f"tolerance {TOL} s\n")
+    for title, idx in (("Auto (BIC K=1..%d + merging)" % args.k_max, 0), ("K = 3, no selection, no merging", 1)):
+        print(f"**{title}**\n")
+        print("| transitions | K chosen | segments / demo | boundary error median / max (ms) | within 0.1 s "
+              "| contact boundary found | spurious boundaries | demos over-segmented | same labels both sides |")
+        print("|---|---|---|---|---|---|---|---|---|")
+        for mode, res in results.items():
+            r = res[idx]
+            print(f"| {mode} | {','.join(map(str, r['K']))} | {r['segs']:.1f} | {fmt_ms(r['err_med'])} / "
+                  f"{fmt_ms(r['err_max'])} | {100 * r['within']:.0f} % | {100 * r['contact']:.0f} % | "
+                  f"{100 * r['overseg']:.0f} % | {100 * r['overseg_demos']:.0f} % | {100 * r['same']:.0f} % |")
+        print()
+    print("**K picked before merging (input-driven), per seed**\n")
+    print("| criterion | K per seed |")
+    print("|---|---|")
+    for name, ks in crit.items():
+        print(f"| {name} | {', '.join(map(str, ks))} |")
+
+
+if __name__ == "__main__":
+    main()

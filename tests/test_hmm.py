@@ -1,0 +1,250 @@
+"""Input-driven AR-HMM: filter vs brute force, EM recovery, valley_slide segmentation, bad input."""
+import itertools
+import warnings
+
+import numpy as np
+import pytest
+import yaml
+
+from lmc_learning import hmm
+from lmc_learning.hmm import InputDrivenARHMM, OnlinePhaseFilter
+from lmc_learning.synthetic_phases import valley_slide_demo, valley_slide_demos
+from lmc_msgs_py.demo import Demo
+
+
+def _random_model(k, transitions="input", seed=0):
+    rng = np.random.default_rng(seed)
+    ds = da = 3
+    p = {"input": da + 1, "state": ds + 1, "fixed": 1}[transitions]
+    W = rng.normal(0, 1.0, (k, k, p))
+    W[np.arange(k), np.arange(k)] = 0.0
+    dyn = []
+    for _ in range(k):
+        L = rng.normal(0, 0.3, (ds, ds)) + np.eye(ds)
+        dyn.append({"A": (np.eye(ds) + 0.1 * rng.normal(size=(ds, ds))).tolist(),
+                    "B": rng.normal(0, 0.5, (ds, da + 1)).tolist(), "covar": (L @ L.T).tolist()})
+    pi = rng.dirichlet(np.ones(k))
+    return InputDrivenARHMM.from_dict({
+        "n_phases": k, "transitions": transitions, "autoregression": "full", "state": ["position"],
+        "inputs": ["force"], "rate_hz": None, "covariance_type": "full", "startprob": pi.tolist(),
+        "transition_weights": W.tolist(), "dynamics": dyn})
+
+
+def _brute_force(log_pi, log_trans, log_lik):
+    """Filtered and smoothed marginals, log-likelihood and MAP path by enumerating every phase path."""
+    n_t, k = log_lik.shape
+    filtered = np.zeros((n_t, k))
+    for t in range(n_t):
+        for path in itertools.product(range(k), repeat=t + 1):
+            lp = log_pi[path[0]] + log_lik[0, path[0]]
+            for u in range(1, t + 1):
+                lp += log_trans[u, path[u - 1], path[u]] + log_lik[u, path[u]]
+            filtered[t, path[-1]] += np.exp(lp)
+    filtered /= filtered.sum(axis=1, keepdims=True)
+    smoothed = np.zeros((n_t, k))
+    total, best, best_lp = 0.0, None, -np.inf
+    for path in itertools.product(range(k), repeat=n_t):
+        lp = log_pi[path[0]] + log_lik[0, path[0]]
+        for u in range(1, n_t):
+            lp += log_trans[u, path[u - 1], path[u]] + log_lik[u, path[u]]
+        total += np.exp(lp)
+        smoothed[np.arange(n_t), path] += np.exp(lp)
+        if lp > best_lp:
+            best, best_lp = path, lp
+    return filtered, smoothed / total, np.log(total), np.array(best), best_lp
+
+
+@pytest.mark.parametrize("k,n_t,transitions", [(2, 3, "input"), (3, 5, "input"), (3, 4, "state"),
+                                               (2, 5, "fixed")])
+def test_filters_match_brute_force(k, n_t, transitions):
+    model = _random_model(k, transitions, seed=k * 10 + n_t)
+    rng = np.random.default_rng(1)
+    s = rng.normal(size=(n_t + 1, 3))
+    a = rng.normal(size=(n_t + 1, 3))
+    log_pi, log_trans, log_lik = model._seq_terms(s[:-1], a[:-1], s[1:])
+    log_alpha, log_norm = hmm.forward_filter(log_pi, log_trans, log_lik)
+    log_beta = hmm.backward_pass(log_trans, log_lik, log_norm)
+    filtered, smoothed, ll, best, best_lp = _brute_force(log_pi, log_trans, log_lik)
+    np.testing.assert_allclose(np.exp(log_alpha), filtered, atol=1e-9)
+    gamma = np.exp(log_alpha + log_beta)
+    np.testing.assert_allclose(gamma, smoothed, atol=1e-9)
+    assert abs(log_norm.sum() - ll) < 1e-9
+    path, lp = hmm.viterbi(log_pi, log_trans, log_lik)
+    np.testing.assert_array_equal(path, best)
+    assert abs(lp - best_lp) < 1e-9
+    # the online filter: one step at a time, the same step functions
+    filt = OnlinePhaseFilter(model)
+    for t in range(n_t):
+        post = filt.update(s[t], s[t + 1], a[t])
+        np.testing.assert_allclose(post, np.exp(log_alpha[t]), atol=1e-9)
+        np.testing.assert_allclose(post, filtered[t], atol=1e-9)
+    filt.reset()
+    assert filt.phase is None
+    np.testing.assert_allclose(filt.update(s[0], s[1], a[0]), filtered[0], atol=1e-9)
+
+
+def test_online_filter_matches_batch_on_a_fitted_model(valley_fits):
+    model, demos = valley_fits[0]
+    s, a, _ = model.features(demos[1])
+    log_alpha, _ = hmm.forward_filter(*model._seq_terms(s[:-1], a[:-1], s[1:]))
+    filt = OnlinePhaseFilter(model)
+    online = np.array([filt.update(s[t], s[t + 1], a[t]) for t in range(len(s) - 1)])
+    np.testing.assert_allclose(online, np.exp(log_alpha), atol=1e-9)
+
+
+def _sampling_model():
+    """2 phases: drift +x, drift +y; 0 -> 1 once a_x exceeds 2, 1 -> 0 once a_x falls below 1."""
+    W = np.zeros((2, 2, 4))
+    W[0, 1] = [8.0, 0.0, 0.0, -16.0]
+    W[1, 0] = [-8.0, 0.0, 0.0, 8.0]
+    dyn = [{"A": np.eye(3).tolist(), "B": [[0.2, 0, 0, 1.0], [0, 0.2, 0, 0.0], [0, 0, 0.2, 0.0]],
+            "covar": (0.01 * np.eye(3)).tolist()},
+           {"A": np.eye(3).tolist(), "B": [[0.2, 0, 0, 0.0], [0, 0.2, 0, 1.0], [0, 0, 0.2, -0.3]],
+            "covar": (0.02 * np.eye(3)).tolist()}]
+    return InputDrivenARHMM.from_dict({
+        "n_phases": 2, "transitions": "input", "autoregression": "identity", "state": ["position"],
+        "inputs": ["force"], "rate_hz": None, "covariance_type": "diag", "startprob": [1.0 - 1e-9, 1e-9],
+        "transition_weights": W.tolist(), "dynamics": dyn})
+
+
+def test_em_recovers_known_parameters():
+    truth = _sampling_model()
+    rng = np.random.default_rng(3)
+    states, inputs, phases = [], [], []
+    for _ in range(4):
+        n = 300
+        a = np.column_stack([rng.uniform(0, 3, n), rng.normal(0, 1, n), rng.normal(0, 1, n)])
+        s, ph = truth.sample(a, np.zeros(3), rng)
+        states.append(s)
+        inputs.append(a)
+        phases.append(ph)
+    fit = InputDrivenARHMM(n_phases=2, rate_hz=None, random_state=0).fit_features(states, inputs)
+    assert fit.converged_
+    np.testing.assert_allclose(fit.B_, truth.B_, atol=0.05)
+    np.testing.assert_allclose(np.diagonal(fit.covars_, axis1=1, axis2=2),
+                               np.diagonal(truth.covars_, axis1=1, axis2=2), rtol=0.25)
+    # the learned transitions fire where the true ones do (a_x = 2 and a_x = 1)
+    w01, w10 = fit.transition_weights_[0, 1], fit.transition_weights_[1, 0]
+    assert abs(-w01[3] / w01[0] - 2.0) < 0.15 and w01[0] > 3
+    assert abs(-w10[3] / w10[0] - 1.0) < 0.15 and w10[0] < -3
+    acc = np.mean(np.concatenate([fit._viterbi_flat(s[:-1], a[:-1], s[1:]) == ph
+                                  for s, a, ph in zip(states, inputs, phases)]))
+    assert acc > 0.97
+
+
+# ------------------------------------------------------------------------------ valley_slide
+SEEDS = range(5)
+
+
+@pytest.fixture(scope="module")
+def valley_fits():
+    out = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", hmm.HMMConvergenceWarning)
+        for seed in SEEDS:
+            demos = valley_slide_demos(2, seed=seed)
+            model = hmm.select_n_phases(demos, k_max=4, random_state=seed)
+            out.append((model, demos))
+    return out
+
+
+def test_valley_demos_are_as_designed():
+    for side in ("left", "right"):
+        d = valley_slide_demo(side, seed=7)
+        assert list(np.unique(d.phase)) == [0, 1, 2]
+        assert len(d.meta["t_switch"]) == 2
+        assert np.allclose(np.diff(d.t), 0.002)
+        x_plate = d.position_world[d.phase == 1, 0]
+        assert np.all(np.sign(x_plate[:-50]) == (-1 if side == "left" else 1))
+
+
+def test_valley_segmentation(valley_fits):
+    ks = set()
+    for model, demos in valley_fits:
+        ks.add(model.n_phases_)
+        sequences = []
+        for d in demos:
+            segs = hmm.segments(model.predict(d), d.t)
+            assert 2 <= len(segs) <= 3, segs
+            sequences.append([s["phase"] for s in segs])
+            t_change = d.meta["t_switch"][1]  # plate -> bottom: the intention changes
+            starts = np.array([s["t_start"] for s in segs[1:]])
+            assert np.min(np.abs(starts - t_change)) < 0.1, (segs, t_change)
+        assert sequences[0] == sequences[1], sequences
+        assert sequences[0][0] == 0  # canonical ids: first phase of the first demo is 0
+    assert len(ks) == 1, f"K differs between seeds: {ks}"
+
+
+def test_selection_record_and_round_trip(valley_fits, tmp_path):
+    model, demos = valley_fits[0]
+    sel = model.selection_
+    assert sel["criterion"] == "bic" and set(sel["scores"]) == {1, 2, 3, 4}
+    d = model.to_dict()
+    path = tmp_path / "hmm.yaml"
+    path.write_text(yaml.safe_dump(d))
+    back = InputDrivenARHMM.from_dict(yaml.safe_load(path.read_text()))
+    np.testing.assert_array_equal(back.predict(demos[0]), model.predict(demos[0]))
+    assert abs(back.score(demos) - model.score(demos)) < 1e-6
+    assert model.bic(demos) > model.bic(demos, convention="thesis")
+    assert np.isfinite(model.aic(demos))
+    proba = model.predict_proba(demos[0])
+    assert proba.shape == (len(demos[0]), model.n_phases_)
+    np.testing.assert_allclose(proba.sum(1), 1.0)
+
+
+def test_parameter_counts():
+    assert hmm.n_parameters(3, 3, 3, convention="thesis") == 3 * 3 + 2 * 3 - 1
+    # (K-1) + K(K-1)(da+1) + K (ds(da+1) + ds)
+    assert hmm.n_parameters(3, 3, 3) == 2 + 3 * 2 * 4 + 3 * (12 + 3)
+    assert hmm.n_parameters(2, 3, 3, "fixed", "full", "full") == 1 + 2 + 2 * (9 + 12 + 6)
+
+
+def test_segments():
+    segs = hmm.segments(np.array([0, 0, 1, 1, 1, 0]), np.arange(6) * 0.5)
+    assert segs == [{"phase": 0, "t_start": 0.0, "t_end": 1.0}, {"phase": 1, "t_start": 1.0, "t_end": 2.5},
+                    {"phase": 0, "t_start": 2.5, "t_end": 2.5}]
+    assert hmm.segments(np.array([], int), np.array([])) == []
+
+
+# --------------------------------------------------------------------------------- bad input
+@pytest.mark.parametrize("k", [0, 11, -1, 2.5, True])
+def test_bad_n_phases(k):
+    with pytest.raises(ValueError, match="n_phases"):
+        InputDrivenARHMM(n_phases=k).fit(valley_slide_demo("left", seed=0))
+
+
+def test_more_phases_than_data_supports():
+    d = valley_slide_demo("left", seed=0)
+    short = Demo(t=d.t[:300], position_world=d.position_world[:300], quat_xyzw=d.quat_xyzw[:300],
+                 force_world=d.force_world[:300], torque_world=d.torque_world[:300], name="short")
+    msg = r"n_phases=10 needs at least \d+ transitions.*short: 29"
+    with pytest.raises(hmm.InsufficientDataError, match=msg):
+        InputDrivenARHMM(n_phases=10).fit([short])
+
+
+def test_bad_features_and_nan():
+    d = valley_slide_demo("left", seed=0)
+    with pytest.raises(ValueError, match="velocity"):
+        InputDrivenARHMM(state=("velocity",)).fit(d)
+    with pytest.raises(ValueError, match="transitions"):
+        InputDrivenARHMM(transitions="pose").fit(d)
+    bad = valley_slide_demo("left", seed=0)
+    bad.force_world[5, 0] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        InputDrivenARHMM(n_phases=2).fit(bad)
+    with pytest.raises(ValueError, match="Demo"):
+        InputDrivenARHMM(n_phases=2).fit([np.zeros((3, 3))])
+    with pytest.raises(RuntimeError, match="not fitted"):
+        InputDrivenARHMM().predict(d)
+    with pytest.raises(ValueError, match=r"hmm.dynamics\[0\].B"):
+        m = _sampling_model().to_dict()
+        m["dynamics"][0]["B"] = [[0.0]]
+        InputDrivenARHMM.from_dict(m)
+
+
+def test_non_convergence_is_reported():
+    demos = valley_slide_demos(2, seed=0)
+    with pytest.warns(hmm.HMMConvergenceWarning, match="did not converge"):
+        m = InputDrivenARHMM(n_phases=3, max_iter=2, n_restarts=1, random_state=0).fit(demos)
+    assert m.converged_ is False
+    assert m.to_dict()["converged"] is False
