@@ -6,7 +6,7 @@ For each seed: two demos (left and right plate). Reports, per transition model,
 and, for the input-driven model, which K each criterion picks before merging (BIC with our full
 parameter count, BIC with the thesis' p = K^2 + 2K - 1, AIC). Prints Markdown tables (docs/SEGMENTATION.md).
 
-    /work/venv/bin/python benchmarks/compare_transitions.py [--seeds 5]
+    /work/venv/bin/python benchmarks/compare_transitions.py [--seeds 5] [--noise 1]
 """
 import argparse
 import os
@@ -34,8 +34,12 @@ def score_segmentation(model, demos):
         true = np.array([t_contact, t_change])
         err = float(np.min(np.abs(starts - t_change))) if len(starts) else np.inf
         spurious = int(sum(np.min(np.abs(true - b)) > TOL for b in starts))
+        online = hmm.segments(model.predict(d, method="filter"), d.t)
+        o_starts = np.array([s["t_start"] for s in online[1:]])
+        o_err = float(np.min(np.abs(o_starts - t_change))) if len(o_starts) else np.inf
         rows.append({"n_seg": len(segs), "err": err, "contact_found": bool(np.any(np.abs(starts - t_contact) < TOL)),
-                     "spurious": spurious, "n_bound": len(starts), "labels": [s["phase"] for s in segs]})
+                     "spurious": spurious, "n_bound": len(starts), "labels": [s["phase"] for s in segs],
+                     "online_err": o_err, "online_switches": len(o_starts)})
     return rows
 
 
@@ -51,6 +55,8 @@ def summarise(per_seed):
         "contact": np.mean([r["contact_found"] for r in rows]),
         "overseg": sum(r["spurious"] for r in rows) / max(n_b, 1),
         "overseg_demos": np.mean([r["spurious"] > 0 for r in rows]),
+        "online_err": np.median([r["online_err"] for r in rows]),
+        "online_sw": np.mean([r["online_switches"] for r in rows]),
         "same": np.mean([seed_rows[0]["labels"] == seed_rows[1]["labels"] for seed_rows, _ in per_seed]),
     }
 
@@ -63,9 +69,13 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--k-max", type=int, default=4)
+    ap.add_argument("--noise", type=float, default=1.0,
+                    help="scale of teacher, velocity, sensor and position noise (1 = the defaults)")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore", hmm.HMMConvergenceWarning)
-    data = {seed: valley_slide_demos(2, seed=seed) for seed in range(args.seeds)}
+    d = dict(force_noise_n=0.2, teacher_noise_n=0.5, velocity_noise=1e-3, position_noise=2e-5)
+    noise = {key: val * args.noise for key, val in d.items()}
+    data = {seed: valley_slide_demos(2, seed=seed, **noise) for seed in range(args.seeds)}
     results = {}
     crit = {"bic (full count)": [], "bic (thesis count)": [], "aic": []}
     for mode in ("input", "state", "fixed"):
@@ -86,18 +96,20 @@ def main(argv=None):
             k3.append((score_segmentation(m3, demos), 3))
         results[mode] = (summarise(auto), summarise(k3))
 
-    print(f"{args.seeds} seeds x 2 demos (left, right); boundary = plate -> bottom (the intention change); "
-          f"tolerance {TOL} s\n")
+    print(f"{args.seeds} seeds x 2 demos (left, right), noise x{args.noise:g}; boundary = plate -> bottom "
+          f"(the intention change); tolerance {TOL} s\n")
     for title, idx in (("Auto (BIC K=1..%d + merging)" % args.k_max, 0), ("K = 3, no selection, no merging", 1)):
         print(f"**{title}**\n")
         print("| transitions | K chosen | segments / demo | boundary error median / max (ms) | within 0.1 s "
-              "| contact boundary found | spurious boundaries | demos over-segmented | same labels both sides |")
-        print("|---|---|---|---|---|---|---|---|---|")
+              "| contact boundary found | spurious boundaries | demos over-segmented | same labels both sides "
+              "| online filter: error median (ms) / switches per demo |")
+        print("|---|---|---|---|---|---|---|---|---|---|")
         for mode, res in results.items():
             r = res[idx]
             print(f"| {mode} | {','.join(map(str, r['K']))} | {r['segs']:.1f} | {fmt_ms(r['err_med'])} / "
                   f"{fmt_ms(r['err_max'])} | {100 * r['within']:.0f} % | {100 * r['contact']:.0f} % | "
-                  f"{100 * r['overseg']:.0f} % | {100 * r['overseg_demos']:.0f} % | {100 * r['same']:.0f} % |")
+                  f"{100 * r['overseg']:.0f} % | {100 * r['overseg_demos']:.0f} % | {100 * r['same']:.0f} % | "
+                  f"{fmt_ms(r['online_err'])} / {r['online_sw']:.1f} |")
         print()
     print("**K picked before merging (input-driven), per seed**\n")
     print("| criterion | K per seed |")

@@ -305,7 +305,26 @@ def _best_point(votes, pts):
     return cand[np.argmin(((pts[cand] - c) ** 2).sum(1))]
 
 
-def vote_on_grid(quads, halfplanes, weights, grid_size=64, refine=16):
+def weighted_votes(halfplanes, weights, points, chunk=256):
+    """Total weight of the convex polygons containing each point, shape (m,).
+
+    Same test as :func:`points_in_polygons` (float32 over a grid, chunked so memory stays small).
+    """
+    H = np.asarray(halfplanes, dtype=np.float32)
+    w = np.asarray(weights, dtype=np.float64)
+    px = np.asarray(points, dtype=np.float32)[:, 0][None, :]
+    py = np.asarray(points, dtype=np.float32)[:, 1][None, :]
+    votes = np.zeros(len(points))
+    for s in range(0, len(H), chunk):
+        h = H[s:s + chunk]
+        ins = np.ones((len(h), px.shape[1]), dtype=bool)
+        for k in range(h.shape[1]):
+            ins &= (h[:, k, 0:1] * px + h[:, k, 1:2] * py) <= h[:, k, 2:3] + 1e-7
+        votes += w[s:s + chunk] @ ins.astype(np.float64)
+    return votes
+
+
+def vote_on_grid(quads, halfplanes, weights, grid_size=48, refine=16):
     """Outlier rejection by voting: the grid point inside the largest total weight of quadrilaterals.
 
     A ``grid_size`` x ``grid_size`` grid spans the quadrilaterals (clipped to the unit disc's square); the
@@ -340,7 +359,7 @@ def vote_on_grid(quads, halfplanes, weights, grid_size=64, refine=16):
     gx, gy = np.linspace(lo[0], hi[0], grid_size), np.linspace(lo[1], hi[1], grid_size)
     X, Y = np.meshgrid(gx, gy)
     pts = np.column_stack([X.ravel(), Y.ravel()])
-    votes = w @ points_in_polygons(halfplanes, pts)
+    votes = weighted_votes(halfplanes, w, pts)
     best = pts[_best_point(votes, pts)]
     step = (hi - lo) / max(grid_size - 1, 1)
     fx = np.linspace(best[0] - step[0], best[0] + step[0], refine)
@@ -350,7 +369,7 @@ def vote_on_grid(quads, halfplanes, weights, grid_size=64, refine=16):
     # only the quadrilaterals whose bounding box reaches the window can change the vote there
     near = ((q[..., 0].max(1) >= fx[0]) & (q[..., 0].min(1) <= fx[-1])
             & (q[..., 1].max(1) >= fy[0]) & (q[..., 1].min(1) <= fy[-1]))
-    fvotes = w[near] @ points_in_polygons(halfplanes[near], fpts)
+    fvotes = weighted_votes(halfplanes[near], w[near], fpts)
     winner = fpts[_best_point(fvotes, fpts)]
     return winner, votes.reshape(grid_size, grid_size), gx, gy, float(np.max(2 * step / (refine - 1)))
 
@@ -422,6 +441,19 @@ def polygon_vertices(halfplanes_ab, interior=None):
     return v[keep]
 
 
+def _prune_halfplanes(quads, halfplanes, point):
+    """Half-planes (m, 3) of the intersection of convex polygons that all contain ``point``, without the
+    ones that cannot be active: the intersection lies inside the polygon with the smallest reach ``rho``
+    from ``point``, so a half-plane with slack ``b - a . point > rho`` contains it and is dropped. The unit
+    disc's bounding polygon is added."""
+    H = halfplanes.reshape(-1, 3)
+    if len(quads):
+        rho = float(np.linalg.norm(quads - point, axis=-1).max(axis=1).min())
+        slack = H[:, 2] - H[:, :2] @ point
+        H = H[(slack <= rho + 1e-9) & (np.linalg.norm(H[:, :2], axis=1) > 0)]
+    return np.vstack([H, disc_polygon()])
+
+
 @dataclass
 class SectorVote:
     """Everything the sector intersection computed (for diagnostics and the disc plot).
@@ -478,7 +510,7 @@ class SectorVote:
 
 
 def desired_direction_by_sectors(motion_dir, env_dir, weights, demo_index=None, is_free=None, eps=np.deg2rad(8.0),
-                                 eps_in_plane=None, grid_size=64):
+                                 eps_in_plane=None, grid_size=48):
     """Desired direction as the Chebyshev centre of the intersection of the voted-in sectors.
 
     Parameters
@@ -511,7 +543,7 @@ def desired_direction_by_sectors(motion_dir, env_dir, weights, demo_index=None, 
     H = quads_to_halfplanes(quads)
     winner, votes, gx, gy, cell = vote_on_grid(quads, H, w, grid_size)
     inliers = points_in_polygons(H, winner[None], tol=1e-9)[:, 0]
-    center, radius = chebyshev_center(np.vstack([H[inliers].reshape(-1, 3), disc_polygon()]))
+    center, radius = chebyshev_center(_prune_halfplanes(quads[inliers], H[inliers], winner))
     if not np.all(np.isfinite(center)):  # cannot happen (the winner is inside every inlier) but be safe
         center, radius = winner, 0.0
     return SectorVote(basis=basis, corners=corners, quads=quads, halfplanes=H, weights=w,
@@ -815,7 +847,6 @@ def learn_motion(kind, motion, env, labels, use, dt, demo_index, n_demos, *, eps
     -------
     MotionLMC
     """
-    unit = "J" if kind == "translation" else "N m rad"
     out = MotionLMC(kind_=kind)
     moving = use & (labels != STATIONARY)
     moved = part_moved(motion, moving, dt, demo_index, n_demos, min_motion_s, min_displacement)
@@ -911,7 +942,6 @@ def learn_motion(kind, motion, env, labels, use, dt, demo_index, n_demos, *, eps
     if dd is not None:
         along = np.abs(motion[sel] @ dd)
         out.speed_ = float((along * dt[sel]).sum() / dt[sel].sum())
-    del unit
     return out
 
 
@@ -935,7 +965,7 @@ class LMCLearner:
     eps_in_plane_deg : float or None
         In-plane widening (deg); None: the current out-of-plane one.
     grid_size : int
-        Coarse voting grid (refined 16 x 16 around the best cell).
+        Coarse voting grid, 48 x 48 over the quadrilaterals' span (refined 16 x 16 around the best cell).
     min_inlier_fraction : float
         Below this fraction of the (per-demonstration-weighted) votes there is no desired direction.
     sigma, rot_sigma : float
@@ -974,12 +1004,12 @@ class LMCLearner:
     warnings_ : list of str
     """
 
-    def __init__(self, eps_deg=4.0, max_eps_deg=16.0, eps_in_plane_deg=None, grid_size=64, min_inlier_fraction=0.6, sigma=0.1,
+    def __init__(self, eps_deg=4.0, max_eps_deg=16.0, eps_in_plane_deg=None, grid_size=48, min_inlier_fraction=0.6, sigma=0.1,
                  rot_sigma=None, stiffness=500.0, rot_stiffness=20.0, mass=2.0, inertia=0.05, compliant_damping=20.0,
                  rot_compliant_damping=0.5, window_s=0.1, polyorder=2, speed_threshold=0.003,
                  rot_speed_threshold=0.05, force_threshold=1.5, torque_threshold=0.1, impact_skip_s=0.02,
                  min_work=0.02, min_rot_work=0.01, min_motion_s=0.2, min_travel_m=0.005, min_rotation_deg=5.0,
-                 max_samples_per_demo=200):
+                 max_samples_per_demo=150):
         self.eps_deg = eps_deg
         self.max_eps_deg = max_eps_deg
         self.eps_in_plane_deg = eps_in_plane_deg

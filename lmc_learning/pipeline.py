@@ -60,5 +60,5 @@ def learn_from_bags(bags, output, *, phases=1, pose_topic=None, wrench_topic=Non
     if plot_dir is not None and learner is not None:
         from lmc_learning import plots as lmc_plots
 
-        plots = lmc_plots.plot_learning(learner, demos, plot_dir)
+        plots = lmc_plots.save_plots(learner, demos, plot_dir)
     return LearnResult(Path(path), summary, policy, plots)

@@ -137,7 +137,27 @@ def _cmd_bench_convergence(a):
     return 0
 
 
-SUBCOMMANDS = [_add_record, _add_bag_info, _add_plot_demo, _add_learn, _add_bench]
+def _add_demo(sub):
+    p = sub.add_parser("demo", help="the whole pipeline: record, learn, execute from unseen starts, plots",
+                       description="Start sim, teacher and recorder; record demonstrations; learn an LMC "
+                                   "policy; execute it through lmc-executor from start poses not used in the "
+                                   "demonstrations; print per start success, time and peak force; write plots.")
+    p.add_argument("--world", default="valley", help="world (default: valley)")
+    p.add_argument("--out", default="lmc-demo-out", help="output folder (default: ./lmc-demo-out)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--demos", type=int, default=2, help="number of demonstrations (default 2)")
+    p.add_argument("--starts", type=int, default=5, help="number of unseen start poses (default 5)")
+    p.set_defaults(func=_cmd_demo)
+
+
+def _cmd_demo(a):
+    from lmc_sim_bridge.cli.demo import run_demo
+
+    results = run_demo(a.world, a.out, seed=a.seed, n_demos=a.demos, n_starts=a.starts)
+    return 0 if all(r["success"] for r in results) else 1
+
+
+SUBCOMMANDS = [_add_demo, _add_record, _add_bag_info, _add_plot_demo, _add_learn, _add_bench]
 
 
 def build_parser():

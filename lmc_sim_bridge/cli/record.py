@@ -42,7 +42,8 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
         group.start("sim", "sim", {"world": world, "gui": gui, "lockstep": True,
                                    "lockstep_topic": names.TEACHER_WRENCH, "steps_per_command": 2})
         group.start("teacher", "teacher", {"world": world, "seed": int(seed)})
-        group.start("recorder", "recorder", {"output_dir": str(out.resolve())}, name="lmc_recorder")
+        group.start("recorder", "recorder", {"output_dir": str(out.resolve()), "use_sim_time": True},
+                    name="lmc_recorder")  # sim time for messages without a header (teacher/phase)
         client = RosClient()
         try:
             client.subscribe_latest(Bool, "/" + names.TEACHER_DONE, latched=True)

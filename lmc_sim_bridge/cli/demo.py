@@ -1,0 +1,82 @@
+"""``lmc demo``: record -> learn -> execute from unseen starts, all through the real nodes; plots to a folder."""
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def unseen_starts(world, n, demo_starts):
+    """``n`` start poses from the convergence grid, each at least 10 mm from every demonstration start."""
+    from lmc_sim_bridge.cli.convergence import start_grid
+
+    grid = start_grid(world, 36)
+    demo_starts = [np.asarray(p, float) for p in demo_starts]
+    far = [(p, q) for p, q in grid if all(np.linalg.norm(p - d) > 0.01 for d in demo_starts)]
+    idx = np.linspace(0, len(far) - 1, min(n, len(far))).round().astype(int)
+    return [far[i] for i in idx]
+
+
+def plot_executions(results, world, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 5))
+    for r in results:
+        p = np.asarray(r["path"])
+        col = "tab:green" if r["success"] else "tab:red"
+        if len(p):
+            ax.plot(p[:, 0], p[:, 2], "-", color=col, lw=1)
+        ax.plot(r["start"][0], r["start"][2], "o", color=col)
+    ax.set_xlabel("x [m] (across the valley)")
+    ax.set_ylabel("z [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title(f"{world}: executions from unseen starts (green: success)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def run_demo(world="valley", out="lmc-demo-out", seed=0, n_demos=2, n_starts=5, object_offset=(0.0, 0.0, 0.0)):
+    """The whole pipeline on one world; returns the per-start results."""
+    from lmc_learning.pipeline import learn_from_bags
+    from lmc_msgs_py.bags import read_demo
+    from lmc_sim_bridge.cli.execute import execute_over_dds
+    from lmc_sim_bridge.cli.plots import plot_demo
+    from lmc_sim_bridge.cli.record import record_demos
+    from lmc_sim_bridge.nodes.teacher_node import make_teacher
+    from lmc_sim_bridge.worlds import get_world
+
+    get_world(world)
+    out = Path(out)
+    bag_dir = out / "bags"
+    if bag_dir.exists():
+        shutil.rmtree(bag_dir)  # the demo's own scratch output, re-made each run
+    out.mkdir(parents=True, exist_ok=True)
+    say = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
+    say(f"[demo] 1/3 recording {n_demos} demonstrations of {world!r} (sim, teacher, recorder over DDS)")
+    bags = record_demos(world, n_demos, bag_dir, seed=seed, log_dir=out / "logs")
+    for b in bags:
+        plot_demo(read_demo(b), out / f"demo_{b.name}.png")
+    say("[demo] 2/3 learning")
+    res = learn_from_bags(bags, out / "policy.yaml", plot_dir=out)
+    print(res.summary)
+    starts = unseen_starts(world, n_starts, [make_teacher(world, i, seed).start_pose[0] for i in range(n_demos)])
+    say(f"[demo] 3/3 executing the policy through lmc-executor from {len(starts)} unseen start poses")
+    results = execute_over_dds(res.policy_path, world, starts, object_offset=object_offset, log_dir=out / "logs")
+    print(f"\n{'start [m]':<26} {'result':<8} {'time s':>7} {'peak N':>7}  reason")
+    for r in results:
+        st = "[" + ", ".join(f"{v:+.3f}" for v in r["start"]) + "]"
+        print(f"{st:<26} {'success' if r['success'] else 'FAILED':<8} {r['time']:>7.2f} {r['peak_force']:>7.1f}  "
+              f"{r['reason']}")
+    n_ok = sum(r["success"] for r in results)
+    print(f"{n_ok}/{len(results)} unseen starts succeeded; outputs in {out}/")
+    plot_executions(results, world, out / "executions.png")
+    (out / "results.json").write_text(json.dumps(results, indent=1))
+    return results
