@@ -41,7 +41,7 @@ __all__ = [
     "MAX_PHASES", "HMMConvergenceWarning", "InsufficientDataError", "demo_features", "predict_step",
     "condition_step",
     "forward_filter", "backward_pass", "viterbi", "n_parameters", "InputDrivenARHMM", "OnlinePhaseFilter",
-    "select_n_phases", "segments",
+    "merge_phases", "select_n_phases", "segments",
 ]
 
 MAX_PHASES = 10

@@ -294,3 +294,62 @@ def kinematic_trial(waypoints, hole, capture_radius=1e-3, speed=0.01, time_budge
     end = idx[0] if idx.size else len(t) - 1
     return {"success": bool(idx.size), "time": float(t[end]), "path_length": path_length(states[:end + 1]),
             "closest": float(dist.min())}
+
+
+def compare_methods_kinematic(learner, holes, start, methods, capture_radius=0.5e-3, speed=0.01,
+                              time_budget=30.0, yaw_speed=0.2, yaw_tolerance=0.05, rng=None,
+                              workspace=DEFAULT_WORKSPACE, keep_paths=False):
+    """Run every method on the same holes with the same time budget and speed on the kinematic model.
+
+    Stochastic planners (``tshix``, ``random``) plan afresh for every trial; deterministic ones
+    (``ergodic``, ``spiral``) plan once, since their path does not depend on the hole.
+
+    Parameters
+    ----------
+    learner : lmc_learning.search.SearchLearner
+        Fitted.
+    holes : array, shape (n, d)
+        World hole poses.
+    start : array, shape (d,)
+        World start (the search frame origin at execution).
+    methods : dict
+        ``{label: (method, params)}`` with ``method`` in ``lmc_learning.search.METHODS`` and ``params``
+        for :meth:`SearchLearner.plan` (``n_samples`` is passed for TSHIX).
+    capture_radius, speed, time_budget, yaw_speed, yaw_tolerance : float
+        See :func:`kinematic_trial` (m, m/s, s, rad/s, rad).
+    rng : numpy.random.Generator or None
+        None = ``default_rng(0)``; each method gets its own child generator so adding a method does not
+        change the others' draws.
+    workspace : (lo, hi) or None
+    keep_paths : bool
+        Keep each trial's waypoints under ``"paths"`` (for plots).
+
+    Returns
+    -------
+    report : dict
+        ``{label: {"method", "params", "success_rate", "trials", "mean_time", "results": [{"hole",
+        "success", "time", "path_length"}], ["paths"]}}``; ``mean_time`` is over the successes (s).
+    """
+    rng = np.random.default_rng(0) if rng is None else rng
+    children = rng.spawn(len(methods))
+    report = {}
+    for (label, (method, params)), child in zip(methods.items(), children):
+        params = dict(params)
+        n_samples = params.pop("n_samples", 300)
+        results, paths, wp = [], [], None
+        for hole in np.asarray(holes, dtype=float):
+            if wp is None or method in ("tshix", "random"):
+                wp = learner.plan(method, n_samples=n_samples, rng=child, start_xy=start, **params)
+            r = kinematic_trial(wp, hole, capture_radius, speed, time_budget, yaw_speed, yaw_tolerance, workspace)
+            results.append({"hole": hole.tolist(), "success": r["success"], "time": r["time"],
+                            "path_length": r["path_length"]})
+            if keep_paths:
+                paths.append(wp)
+        ok = [r for r in results if r["success"]]
+        report[label] = {"method": method, "params": {"n_samples": n_samples, **params} if method == "tshix"
+                         else params, "success_rate": len(ok) / max(1, len(results)), "trials": len(results),
+                         "mean_time": float(np.mean([r["time"] for r in ok])) if ok else None,
+                         "results": results}
+        if keep_paths:
+            report[label]["paths"] = paths
+    return report

@@ -171,14 +171,23 @@ def _find_topic(reader, given, suffix, required, what, path):
     return found
 
 
-def _read_stamped(reader, conns, path, frame=names.WORLD_FRAME):
+def _read_raw(reader, conn_lists):
+    """One pass over the bag: {topic: [(log_time, data), ...]} for the connections in ``conn_lists``."""
+    wanted = [c for conns in conn_lists if conns for c in conns]
+    raw = {c.topic: [] for c in wanted}
+    for conn, ts, data in reader.messages(wanted):
+        raw[conn.topic].append((ts, data))
+    return raw
+
+
+def _read_stamped(raw, conns, path, frame=names.WORLD_FRAME):
     """Stamps (ns, int64, sorted, unique) and values (m, k) of a Header+float64 topic; NaN rows dropped."""
     msgtype = conns[0].msgtype
     if msgtype not in N_DOUBLES:
         raise BagError(f"{path}: topic {conns[0].topic} has type {msgtype}, expected one of "
                        f"{sorted(N_DOUBLES)}")
     stamps, rows, frames = [], [], set()
-    for _, _, data in reader.messages(conns):
+    for _, data in raw[conns[0].topic]:
         st, fr, vals = _decode(data, msgtype)
         stamps.append(st)
         rows.append(vals)
@@ -202,7 +211,7 @@ def _read_stamped(reader, conns, path, frame=names.WORLD_FRAME):
 
 
 def _hold(t_src_ns, values, t_ns):
-    """Zero-order hold of ``values`` (stamped ``t_src_ns``, sorted) at ``t_ns``; before the first: the first."""
+    """Zero-order hold of ``values`` (stamped ``t_src_ns``, sorted) at ``t_ns``; the first value before it."""
     idx = np.searchsorted(t_src_ns, t_ns, side="right") - 1
     return values[np.clip(idx, 0, len(t_src_ns) - 1)]
 
@@ -242,9 +251,10 @@ def read_demo(bag_path, pose_topic=None, wrench_topic=None, intent_topic=None, p
         wconns = _find_topic(reader, wrench_topic, names.FT_WRENCH, True, "wrench", path)
         iconns = _find_topic(reader, intent_topic, names.TEACHER_INTENT, False, "intent", path)
         phconns = _find_topic(reader, phase_topic, names.TEACHER_PHASE, False, "phase", path)
+        raw = _read_raw(reader, [pconns, wconns, iconns, phconns])
         dropped = {}
-        tp, pose, dropped[pconns[0].topic] = _read_stamped(reader, pconns, path)
-        tw, wrench, dropped[wconns[0].topic] = _read_stamped(reader, wconns, path)
+        tp, pose, dropped[pconns[0].topic] = _read_stamped(raw, pconns, path)
+        tw, wrench, dropped[wconns[0].topic] = _read_stamped(raw, wconns, path)
         if len(tp) == 0:
             raise BagError(f"{path}: pose topic {pconns[0].topic} has no finite message")
         if len(tw) == 0:
@@ -256,13 +266,13 @@ def read_demo(bag_path, pose_topic=None, wrench_topic=None, intent_topic=None, p
 
         intent = None
         if iconns:
-            ti, iv, dropped[iconns[0].topic] = _read_stamped(reader, iconns, path)
+            ti, iv, dropped[iconns[0].topic] = _read_stamped(raw, iconns, path)
             if len(ti):
                 intent = _hold(ti, iv, tp)
         phase = None
         if phconns:
             stamps, vals = [], []
-            for _, ts, data in reader.messages(phconns):
+            for ts, data in raw[phconns[0].topic]:
                 stamps.append(ts)
                 vals.append(decode_int32(data) if data[1] == 1
                             else int(_typestore().deserialize_cdr(bytes(data), T_INT32).data))
@@ -313,7 +323,8 @@ def _resample(demo: Demo, rate_hz: float):
     quat = Slerp(demo.t, Rotation.from_quat(demo.quat_xyzw))(np.clip(t, demo.t[0], demo.t[-1])).as_quat()
     intent = None if demo.intent_world is None else _hold(demo.t, np.asarray(demo.intent_world), t)
     phase = None if demo.phase is None else _hold(demo.t, np.asarray(demo.phase), t)
-    return Demo(t=t, position_world=lin(demo.position_world), quat_xyzw=quat, force_world=lin(demo.force_world),
+    return Demo(t=t, position_world=lin(demo.position_world), quat_xyzw=quat,
+                force_world=lin(demo.force_world),
                 torque_world=lin(demo.torque_world), intent_world=intent, phase=phase, name=demo.name,
                 meta=dict(demo.meta))
 
@@ -368,7 +379,8 @@ def write_demo_bag(demo: Demo, bag_dir, rate_hz: float | None = None, namespace:
     writer = Writer(bag_dir, version=9, storage_plugin=StoragePlugin.MCAP)
     writer.open()
     try:
-        conns = [writer.add_connection(_ns_topic(namespace, name), mt, typestore=ts) for name, mt, _ in streams]
+        conns = [writer.add_connection(_ns_topic(namespace, name), mt, typestore=ts)
+                 for name, mt, _ in streams]
         for i, st in enumerate(stamps):
             for conn, (_, mt, rows) in zip(conns, streams):
                 data = encode_int32(rows[i]) if mt == T_INT32 else encode_stamped(st, frame, rows[i])

@@ -50,6 +50,10 @@ class RobotSpec:
     lin_damping : damping on the TCP velocity, N s/m (robot side); 0 = pure FRI-like zero stiffness.
     rest_q : seed and null-space target of the IK in :meth:`Robot.reset`, rad.
     hold_stiffness, hold_damping : (translational N/m, rotational N m/rad), (N s/m, N m s/rad) of hold().
+    rotor_inertia : kg m^2 added about the joint axis of joints 1..7 (the motors' reflected inertia, which
+        the URDF leaves out). The wrist matters: without it the last link and tool have ~3e-4 kg m^2 about
+        the tool axis, so a 500 Hz controller's rotational damping of 2 N m s/rad (critical for 20 N m/rad at
+        0.05 kg m^2) is unstable there (D T / I > 2) and spun the tool at 3 rad/s in the executor.
     """
 
     namespace: str = ""
@@ -64,6 +68,7 @@ class RobotSpec:
     rest_q: tuple = REST_Q
     hold_stiffness: tuple = (3000.0, 60.0)
     hold_damping: tuple = (150.0, 3.0)
+    rotor_inertia: tuple = (0.0, 0.0, 0.0, 0.0, 0.02, 0.02, 0.02)
 
 
 @dataclass
@@ -205,6 +210,11 @@ class Robot:
         c.setJointMotorControlArray(self.body, self.joints, pybullet.VELOCITY_CONTROL, forces=[0.0] * 7)
         for j in range(-1, 8):
             c.changeDynamics(self.body, j, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0)
+        for j, extra in enumerate(spec.rotor_inertia):
+            if extra:  # added on all three principal axes: z alone would break I_xx + I_yy >= I_zz
+                ixx, iyy, izz = c.getDynamicsInfo(self.body, j)[2]
+                e = float(extra)
+                c.changeDynamics(self.body, j, localInertiaDiagonal=(ixx + e, iyy + e, izz + e))
         c.changeDynamics(self.body, self.tool_link, lateralFriction=1.0, spinningFriction=0.0,
                          rollingFriction=0.0, restitution=0.0)
         c.enableJointForceTorqueSensor(self.body, self.ft_joint, True)

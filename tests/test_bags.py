@@ -218,7 +218,8 @@ def test_missing_topics_name_the_topics_present(tmp_path):
     with pytest.raises(bags.BagError, match="no pose topic '/other'"):
         bags.read_demo(bag, pose_topic="/other")
     # given topics win over the suffix rule
-    two = _bag_with(tmp_path, "two", [("/a/tcp_pose", bags.T_POSE, "world"), ("/b/tcp_pose", bags.T_POSE, "world"),
+    two = _bag_with(tmp_path, "two", [("/a/tcp_pose", bags.T_POSE, "world"),
+                                      ("/b/tcp_pose", bags.T_POSE, "world"),
                                       ("/a/ft_wrench", bags.T_WRENCH, "world")])
     with pytest.raises(bags.BagError, match="several pose topics"):
         bags.read_demo(two)
@@ -227,7 +228,8 @@ def test_missing_topics_name_the_topics_present(tmp_path):
 
 
 def test_frame_other_than_world(tmp_path):
-    bag = _bag_with(tmp_path, "tool", [("/tcp_pose", bags.T_POSE, "world"), ("/ft_wrench", bags.T_WRENCH, "tool0")])
+    bag = _bag_with(tmp_path, "tool", [("/tcp_pose", bags.T_POSE, "world"),
+                                       ("/ft_wrench", bags.T_WRENCH, "tool0")])
     with pytest.raises(bags.BagError, match=r"/ft_wrench.*'tool0'.*expected 'world'"):
         bags.read_demo(bag)
 
@@ -286,7 +288,6 @@ def test_bag_info(tmp_path, capsys):
 
 def _killed_copy(bag, dst, keep_bytes=None):
     """Simulate a SIGKILL: no metadata.yaml, the MCAP cut at its data end (or at keep_bytes)."""
-    from rosbags.rosbag2.storage_mcap import McapReader  # noqa: F401  (just to be sure rosbags is there)
     shutil.copytree(bag, dst)
     (dst / "metadata.yaml").unlink()
     src = dst / f"{bag.name}.mcap"

@@ -20,7 +20,7 @@ def test_importing_does_not_import_rclpy():
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
-@pytest.mark.parametrize("ns", [0, 1, 999_999_999, 1_000_000_000, 1_700_000_000_123_456_789, -1, -1_500_000_000])
+@pytest.mark.parametrize("ns", [0, 1, 999_999_999, 10**9, 1_700_000_000_123_456_789, -1, -1_500_000_000])
 def test_stamp_round_trip(ns):
     st = convert.ns_to_stamp(ns)
     assert 0 <= st.nanosec < 1_000_000_000

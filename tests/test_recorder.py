@@ -5,7 +5,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -105,7 +104,8 @@ class Harness:
 
 
 def start_recorder(namespace, output_dir, *params):
-    args = [sys.executable, "-m", "lmc_learning.nodes.recorder_node", "--ros-args", "-r", f"__ns:={namespace}",
+    args = [sys.executable, "-m", "lmc_learning.nodes.recorder_node", "--ros-args",
+            "-r", f"__ns:={namespace}",
             "-p", f"output_dir:={output_dir}"]
     for p in params:
         args += ["-p", p]

@@ -17,6 +17,7 @@ from __future__ import annotations
 import datetime
 import importlib
 import json
+import sys
 from pathlib import Path
 
 import rclpy
@@ -159,7 +160,12 @@ def _desc(text: str):
 
 def main(args=None):
     rclpy.init(args=args)
-    node = RecorderNode()
+    try:
+        node = RecorderNode()
+    except ValueError as exc:  # a bad parameter: say so, no traceback
+        print(f"lmc-recorder: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
     # EventsExecutor: ~5x the message rate of the SingleThreadedExecutor (docs: RCLPY_PERF). Its spin() and
     # spin_once() without a timeout never run a callback in this build (rclpy 7.1 wheels): poll with one.
     executor = EventsExecutor()
@@ -175,4 +181,4 @@ def main(args=None):
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
