@@ -509,7 +509,7 @@ class SectorVote:
         return polygon_vertices(self.intersection_halfplanes())
 
 
-def desired_direction_by_sectors(motion_dir, env_dir, weights, demo_index=None, is_free=None, eps=np.deg2rad(8.0),
+def desired_direction_by_sectors(motion_dir, env_dir, weights, demo_index=None, is_free=None, eps=np.deg2rad(4.0),
                                  eps_in_plane=None, grid_size=48):
     """Desired direction as the Chebyshev centre of the intersection of the voted-in sectors.
 

@@ -299,7 +299,7 @@ def gmm_n_parameters(n_components, dim):
     return (n_components - 1) + n_components * dim + n_components * dim * (dim + 1) // 2
 
 
-def gmm_fit(points, n_components, rng, sample_weight=None, max_iter=300, tol=1e-8, n_init=3,
+def gmm_fit(points, n_components, rng, sample_weight=None, max_iter=300, tol=1e-6, n_init=3,
             reg_covar=1e-3):
     """Fit a full-covariance Gaussian mixture by EM (k-means++ initialisation, best of ``n_init``).
 

@@ -102,16 +102,19 @@ def test_smoothing_keeps_endpoints_near():
     pts = np.vstack([[0, 0], rng.normal(size=(80, 2)) * 3e-3])
     order, _ = tsp_open_path(pts)
     tour = pts[order]
-    smooth = S.savgol_smooth_path(tour, spacing=0.25e-3, window=1e-3)
+    smooth = S.savgol_smooth_path(tour, spacing=0.25e-3, window=2e-3)
     assert np.linalg.norm(smooth[0] - tour[0]) < 0.2e-3
     assert np.linalg.norm(smooth[-1] - tour[-1]) < 0.2e-3
-    # smoother: the summed turning angle drops
-    def turning(p):
+    # smoother: the bending energy (sum of squared turning angles per step) drops
+    def bending(p):
         v = np.diff(p, axis=0)
         v = v[np.linalg.norm(v, axis=1) > 0]
         a = np.arctan2(v[:, 1], v[:, 0])
-        return np.abs(np.angle(np.exp(1j * np.diff(a)))).sum()
-    assert turning(smooth) < 0.8 * turning(S.resample_polyline(tour, 0.25e-3))
+        return np.sum(np.angle(np.exp(1j * np.diff(a))) ** 2)
+    assert bending(smooth) < 0.5 * bending(S.resample_polyline(tour, 0.25e-3))
+    # ... while staying close to the tour
+    from scipy.spatial import cKDTree
+    assert np.max(cKDTree(S.resample_polyline(tour, 0.05e-3)).query(smooth)[0]) < 0.6e-3
 
 
 def test_tshix_plan_shape_and_info(learner):
