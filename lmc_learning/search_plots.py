@@ -67,12 +67,14 @@ def plot_search_paths(paths, distribution, start_xy, hole_xy, out_png, capture_r
     out_png = Path(out_png)
     out_png.parent.mkdir(parents=True, exist_ok=True)
     names = list(paths)
-    fig = Figure(figsize=(4.0 * len(names), 4.2), dpi=110)
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(1, len(names), squeeze=False)[0]
     start = np.asarray(start_xy, dtype=float)[:2]
     hole = np.asarray(hole_xy, dtype=float)[:2]
     lo, hi = distribution.bounding_box(3.5)
+    lo, hi = np.minimum(lo[:2], hole - start - 1e-3), np.maximum(hi[:2], hole - start + 1e-3)
+    aspect = float((hi[1] - lo[1]) / (hi[0] - lo[0]))
+    fig = Figure(figsize=(4.0 * len(names), 4.0 * aspect + 1.2), dpi=110)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, len(names), squeeze=False)[0]
     for ax, name in zip(axes, names):
         w = np.asarray(paths[name], dtype=float)
         distribution_ellipses(ax, distribution, start)

@@ -134,7 +134,7 @@ class SimNode(Node):
         if port.holding:
             self.in_physics(lambda: port.robot.hold(False))
             port.holding = False
-        self.lockstep_tick(names.WRENCH_COMMAND)
+        self.lockstep_tick(names.WRENCH_COMMAND, msg)
 
     def on_teacher(self, port, msg):
         if not (convert.is_finite_wrench(msg) and convert.has_frame(msg, names.WORLD_FRAME)):
@@ -142,10 +142,14 @@ class SimNode(Node):
             return
         port.robot.set_teacher_wrench(convert.wrench_to_numpy(msg))
         port.last_cmd_wall = time.perf_counter()
-        self.lockstep_tick(names.TEACHER_WRENCH)
+        self.lockstep_tick(names.TEACHER_WRENCH, msg)
 
-    def lockstep_tick(self, topic):
-        if self.p["lockstep"] and topic == self.p["lockstep_topic"]:
+    def lockstep_tick(self, topic, msg):
+        """Lockstep: advance once per answer to the *newest* published state (the answer carries that state's
+        stamp). Answers to an older or repeated state (e.g. after an idle re-publish) set the wrench but do
+        not step, so exactly one step cycle circulates and a run is deterministic."""
+        if (self.p["lockstep"] and topic == self.p["lockstep_topic"]
+                and convert.stamp_to_ns(msg.header.stamp) == self.last_pub_ns):
             self.world.step(int(self.p["steps_per_command"]))
             self.publish_all()
 
@@ -173,6 +177,7 @@ class SimNode(Node):
         if nsec >= 1_000_000_000:
             sec, nsec = sec + 1, nsec - 1_000_000_000
         self.clock_msg.clock.sec, self.clock_msg.clock.nanosec = sec, nsec
+        self.last_pub_ns = sec * 1_000_000_000 + nsec
         self.clock_pub.publish(self.clock_msg)
         for port in self.ports:
             port.publish(port.robot.state(), sec, nsec)

@@ -1,0 +1,547 @@
+"""Multi-phase learning: segment demonstrations with the AR-HMM, then one LMC per phase (issue 5).
+
+Pipeline (pure numpy, no rclpy)::
+
+    demos --check topics--> active window (idle start/end cut) --select_n_phases / fit--> Viterbi labels
+          --min-duration clean-up--> phases with the same LMC merged (HMM refitted) --> segments
+          --slice per phase--> one LMCLearner per phase --> lmc-policy/1 with an ``hmm:`` block
+
+* :func:`segment_demos` — labels and segments of every demo (same phase id = same phase in every demo);
+* :func:`segment_bags` — the same for bags, in the JSON form of ``lmc segment --json``;
+* :func:`learn_multiphase` — the multi-phase policy behind ``lmc learn --phases K|auto``.
+
+Why the extra steps around the colleague's core (``lmc_learning.hmm``):
+
+* *Active window.* Before the teacher starts and after it lets go the tool stands still (or coasts to a
+  stop with no push); such stretches carry no force-to-motion law of the task and would become a phase of
+  their own. Samples before the first and after the last model-rate step faster than ``idle_speed`` are
+  left out of the fit and then given to the first / last segment.
+* *Minimum duration.* Viterbi runs shorter than ``min_segment_s`` are given to the longer neighbour (a
+  compliant phase of the task lasts longer than 0.2 s; shorter runs are flicker at boundaries).
+* *Same LMC, same phase.* The issue asks to merge phases whose dynamics *and LMCs* are indistinguishable.
+  On the simulator's demos the dynamics alone keep apart what one LMC serves (the teacher's push varies in
+  magnitude, so the constant velocity of eq. 6.1 does; and the two plates' contact laws differ by friction):
+  two phases whose learned translational desired directions are within ``lmc_merge_deg`` (or both absent)
+  are merged and EM is rerun from the merged responsibilities, as :func:`lmc_learning.hmm.merge_phases`
+  does.
+"""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+from lmc_learning import hmm as _hmm
+from lmc_learning.lmc import LMCLearner
+from lmc_learning.preprocess import DemoError, LearningError
+from lmc_msgs_py.demo import Demo
+
+__all__ = ["SegmentationError", "check_phases", "check_topic_sets", "slice_demo", "segment_demos",
+           "segment_bags", "learn_multiphase", "DEFAULTS"]
+
+#: Segmentation settings (see the module docstring); override any of them through ``seg_params``.
+DEFAULTS = {
+    "k_max": 6,              # BIC sweep K = 1..k_max (capped by what the data supports)
+    "min_segment_s": 0.2,    # s; shorter Viterbi runs are absorbed; shorter segments skipped for LMCs
+    "idle_speed": 0.005,     # m/s; slower leading / trailing samples are outside the active window
+    "lmc_merge_deg": None,   # deg: merge phases whose LMC directions agree this well (None: off; see docs)
+    "lmc_merge_refit": False,  # False: keep the HMM, map its phases to LMC phases; True: rerun EM merged
+    "n_restarts": 3,
+}
+
+
+class SegmentationError(LearningError):
+    """Segmentation cannot proceed (bad phase count, mismatched bags, an empty phase); says why."""
+
+
+# ------------------------------------------------------------------------------------------- checks
+def _counts(demos, rate_hz=50.0):
+    """Transitions per demo at the model rate, and the text used in error messages."""
+    n = []
+    for d in demos:
+        f = _hmm._block_factor(np.asarray(d.t, float), rate_hz)
+        n.append(max(0, -(-len(d.t) // f) - 1))
+    text = ", ".join(f"{d.name or f'demo[{i}]'}: {len(d.t)} samples = {k} transitions at {rate_hz:g} Hz"
+                     for i, (d, k) in enumerate(zip(demos, n)))
+    return n, text
+
+
+def check_phases(phases, demos=None, rate_hz=50.0):
+    """Validate a phase count: an int 1..10 or ``"auto"``.
+
+    Parameters
+    ----------
+    phases : int or str
+    demos : sequence of Demo, optional
+        When given, messages state the sample counts and how many phases they support.
+
+    Returns
+    -------
+    int or "auto"
+
+    Raises
+    ------
+    SegmentationError
+    """
+    support = ""
+    max_k = _hmm.MAX_PHASES
+    if demos is not None:
+        n, text = _counts(demos, rate_hz)
+        per = _hmm.InputDrivenARHMM(n_phases=1)._per_phase_min_samples()
+        max_k = min(_hmm.MAX_PHASES, sum(n) // per)
+        support = (f" (the demos have {sum(n)} transitions: {text}; at {per} transitions per phase they "
+                   f"support at most {max_k} phase(s))")
+    if isinstance(phases, str):
+        if phases.strip().lower() == "auto":
+            return "auto"
+        try:
+            phases = int(phases)
+        except ValueError:
+            raise SegmentationError(f"phases: expected an integer 1..{_hmm.MAX_PHASES} or 'auto', got "
+                                    f"{phases!r}{support}") from None
+    if isinstance(phases, bool) or not isinstance(phases, (int, np.integer)):
+        raise SegmentationError(f"phases: expected an integer 1..{_hmm.MAX_PHASES} or 'auto', got {phases!r}")
+    if not 1 <= phases <= _hmm.MAX_PHASES:
+        raise SegmentationError(f"phases: expected an integer 1..{_hmm.MAX_PHASES} or 'auto', got "
+                                f"{phases}{support}")
+    if demos is not None and phases > max_k:
+        raise SegmentationError(f"phases={phases}: more phases than the data can support{support}")
+    return int(phases)
+
+
+def check_topic_sets(demos):
+    """All demos must come from the same pose and wrench topics (``Demo.meta['topics']`` of bags).
+
+    Raises
+    ------
+    SegmentationError
+        Naming every demo and its topics, when they differ.
+    """
+    sets = {}
+    for i, d in enumerate(demos):
+        topics = (d.meta or {}).get("topics")
+        if topics:
+            key = tuple(sorted((k, v) for k, v in topics.items() if k in ("pose", "wrench") and v))
+            sets.setdefault(key, []).append(d.name or f"demo[{i}]")
+    if len(sets) > 1:
+        parts = "; ".join(f"{', '.join(names)}: {', '.join(f'{k}={v}' for k, v in key)}"
+                          for key, names in sets.items())
+        raise SegmentationError(f"demonstrations with different topic sets cannot be segmented together: {parts}")
+
+
+def slice_demo(demo, t_start, t_end, t_zero=True):
+    """The samples of ``demo`` with ``t_start <= t < t_end`` (``t <= t_end`` at the demo's end).
+
+    Parameters
+    ----------
+    demo : Demo
+    t_start, t_end : float
+        s, in the demo's own time.
+    t_zero : bool
+        Shift ``t`` so the slice starts at 0 (its own t); ``meta['t_offset']`` keeps the shift (s).
+
+    Returns
+    -------
+    Demo
+    """
+    t = np.asarray(demo.t, float)
+    keep = (t >= t_start) & ((t < t_end) | (t_end >= t[-1]))
+    off = float(t[keep][0]) if t_zero and keep.any() else 0.0
+    pick = lambda a: None if a is None else np.asarray(a)[keep]  # noqa: E731
+    meta = dict(demo.meta or {})
+    meta.update({"t_offset": off, "parent": demo.name, "t_start": float(t_start), "t_end": float(t_end)})
+    return Demo(t=t[keep] - off, position_world=demo.position_world[keep], quat_xyzw=demo.quat_xyzw[keep],
+                force_world=demo.force_world[keep], torque_world=demo.torque_world[keep],
+                intent_world=pick(demo.intent_world), phase=pick(demo.phase),
+                name=f"{demo.name}[{t_start:.3f}:{t_end:.3f}]", meta=meta)
+
+
+# ---------------------------------------------------------------------------------------- helpers
+def _active_window(demo, idle_speed, rate_hz):
+    """(t_first, t_last) of the moving part: from the first to the last model-rate step > idle_speed."""
+    s, _, t = _hmm.demo_features(demo, rate_hz=rate_hz)
+    if len(t) < 3:
+        return float(demo.t[0]), float(demo.t[-1])
+    speed = np.linalg.norm(np.diff(s[:, :3] if s.shape[1] >= 3 else s, axis=0), axis=1) / np.diff(t)
+    moving = np.flatnonzero(speed > idle_speed)
+    if len(moving) == 0:
+        return float(demo.t[0]), float(demo.t[-1])
+    return float(t[moving[0]]), float(t[moving[-1] + 1])
+
+
+def _clean_runs(segs, min_s):
+    """Give runs shorter than ``min_s`` to their longer neighbour until none is left (or one run)."""
+    segs = [dict(s) for s in segs]
+    while len(segs) > 1:
+        durs = [s["t_end"] - s["t_start"] for s in segs]
+        i = int(np.argmin(durs))
+        if durs[i] >= min_s:
+            break
+        if i == 0:
+            j = 1
+        elif i == len(segs) - 1:
+            j = i - 1
+        else:
+            j = i - 1 if durs[i - 1] >= durs[i + 1] else i + 1
+        if j < i:
+            segs[j]["t_end"] = segs[i]["t_end"]
+        else:
+            segs[j]["t_start"] = segs[i]["t_start"]
+        del segs[i]
+        out = [segs[0]]
+        for s in segs[1:]:
+            if s["phase"] == out[-1]["phase"]:
+                out[-1]["t_end"] = s["t_end"]
+            else:
+                out.append(s)
+        segs = out
+    return segs
+
+
+def _labels_from_segments(segs, t):
+    lab = np.empty(len(t), dtype=int)
+    for s in segs:
+        lab[(t >= s["t_start"]) | (s is segs[0])] = s["phase"]
+    return lab
+
+
+def _learn_phase_lmcs(demos, segs_per_demo, k, min_s, learner_params, strict=True):
+    """One LMCLearner per phase id 0..k-1 from that phase's segments; returns (learners, used, skipped)."""
+    learners, used, skipped = [], [], []
+    for ph in range(k):
+        parts, u, sk = [], [], []
+        for d, segs in zip(demos, segs_per_demo):
+            for s in segs:
+                if s["phase"] != ph:
+                    continue
+                rec = {"demo": d.name, "t_start": round(float(s["t_start"]), 4),
+                       "t_end": round(float(s["t_end"]), 4)}
+                if s["t_end"] - s["t_start"] < min_s:
+                    sk.append(rec)
+                    continue
+                part = slice_demo(d, s["t_start"], s["t_end"])
+                if not _moves(part, learner_params):
+                    sk.append({**rec, "reason": "no motion"})
+                    continue
+                parts.append(part)
+                u.append(rec)
+        if not parts:
+            if strict:
+                raise SegmentationError(
+                    f"phase {ph}: no usable samples (no segment of at least {min_s:g} s in any demo; "
+                    f"skipped: {sk or 'none found'}); use fewer phases")
+            learners.append(None)
+        else:
+            try:
+                learners.append(LMCLearner(**learner_params).fit(parts))
+            except DemoError as exc:
+                if strict:
+                    raise SegmentationError(f"phase {ph}: {exc}") from None
+                learners.append(None)
+        used.append(u)
+        skipped.append(sk)
+    return learners, used, skipped
+
+
+def _moves(demo, learner_params):
+    """Does the segment translate or turn enough for an LMC (LMCLearner's min_travel_m / min_rotation_deg)?"""
+    defaults = LMCLearner().get_params()
+    travel_min = float(learner_params.get("min_travel_m", defaults["min_travel_m"]))
+    turn_min = np.deg2rad(float(learner_params.get("min_rotation_deg", defaults["min_rotation_deg"])))
+    s, _, _ = _hmm.demo_features(demo, state=("position", "rotation"), rate_hz=50.0)
+    step = np.diff(s, axis=0)
+    travel = float(np.linalg.norm(step[:, :3], axis=1).sum())
+    turn = float(np.linalg.norm(step[:, 3:], axis=1).sum())
+    return travel >= 2.0 * travel_min or turn >= 2.0 * turn_min
+
+
+def _direction(learner):
+    if learner is None:
+        return None
+    d = learner.translation_.desired_direction_
+    return None if d is None else np.asarray(d, float)
+
+
+def _lmc_groups(learners, max_deg):
+    """Union of phases whose translational desired directions agree within ``max_deg`` (or both lack one)."""
+    k = len(learners)
+    parent = list(range(k))
+
+    def find(i):
+        while parent[i] != i:
+            i = parent[i]
+        return i
+
+    cos_min = np.cos(np.deg2rad(max_deg))
+    for i in range(k):
+        for j in range(i + 1, k):
+            di, dj = _direction(learners[i]), _direction(learners[j])
+            if learners[i] is None or learners[j] is None:
+                same = True  # a phase with no usable LMC serves nothing on its own
+            elif di is None and dj is None:
+                same = True
+            elif di is None or dj is None:
+                same = False
+            else:
+                same = float(di @ dj) >= cos_min
+            if same:
+                parent[find(j)] = find(i)
+    roots = sorted({find(i) for i in range(k)})
+    return [[i for i in range(k) if find(i) == r] for r in roots]
+
+
+def _refit_merged(model, active, groups, seed):
+    """EM with len(groups) phases from the merged responsibilities (as hmm.merge_phases does)."""
+    g = model._train_gamma
+    g0 = np.stack([g[:, grp].sum(axis=1) for grp in groups], axis=1)
+    feats = [model.features(d) for d in active]
+    new = _hmm.InputDrivenARHMM(**{**model.get_params(), "n_phases": len(groups), "random_state": seed})
+    new._fit_features([f[0] for f in feats], [f[1] for f in feats], init_gamma=g0)
+    new.selection_ = dict(getattr(model, "selection_", {}) or {})
+    return new
+
+
+# ------------------------------------------------------------------------------------ segmentation
+def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_params=None, **seg_params):
+    """Segment demonstrations into phases shared by all of them.
+
+    Parameters
+    ----------
+    demos : sequence of Demo
+        World frame, SI units, from the same topics.
+    phases : int or "auto"
+        K (1..10), or ``"auto"``: BIC sweep K = 1..k_max with merging (:func:`lmc_learning.hmm.select_n_phases`).
+    transitions : {'input', 'state', 'fixed'}
+    seed : int
+        Seeds EM's k-means restarts.
+    learner_params : dict, optional
+        For the per-phase LMCs used by the LMC merge (see :class:`LMCLearner`).
+    **seg_params
+        Override :data:`DEFAULTS` (``k_max``, ``min_segment_s``, ``idle_speed``, ``lmc_merge_deg`` (None: no
+        LMC merge), ``n_restarts``) or pass further :class:`~lmc_learning.hmm.InputDrivenARHMM` arguments.
+
+    Returns
+    -------
+    dict
+        ``model`` (fitted InputDrivenARHMM), ``n_phases``, ``segments`` (per demo, list of ``{"phase",
+        "t_start", "t_end"}`` in the demo's t, s), ``labels`` (per demo, array (n,)), ``windows`` (active
+        window per demo, s), ``criterion`` (plain dict: how K was chosen, convergence, warnings),
+        ``learners`` (per phase LMCLearner or None), ``used`` / ``skipped`` (segment records per phase).
+    """
+    demos = list(demos)
+    if not demos:
+        raise SegmentationError("no demonstrations given")
+    for i, d in enumerate(demos):
+        if not isinstance(d, Demo):
+            raise SegmentationError(f"demonstration {i} is not a Demo (got {type(d).__name__})")
+    check_topic_sets(demos)
+    opts = {**DEFAULTS, **seg_params}
+    k_max, min_s = int(opts.pop("k_max")), float(opts.pop("min_segment_s"))
+    idle, merge_deg = opts.pop("idle_speed"), opts.pop("lmc_merge_deg")
+    opts_refit = opts.pop("lmc_merge_refit")
+    hmm_kw = {"transitions": transitions, "random_state": seed, **opts}
+    rate = hmm_kw.get("rate_hz", 50.0)
+    learner_params = dict(learner_params or {})
+
+    windows = [_active_window(d, idle, rate) if idle else (float(d.t[0]), float(d.t[-1])) for d in demos]
+    active = [slice_demo(d, *w, t_zero=False) for d, w in zip(demos, windows)]
+    k_req = check_phases(phases, active, rate if rate else 50.0)
+    caught = []
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always", _hmm.HMMConvergenceWarning)
+        if k_req == "auto":
+            per = _hmm.InputDrivenARHMM(n_phases=1)._per_phase_min_samples()
+            n_tr = sum(_counts(active, rate)[0])
+            k_hi = max(1, min(k_max, _hmm.MAX_PHASES, n_tr // per))
+            model = _hmm.select_n_phases(active, k_max=k_hi, **hmm_kw)
+            sel = model.selection_
+            criterion = {"name": sel["criterion"], "convention": sel["convention"], "k_range": [1, k_hi],
+                         "scores": {str(k): v for k, v in sel["scores"].items()}, "k_best": sel["k_best"],
+                         "merged": sel["merged"], "skipped": {str(k): v for k, v in sel["skipped"].items()},
+                         "converged_per_k": {str(k): v for k, v in sel["converged"].items()}}
+        else:
+            model = _hmm.InputDrivenARHMM(n_phases=k_req, **hmm_kw).fit(active)
+            criterion = {"name": "fixed", "k_requested": k_req}
+
+        def label(model, pmap=None):
+            segs, labs = [], []
+            for d, a, w in zip(demos, active, windows):
+                raw = model.predict(a)
+                if pmap is not None:
+                    raw = np.asarray(pmap)[raw]
+                sg = _clean_runs(_hmm.segments(raw, a.t), min_s)
+                sg[0]["t_start"], sg[-1]["t_end"] = float(d.t[0]), float(d.t[-1])
+                segs.append(sg)
+                labs.append(_labels_from_segments(sg, np.asarray(d.t, float)))
+            return segs, labs
+
+        segs, labs = label(model)
+        lmc_merges = []
+        phase_map = None
+
+        def n_pol():
+            return model.n_phases_ if phase_map is None else max(phase_map) + 1
+
+        refit = bool(opts_refit)
+        strict = k_req != "auto"
+        learners, used, skipped = _learn_phase_lmcs(demos, segs, model.n_phases_, min_s, learner_params,
+                                                    strict=False)
+        if k_req == "auto" and merge_deg is not None:
+            for _ in range(_hmm.MAX_PHASES):
+                k = n_pol()
+                alive = [p for p in range(k) if learners[p] is not None]
+                if not alive:
+                    break
+                groups = _lmc_groups([learners[p] for p in alive], merge_deg)
+                groups = [[alive[i] for i in g] for g in groups]
+                dead = [p for p in range(k) if learners[p] is None]
+                if dead:  # no usable segment left after the clean-up: fold into the longest phase
+                    big = max(range(len(groups)), key=lambda i: sum(
+                        s["t_end"] - s["t_start"] for sg in segs for s in sg if s["phase"] in groups[i]))
+                    groups[big] = sorted(groups[big] + dead)
+                if len(groups) == k:
+                    break
+                lmc_merges.append({"groups": groups, "k_before": int(k)})
+                if refit:
+                    model = _refit_merged(model, active, groups, seed)
+                    segs, labs = label(model)
+                else:  # keep the HMM; map its phases onto the merged ones
+                    mapping = {p: gi for gi, g in enumerate(groups) for p in g}
+                    phase_map = [mapping[p] for p in (phase_map or range(k))]
+                    segs, labs = label(model, phase_map)
+                learners, used, skipped = _learn_phase_lmcs(demos, segs, n_pol(), min_s,
+                                                            learner_params, strict=False)
+        if strict:
+            learners, used, skipped = _learn_phase_lmcs(demos, segs, n_pol(), min_s, learner_params,
+                                                        strict=True)
+        caught = [str(w.message) for w in rec if issubclass(w.category, _hmm.HMMConvergenceWarning)]
+    converged = bool(model.converged_)
+    if not converged:
+        msg = (f"EM did not converge for the final K={model.n_phases_} model (log-likelihood "
+               f"{model.log_likelihood_:.1f}); the segmentation may be unreliable")
+        warnings.warn(msg, _hmm.HMMConvergenceWarning, stacklevel=2)
+        caught.append(msg)
+    k_final = n_pol()
+    phase_map = list(range(model.n_phases_)) if phase_map is None else [int(p) for p in phase_map]
+    criterion.update({"n_phases": int(k_final), "n_hmm_phases": int(model.n_phases_),
+                      "phase_map": phase_map, "lmc_merges": lmc_merges, "converged": converged,
+                      "log_likelihood": float(model.log_likelihood_), "n_samples": int(model.n_samples_),
+                      "bic": float(model.bic(active)), "aic": float(model.aic(active)),
+                      "transitions": transitions, "seed": int(seed), "warnings": caught,
+                      "min_segment_s": min_s, "idle_speed": idle, "lmc_merge_deg": merge_deg})
+    return {"model": model, "n_phases": int(k_final), "phase_map": phase_map, "segments": segs, "labels": labs,
+            "windows": windows, "criterion": criterion, "learners": learners, "used": used,
+            "skipped": skipped, "active": active}
+
+
+def segment_bags(bags, phases="auto", transitions="input", seed=0, pose_topic=None, wrench_topic=None,
+                 plot_dir=None, return_details=False, **seg_params):
+    """Segment bags; the result of ``lmc segment --json``.
+
+    Parameters
+    ----------
+    bags : sequence of str or Path
+        rosbag2 directories (a folder of bags counts as its bags).
+    phases, transitions, seed, **seg_params
+        As :func:`segment_demos`.
+    pose_topic, wrench_topic : str, optional
+        Default: the topics ending in ``tcp_pose`` / ``ft_wrench``.
+    plot_dir : str or Path, optional
+        Write one PNG per bag there (:mod:`lmc_learning.segment_plots`).
+    return_details : bool
+        Also return the :func:`segment_demos` dict (and the plot paths under ``"plots"``).
+
+    Returns
+    -------
+    dict
+        ``{"bags": {BAG_PATH: [{"phase": int, "t_start": s, "t_end": s}, ...]}, "n_phases": K,
+        "criterion": {...}}``; times in s from the bag's first pose message; ``criterion["converged"]``
+        is False (and a warning issued) when EM did not converge.
+    """
+    from lmc_msgs_py.bags import expand_bag_paths, read_demo
+
+    paths = expand_bag_paths(bags)
+    if not paths:
+        raise SegmentationError("no bags given")
+    demos = [read_demo(p, pose_topic=pose_topic, wrench_topic=wrench_topic) for p in paths]
+    res = segment_demos(demos, phases=phases, transitions=transitions, seed=seed, **seg_params)
+    out = {"bags": {str(p): [{"phase": int(s["phase"]), "t_start": float(s["t_start"]),
+                              "t_end": float(s["t_end"])} for s in sg]
+                    for p, sg in zip(paths, res["segments"])},
+           "n_phases": int(res["n_phases"]),
+           "criterion": res["criterion"]}
+    from lmc_msgs_py.policy import to_plain
+
+    out = to_plain(out)
+    if plot_dir is not None:
+        from lmc_learning.segment_plots import save_segment_plots
+
+        res["plots"] = save_segment_plots(res["model"], demos, res["segments"], plot_dir)
+    return (out, res) if return_details else out
+
+
+# -------------------------------------------------------------------------------------- learning
+def learn_multiphase(demos, phases, bags=(), transitions="input", seed=0, seg_params=None, **learner_params):
+    """Segment, then learn one LMC per phase; build a multi-phase ``lmc-policy/1`` dict.
+
+    Parameters
+    ----------
+    demos : sequence of Demo
+    phases : int or "auto"
+    bags : sequence of str or Path
+        Recorded in ``source.bags``.
+    transitions : {'input', 'state', 'fixed'}
+    seed : int
+    seg_params : dict, optional
+        Segmentation settings (see :func:`segment_demos`).
+    **learner_params
+        Passed to every phase's :class:`~lmc_learning.lmc.LMCLearner`.
+
+    Returns
+    -------
+    policy : dict
+        ``phases[i]`` (name ``"phase{i}"``, diagnostics with the segment times) for HMM phase i, and
+        ``hmm`` = ``model.to_dict()`` plus ``online`` (what the executor's filter needs) and ``selection``.
+    summary : str
+    model : InputDrivenARHMM
+    """
+    from lmc_msgs_py.policy import new_policy
+
+    res = segment_demos(demos, phases=phases, transitions=transitions, seed=seed,
+                        learner_params=learner_params, **(seg_params or {}))
+    model = res["model"]
+    learners, used, skipped = _learn_phase_lmcs(list(demos), res["segments"], res["n_phases"],
+                                                res["criterion"]["min_segment_s"], learner_params, strict=True)
+    phase_dicts = []
+    for i, (ln, u, sk) in enumerate(zip(learners, used, skipped)):
+        ph = ln.to_phase_dict(f"phase{i}")
+        ph["diagnostics"].update({"hmm_phase": i, "segments": u, "skipped_segments": sk,
+                                  "duration_s": float(sum(r["t_end"] - r["t_start"] for r in u))})
+        phase_dicts.append(ph)
+    hmm_block = model.to_dict()
+    hmm_block["online"] = {
+        "filter": "OnlinePhaseFilter(InputDrivenARHMM.from_dict(hmm))",
+        "rate_hz": hmm_block["rate_hz"],
+        "state_features": list(model.state), "input_features": list(model.inputs),
+        "frames": "world; position m, rotation rad (rotation vector from the first pose), force N, torque N m",
+        "update": "block means over 1/rate_hz of the pose and wrench stream; update(s_prev, s, a) with a "
+                  "the input block at s_prev; active phase = argmax alpha",
+        "phase_to_policy": list(res["phase_map"]),
+        "select": "policy phase = phase_to_policy[argmax alpha] (or argmax of alpha summed per policy phase)",
+    }
+    crit = res["criterion"]
+    hmm_block["selection"] = {k: v for k, v in crit.items() if k != "warnings"}
+    hmm_block["warnings"] = list(crit["warnings"])
+    policy = new_policy(phase_dicts, bags=bags, hmm=hmm_block)
+    lines = [f"multi-phase LMC: {res['n_phases']} phase(s) ({model.n_phases_} HMM phases) from {len(res['segments'])} demonstration(s), "
+             f"transitions={transitions}, K chosen by {crit['name']}"
+             + ("" if crit["converged"] else " (EM DID NOT CONVERGE)")]
+    for d, sg in zip(demos, res["segments"]):
+        lines.append(f"  {d.name}: " + "  ".join(f"[{s['phase']}] {s['t_start']:.2f}-{s['t_end']:.2f} s"
+                                                 for s in sg))
+    for i, ln in enumerate(learners):
+        lines.append(f"--- phase{i} ({len(used[i])} segment(s), {len(skipped[i])} skipped) ---")
+        lines.append(ln.summary())
+    for w in crit["warnings"]:
+        lines.append(f"warning: {w}")
+    return policy, "\n".join(lines), model
