@@ -252,7 +252,7 @@ def _moves(demo, learner_params):
     step = np.diff(s, axis=0)
     travel = float(np.linalg.norm(step[:, :3], axis=1).sum())
     turn = float(np.linalg.norm(step[:, 3:], axis=1).sum())
-    return travel >= 2.0 * travel_min or turn >= 2.0 * turn_min
+    return travel >= travel_min or turn >= turn_min
 
 
 def _direction(learner):
@@ -386,16 +386,19 @@ def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_par
         strict = k_req != "auto"
         learners, used, skipped = _learn_phase_lmcs(demos, segs, model.n_phases_, min_s, learner_params,
                                                     strict=False)
-        if k_req == "auto" and merge_deg is not None:
+        if k_req == "auto":
             for _ in range(_hmm.MAX_PHASES):
                 k = n_pol()
                 alive = [p for p in range(k) if learners[p] is not None]
                 if not alive:
                     break
-                groups = _lmc_groups([learners[p] for p in alive], merge_deg)
-                groups = [[alive[i] for i in g] for g in groups]
+                if merge_deg is None:
+                    groups = [[p] for p in alive]
+                else:
+                    groups = _lmc_groups([learners[p] for p in alive], merge_deg)
+                    groups = [[alive[i] for i in g] for g in groups]
                 dead = [p for p in range(k) if learners[p] is None]
-                if dead:  # no usable segment left after the clean-up: fold into the longest phase
+                if dead:  # no usable (moving, >= min_segment_s) segment: fold into the longest phase
                     big = max(range(len(groups)), key=lambda i: sum(
                         s["t_end"] - s["t_start"] for sg in segs for s in sg if s["phase"] in groups[i]))
                     groups[big] = sorted(groups[big] + dead)
