@@ -18,9 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
-from lmc_learning.search import SearchLearner
-from lmc_learning.search_plots import plot_search_paths
-from lmc_learning.synthetic_search import NOMINAL_HOLE_XY, compare_methods_kinematic, draw_holes, make_search_demos
+if __package__ in (None, "") and str(Path(__file__).resolve().parents[1]) not in sys.path:
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
+
+from lmc_learning.search import SearchLearner  # noqa: E402
+from lmc_learning.search_plots import plot_search_paths  # noqa: E402
+from lmc_learning.synthetic_search import (  # noqa: E402
+    NOMINAL_HOLE_XY, compare_methods_kinematic, draw_holes, make_search_demos)
 
 
 def method_table(samples, budget, speed, capture_radius):

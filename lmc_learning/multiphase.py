@@ -44,7 +44,7 @@ DEFAULTS = {
     "k_max": 6,              # BIC sweep K = 1..k_max (capped by what the data supports)
     "min_segment_s": 0.2,    # s; shorter Viterbi runs are absorbed; shorter segments skipped for LMCs
     "idle_speed": 0.005,     # m/s; slower leading / trailing samples are outside the active window
-    "lmc_merge_deg": None,   # deg: merge phases whose LMC directions agree this well (None: off; see docs)
+    "lmc_merge_deg": 40.0,   # deg: merge phases whose LMC directions agree this well (None: off; see docs)
     "lmc_merge_refit": False,  # False: keep the HMM, map its phases to LMC phases; True: rerun EM merged
     "n_restarts": 3,
 }
@@ -398,10 +398,16 @@ def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_par
                     groups = _lmc_groups([learners[p] for p in alive], merge_deg)
                     groups = [[alive[i] for i in g] for g in groups]
                 dead = [p for p in range(k) if learners[p] is None]
-                if dead:  # no usable (moving, >= min_segment_s) segment: fold into the longest phase
-                    big = max(range(len(groups)), key=lambda i: sum(
-                        s["t_end"] - s["t_start"] for sg in segs for s in sg if s["phase"] in groups[i]))
-                    groups[big] = sorted(groups[big] + dead)
+                for p in dead:  # no usable (moving, >= min_segment_s) segment: join its most frequent neighbour
+                    votes = np.zeros(len(groups))
+                    where = {q: gi for gi, g in enumerate(groups) for q in g}
+                    for sg in segs:
+                        for a, b in zip(sg[:-1], sg[1:]):
+                            for x, y in ((a, b), (b, a)):
+                                if x["phase"] == p and y["phase"] in where:
+                                    votes[where[y["phase"]]] += 1
+                    gi = int(np.argmax(votes)) if votes.any() else 0
+                    groups[gi] = sorted(groups[gi] + [p])
                 if len(groups) == k:
                     break
                 lmc_merges.append({"groups": groups, "k_before": int(k)})

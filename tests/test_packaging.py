@@ -74,7 +74,8 @@ def test_ros2_run_lookup_with_ament_index(tmp_path):
     """Install into a scratch prefix, then do what `ros2 run lmc <exe>` does: find the prefix holding the
     package marker on AMENT_PREFIX_PATH and run PREFIX/lib/lmc/<exe>."""
     prefix = tmp_path / "prefix"
-    cmd = [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
+    # --ignore-installed: never uninstall the copy in this environment (pip would, for --prefix alone)
+    cmd = [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation", "--ignore-installed",
            "--prefix", str(prefix), str(ROOT)]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]

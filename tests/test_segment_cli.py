@@ -92,8 +92,8 @@ def test_segment_missing_bag(capsys, tmp_path):
     assert rc == 2 and out == ""
 
 
-@pytest.mark.xfail(strict=False, reason="the HMM core over-segments the simulator's valley_slide demos "
-                   "(K=4..6, plate slide split by push magnitude; see docs/SEGMENTATION.md)")
+@pytest.mark.xfail(strict=False, reason="sim demos: labels agree and K=2, but in 4/9 (demo seed x EM seed) runs a "
+                   "plate stretch is labelled as the bottom slide (boundary 0.3-0.5 s off); see docs/SEGMENTATION.md")
 def test_segment_json_sim(capsys, sim_bags):
     demos, bags = sim_bags
     rc, out, err = _run(capsys, ["segment", *bags, "--phases", "auto", "--json"])
