@@ -14,12 +14,9 @@ from lmc_sim_bridge.cli import segment as segment_cli
 TOL_S = 0.1
 
 
-@pytest.fixture(autouse=True)
-def _registered(monkeypatch):
-    """`segment` on the lmc parser, whether or not cli/__init__.py registers it yet."""
+def test_segment_is_a_subcommand_of_lmc():
     sub = next(a for a in cli.build_parser()._actions if a.dest == "command")
-    if "segment" not in sub.choices:
-        monkeypatch.setattr(cli, "SUBCOMMANDS", list(cli.SUBCOMMANDS) + [segment_cli.add_parser])
+    assert "segment" in sub.choices
 
 
 def _bottom_time(demo):

@@ -157,7 +157,13 @@ def _cmd_demo(a):
     return 0 if all(r["success"] for r in results) else 1
 
 
-SUBCOMMANDS = [_add_demo, _add_record, _add_bag_info, _add_plot_demo, _add_learn, _add_bench]
+def _add_segment(sub):
+    from lmc_sim_bridge.cli.segment import add_parser
+
+    add_parser(sub)
+
+
+SUBCOMMANDS = [_add_demo, _add_record, _add_bag_info, _add_plot_demo, _add_learn, _add_segment, _add_bench]
 
 
 def build_parser():
