@@ -21,13 +21,17 @@ def _add_record(sub):
     p.add_argument("--seed", type=int, default=0, help="seed of the teacher (default: 0)")
     p.add_argument("--gui", action="store_true", help="open the PyBullet GUI")
     p.add_argument("--timeout", type=float, default=60.0, help="wall seconds allowed per demonstration")
+    p.add_argument("--topics", default=None,
+                   help="comma-separated topics to record (default: pose, twist, wrench, joint states, "
+                        "teacher wrench and ground truth)")
     p.set_defaults(func=_cmd_record)
 
 
 def _cmd_record(a):
     from lmc_sim_bridge.cli.record import record_demos
 
-    record_demos(a.world, a.count, a.out, seed=a.seed, gui=a.gui, timeout=a.timeout)
+    topics = [t for t in a.topics.split(",") if t] if a.topics else None
+    record_demos(a.world, a.count, a.out, seed=a.seed, gui=a.gui, timeout=a.timeout, topics=topics)
     return 0
 
 

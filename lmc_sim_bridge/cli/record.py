@@ -8,13 +8,14 @@ from pathlib import Path
 from lmc_msgs_py import names
 
 
-def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=True, log_dir=None):
+def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=True, log_dir=None, topics=None):
     """Record ``count`` demonstrations of ``world`` into ``out/<world>_<i>/``; returns the bag paths.
 
     Every node runs in its own process; the CLI drives them through services and parameters:
     per demonstration it puts the robot at the teacher's start pose (sim ``~/reset``), opens a bag
     (recorder ``~/start``), lets the teacher push (teacher ``~/start``) until it latches ``teacher/done``,
-    then closes the bag (recorder ``~/stop``).
+    then closes the bag (recorder ``~/stop``). ``topics`` (default: ``names.DEFAULT_RECORD_TOPICS``) are
+    the recorded topics.
     """
     from std_msgs.msg import Bool
 
@@ -42,7 +43,10 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
         group.start("sim", "sim", {"world": world, "gui": gui, "lockstep": True,
                                    "lockstep_topic": names.TEACHER_WRENCH, "steps_per_command": 2})
         group.start("teacher", "teacher", {"world": world, "seed": int(seed)})
-        group.start("recorder", "recorder", {"output_dir": str(out.resolve()), "use_sim_time": True},
+        rec = {"output_dir": str(out.resolve()), "use_sim_time": True}
+        if topics:
+            rec["topics"] = list(topics)
+        group.start("recorder", "recorder", rec,
                     name="lmc_recorder")  # sim time for messages without a header (teacher/phase)
         client = RosClient()
         try:
