@@ -219,7 +219,11 @@ class DMPController(TrajectoryController):
 
     def __init__(self, demos, policy_phase, n_weights_per_dim=10, dt=0.01, goal_position=None,
                  goal_quat_xyzw=None, **overrides):
-        from movement_primitives.dmp import CartesianDMP
+        try:
+            from movement_primitives.dmp import CartesianDMP
+        except ImportError as exc:  # movement-primitives declares pytransform3d only under its "all" extra
+            raise ImportError(f"the dmp baseline needs movement-primitives and pytransform3d ({exc}); "
+                              "pip install movement-primitives pytransform3d") from exc
 
         super().__init__(policy_phase, **overrides)
         self.execution_time_ = float(np.mean([d.t[-1] - d.t[0] for d in demos]))

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from lmc_control.lmc_controller import PolicyRunner
-from lmc_control.safety import FAULT, OK, STOP, Watchdog
+from lmc_control.safety import FAULT, OK, STOP, ZERO, Watchdog
 from lmc_msgs_py.names import FT_WRENCH, TCP_POSE, TCP_TWIST
 
 FEEDBACK_TOPICS = (TCP_POSE, TCP_TWIST, FT_WRENCH)
@@ -52,6 +52,7 @@ class ExecutorCore:
         self.watchdog = Watchdog(FEEDBACK_TOPICS, 0.0 if lockstep else stale_timeout, startup_timeout,
                                  max_force, frame)
         self.state = "idle"
+        self.holding = False  # the last step commanded zero because of stale feedback
         self.feedback = dict.fromkeys(FEEDBACK_TOPICS)  # topic -> (stamp, a, b)
         self._fresh = set()
 
@@ -101,7 +102,7 @@ class ExecutorCore:
             stamps = [fb[0] for fb in self.feedback.values()]
             if max(stamps) - min(stamps) > self.stale_timeout:
                 self.watchdog.last_fault = f"feedback stamps {1000 * (max(stamps) - min(stamps)):.0f} ms apart"
-                return v._replace(action="zero", fault=self.watchdog.last_fault)
+                return v._replace(action=ZERO, fault=self.watchdog.last_fault)
         return v
 
     def supervise(self, now):
@@ -122,6 +123,7 @@ class ExecutorCore:
             Controller time, s; default the newest ``tcp_pose`` stamp.
         """
         self._fresh.clear()
+        self.holding = False
         if self.state not in ("waiting", "running", "done"):
             return ZERO_WRENCH.copy()
         v = self._verdict(now)
@@ -129,6 +131,7 @@ class ExecutorCore:
             self.state = "stopped" if v.action == STOP else "fault"
             return ZERO_WRENCH.copy()
         if v.action != OK:  # WAIT or ZERO
+            self.holding = v.action == ZERO
             return ZERO_WRENCH.copy()
         stamp, position, quat = self.feedback[TCP_POSE]
         _, lin, ang = self.feedback[TCP_TWIST]
@@ -143,11 +146,16 @@ class ExecutorCore:
         return w
 
     def status(self):
-        """Plain dict for the status topic: state, phase, phase_name, time_in_phase, last_fault, reason ..."""
+        """Plain dict for the status topic.
+
+        Keys: ``state`` (run state), ``phase`` (index), ``phase_name``, ``time_in_phase`` (s), ``last_fault``
+        (str or None, kept after a transient fault), ``holding`` (zero wrench now because of stale feedback),
+        ``reason`` (why the phase ended), ``saturated``, ``stale_count``.
+        """
         r = self.runner
         return {"state": self.state, "phase": r.phase, "phase_name": r.phase_name,
                 "time_in_phase": round(float(r.phase_time), 4), "last_fault": self.last_fault,
                 "reason": r.current.reason if self.state in ("running", "done") else None,
-                "saturated": bool(getattr(r.current, "saturated", False)),
+                "holding": self.holding, "saturated": bool(getattr(r.current, "saturated", False)),
                 "stale_count": self.watchdog.stale_count}
 

@@ -7,7 +7,9 @@ Rules (times are the caller's monotonic seconds, ``now``):
   robot should hold rather than be shut down by one). The fault stays in ``last_fault``.
 * **bad** -- a non-finite value, or a header frame other than ``frame``: zero wrench and a latched fault
   (until the next :meth:`Watchdog.start`).
-* **over force** -- measured force norm above ``max_force``: stop (latched, zero wrench).
+* **over force** -- measured force norm above ``max_force`` on two ft_wrench samples in a row: stop (latched,
+  zero wrench). One-sample spikes (the impact of a rigid contact in the simulator: tens of N for one step,
+  measured) are not a load; a load that lasts two samples (2 ms at 500 Hz) is.
 * **silent** -- a topic with no message at all ``startup_timeout`` (default 1 s) after :meth:`Watchdog.start`:
   latched fault ``"no messages on <topic>"``. Before that the executor waits (zero wrench, no fault).
 """
@@ -87,6 +89,7 @@ class Watchdog:
         self.stale_count = 0
         self._latched = None
         self._was_stale = False
+        self._last_force = 0.0
         self.last_seen = dict.fromkeys(self.topics)
 
     def start(self, now):
@@ -94,6 +97,7 @@ class Watchdog:
         self.started_at = now
         self._latched = None
         self._was_stale = False
+        self._last_force = 0.0
         self.last_seen = dict.fromkeys(self.topics)
 
     def latch(self, action, fault):
@@ -115,14 +119,16 @@ class Watchdog:
         *arrays : array_like
             Its numbers (checked to be finite).
         force : array, shape (3,), optional
-            Measured force, N (checked against ``max_force``).
+            Measured force, N (checked against ``max_force`` together with the previous sample).
         """
         msg = check_frame(topic, frame_id, self.frame) or check_finite(topic, *arrays)
         if msg:
             self.latch(FAULT, msg)
             return self._latched
         if force is not None:
-            msg = check_force(force, self.max_force)
+            n = float(np.linalg.norm(force))
+            msg = check_force(force, self.max_force) if self._last_force > self.max_force else None
+            self._last_force = n
             if msg:
                 self.latch(STOP, msg)
                 return self._latched

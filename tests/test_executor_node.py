@@ -176,7 +176,8 @@ def test_run_stale_feedback_zero_wrench_and_recovery(rig_factory):
     assert rig.wait_for(lambda: _pushing(rig)) and rig.status_is("running")
     assert rig.sim.status["phase"] == 0 and rig.sim.status["time_in_phase"] > 0
     rig.sim.publish = set()  # the simulator goes silent
-    assert rig.wait_for(lambda: not rig.sim.last_command().any() and rig.status_is("running", "stale feedback"))
+    assert rig.wait_for(lambda: not rig.sim.last_command().any() and rig.status_is("running", "stale feedback")
+                        and rig.sim.status["holding"])
     rig.sim.publish = {names.TCP_POSE, names.TCP_TWIST, names.FT_WRENCH}
     assert rig.wait_for(lambda: _pushing(rig))  # transient: control resumes
     assert rig.sim.status["stale_count"] >= 1
@@ -271,3 +272,9 @@ def test_module_runs_as_a_process(tmp_path):
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
     assert proc.returncode == 0, out
+
+
+def test_configure_refuses_unknown_execution_setting(rig_factory):
+    rig = rig_factory(execution="{lesh: 0.01}")
+    assert not rig.transition(Transition.TRANSITION_CONFIGURE).success
+    assert rig.wait_for(lambda: rig.status_is("unconfigured", "execution: expected a YAML mapping of"))

@@ -26,6 +26,10 @@ def test_watchdog_rules():
     _feed_all(wd, 10.6)
     assert wd.check(10.61).action == safety.OK and wd.stale_count == 1  # transient
     assert "stale" in wd.last_fault
+    assert wd.observe(FT_WRENCH, 10.62, "world", [0, 0, 40.0], force=[0, 0, 40.0]) is None  # one-sample spike
+    assert wd.observe(FT_WRENCH, 10.62, "world", [0, 0, 5.0], force=[0, 0, 5.0]) is None
+    assert wd.check(10.62).action == safety.OK
+    assert wd.observe(FT_WRENCH, 10.62, "world", [0, 0, 40.0], force=[0, 0, 40.0]) is None
     assert wd.observe(FT_WRENCH, 10.62, "world", [0, 0, 40.0], force=[0, 0, 40.0]).action == safety.STOP
     assert wd.check(10.63) == (safety.STOP, "measured force 40.0 N above max_force 30.0 N")
     wd.start(20.0)  # a new start clears latched faults

@@ -7,26 +7,30 @@ zero wrench. ``~/start`` / ``~/stop`` (std_srvs/Trigger) begin and end a run. St
 
 Real time: a timer at ``rate`` commands the latest wrench. ``lockstep``: every complete feedback set (one new
 message on each of tcp_pose, tcp_twist, ft_wrench) triggers exactly one update and one wrench_command,
-stamped with the tcp_pose stamp, so a simulator waiting for the command advances deterministically.
+stamped with the tcp_pose stamp, so a simulator waiting for the command advances deterministically
+(``~/stop`` then sends nothing extra; deactivate and shutdown still send one zero wrench).
 """
 from __future__ import annotations
 
 import json
+import sys
 import time
 
 import rclpy
 import yaml
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from lmc_control.executor_core import ExecutorCore
+from lmc_control.lmc_controller import DEFAULT_EXECUTION
+from lmc_msgs_py import convert as cv
 from lmc_msgs_py import names
 from lmc_msgs_py.policy import PolicyError, load_policy
+from lmc_msgs_py.ros_main import run_node
 
 PARAMS = {
     "policy": ("", "path of the lmc-policy/1 YAML file"),
@@ -43,22 +47,12 @@ _QOS_FB = {False: QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
            True: QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)}  # lockstep: lose nothing
 
 
-def _stamp(msg):
-    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-
-
-def _xyz(v):
-    return (v.x, v.y, v.z)
-
-
 def _unpack(topic, msg):
-    """(a, b) numpy-ready tuples of a feedback message (see ExecutorCore.feed)."""
+    """(a, b) of a feedback message as ExecutorCore.feed takes them."""
     if topic == names.TCP_POSE:
-        o = msg.pose.orientation
-        return _xyz(msg.pose.position), (o.x, o.y, o.z, o.w)
-    if topic == names.TCP_TWIST:
-        return _xyz(msg.twist.linear), _xyz(msg.twist.angular)
-    return _xyz(msg.wrench.force), _xyz(msg.wrench.torque)
+        return cv.pose_to_numpy(msg)
+    w = cv.twist_to_numpy(msg) if topic == names.TCP_TWIST else cv.wrench_to_numpy(msg)
+    return w[:3], w[3:]
 
 
 class ExecutorNode(LifecycleNode):
@@ -68,8 +62,7 @@ class ExecutorNode(LifecycleNode):
             self.declare_parameter(key, default, ParameterDescriptor(description=text))
         self.core, self.active, self.last_fault, self.lockstep = None, False, None, False
         self._io, self._control_timer = [], None
-        self._cmd = WrenchStamped()
-        self._cmd.header.frame_id = names.WORLD_FRAME
+        self._cmd = cv.new_wrench_stamped(names.WORLD_FRAME)
         self._status_pub = self.create_publisher(String, names.EXECUTOR_STATUS, 10)
         self.create_timer(0.1, self._status_tick)
         self.create_service(Trigger, names.SRV_START, self._srv_start)
@@ -84,12 +77,13 @@ class ExecutorNode(LifecycleNode):
             if not p["rate"] > 0 or not p["max_force"] > 0 or p["stale_timeout"] < 0:
                 raise ValueError("rate and max_force must be > 0, stale_timeout >= 0")
             overrides = yaml.safe_load(p["execution"]) if p["execution"] else {}
-            if not isinstance(overrides, dict):
-                raise ValueError(f"execution: expected a YAML mapping, got {p['execution']!r}")
+            if not isinstance(overrides, dict) or set(overrides) - set(DEFAULT_EXECUTION):
+                raise ValueError(f"execution: expected a YAML mapping of {sorted(DEFAULT_EXECUTION)}, "
+                                 f"got {p['execution']!r}")
             self.core = ExecutorCore(load_policy(p["policy"]), max_force=p["max_force"],
                                      stale_timeout=p["stale_timeout"], startup_timeout=p["startup_timeout"],
                                      frame=p["frame"], lockstep=p["lockstep"], **overrides)
-        except (PolicyError, ValueError, yaml.YAMLError) as exc:
+        except (PolicyError, ValueError, TypeError, yaml.YAMLError) as exc:
             self.last_fault = f"configure refused: {exc}"
             self.get_logger().error(self.last_fault)
             return TransitionCallbackReturn.FAILURE
@@ -123,6 +117,11 @@ class ExecutorNode(LifecycleNode):
         self._teardown()
         return TransitionCallbackReturn.SUCCESS
 
+    def close(self):
+        """Called by run_node before destroy_node: leave the robot with a zero wrench."""
+        if self.active:
+            self._halt()
+
     def _halt(self):
         if self.core is not None:
             if self.core.state in ("waiting", "running", "done"):
@@ -144,7 +143,7 @@ class ExecutorNode(LifecycleNode):
         if self.core is None:
             return
         a, b = _unpack(topic, msg)
-        self.core.feed(topic, time.monotonic(), msg.header.frame_id, _stamp(msg), a, b)
+        self.core.feed(topic, time.monotonic(), msg.header.frame_id, cv.stamp_to_sec(msg.header.stamp), a, b)
         if self.lockstep and self.active and self.core.set_complete():
             self._send(self.core.step(time.monotonic()), self.core.feedback[names.TCP_POSE][0])
 
@@ -158,10 +157,8 @@ class ExecutorNode(LifecycleNode):
         if stamp is None:
             msg.header.stamp = self.get_clock().now().to_msg()
         else:
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(round(stamp * 1e9)), 10**9)
-        f, t = msg.wrench.force, msg.wrench.torque
-        f.x, f.y, f.z, t.x, t.y, t.z = (float(x) for x in wrench)
-        self._pub.publish(msg)
+            cv.fill_stamp_sec(msg.header.stamp, stamp)
+        self._pub.publish(cv.fill_wrench(msg, wrench))
 
     def _srv_start(self, request, response):
         if not self.active:
@@ -191,16 +188,10 @@ class ExecutorNode(LifecycleNode):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = ExecutorNode()
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    """``lmc-executor`` / ``python -m lmc_control.nodes.executor_node``: spin until Ctrl-C (Jazzy form)."""
+    return run_node(ExecutorNode, "lmc-executor", __doc__.strip(), [(k, d, t) for k, (d, t) in PARAMS.items()],
+                    args=args)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
