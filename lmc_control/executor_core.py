@@ -150,12 +150,18 @@ class ExecutorCore:
 
         Keys: ``state`` (run state), ``phase`` (index), ``phase_name``, ``time_in_phase`` (s), ``last_fault``
         (str or None, kept after a transient fault), ``holding`` (zero wrench now because of stale feedback),
-        ``reason`` (why the phase ended), ``saturated``, ``stale_count``.
+        ``reason`` (why the phase ended), ``saturated``, ``stale_count``, ``switches`` (phase changes since
+        the start, int) and ``last_switch`` (``{"t": s, "from": phase, "to": phase, "source": "filter" |
+        "sequence"}`` or None; see :class:`~lmc_control.lmc_controller.PolicyRunner`).
         """
         r = self.runner
+        last = r.last_switch
         return {"state": self.state, "phase": r.phase, "phase_name": r.phase_name,
                 "time_in_phase": round(float(r.phase_time), 4), "last_fault": self.last_fault,
                 "reason": r.current.reason if self.state in ("running", "done") else None,
                 "holding": self.holding, "saturated": bool(getattr(r.current, "saturated", False)),
-                "stale_count": self.watchdog.stale_count}
+                "stale_count": self.watchdog.stale_count, "switches": len(r.switches),
+                "last_switch": None if last is None else {"t": round(float(last["t"]), 4),
+                                                          "from": int(last["from"]), "to": int(last["to"]),
+                                                          "source": last["source"]}}
 

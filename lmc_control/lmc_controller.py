@@ -360,7 +360,25 @@ class LMCController:
 
 
 class PolicyRunner:
-    """Runs the phases of a policy one after the other (the next starts when one ends by goal or stall).
+    """Runs the phases of a policy: one after the other, or chosen online by the phase filter.
+
+    **Sequential** (no ``hmm:`` block): phase 0 first; the next starts when one ends by goal or stall; the run
+    is done when the last phase ends, or any phase times out.
+
+    **Online switching** (the policy has an ``hmm:`` block, issue 5): every update first feeds the pose and
+    wrench to a :class:`lmc_control.phase_switch.PhaseSwitcher`; its choice (``phase_to_policy[argmax α]``) is
+    the active phase. On a change the new phase's controller is reset at the current TCP pose (its equilibrium
+    starts there, its phase time from 0), and the switch is recorded (:attr:`switches`). Policy phases are
+    numbered in the teacher's order (the learner numbers them by first appearance), so:
+
+    * the run is **done** when the *last* policy phase (index ``n - 1``) is active and ends by goal or stall,
+      or when any active phase times out (``reason = "timeout"``);
+    * an earlier phase that ends by goal or stall while the filter still selects it hands over to the next
+      phase in order, as the sequential runner would (a ``"sequence"`` switch); the filter may switch again on
+      any later block. The filter sees only the motion the running LMC produces; without this fallback a
+      phase that has stalled (e.g. the descent resting at the bottom of the valley) could hold forever.
+
+    With a single-phase policy that has an ``hmm:`` block the filter runs but never switches.
 
     Parameters
     ----------
@@ -369,6 +387,9 @@ class PolicyRunner:
     controller_factory : callable, optional
         ``factory(phase_dict, **overrides)``; default :class:`LMCController` (the ``stiff`` baseline passes
         its own).
+    switching : bool, optional
+        Use the phase filter; default: if the policy has an ``hmm:`` block. ``False`` runs a multi-phase
+        policy sequentially.
     **overrides
         Passed to every phase controller.
 
@@ -378,9 +399,13 @@ class PolicyRunner:
         Index of the running phase.
     done, reason
         As :class:`LMCController`; ``reason`` is the last phase's, or ``timeout`` of the phase that timed out.
+    switcher : PhaseSwitcher or None
+    switches : list of dict
+        ``{"t", "from", "to", "source"}`` per phase change after :meth:`reset` (``source``: ``"filter"`` or
+        ``"sequence"``); also sequential runs record their hand-overs here.
     """
 
-    def __init__(self, policy, controller_factory=None, **overrides):
+    def __init__(self, policy, controller_factory=None, switching=None, **overrides):
         factory = controller_factory or LMCController
         self.policy = policy
         self.controllers = []
@@ -389,7 +414,13 @@ class PolicyRunner:
                 self.controllers.append(factory(ph, **overrides))
             except ValueError as exc:
                 raise ValueError(f"phases[{i}]: {exc}") from None
+        from lmc_control.phase_switch import PhaseSwitcher, policy_has_hmm
+
+        if switching is None:
+            switching = policy_has_hmm(policy)
+        self.switcher = PhaseSwitcher(policy) if switching else None
         self.phase, self.done, self.reason = 0, False, None
+        self.switches = []
 
     @property
     def current(self):
@@ -403,19 +434,38 @@ class PolicyRunner:
     def phase_time(self):
         return self.current.phase_time
 
+    @property
+    def last_switch(self):
+        """Newest entry of :attr:`switches`, or None."""
+        return self.switches[-1] if self.switches else None
+
     def reset(self, position, quat_xyzw, t):
-        """Start at phase 0 from the TCP pose at time ``t``."""
-        self.phase, self.done, self.reason = 0, False, None
+        """Start from the TCP pose at time ``t``: phase 0, or the filter's initial choice (``argmax π``)."""
+        self.done, self.reason = False, None
+        self.switches = []
+        self.phase = 0
+        if self.switcher is not None:
+            self.switcher.reset()
+            self.phase = self.switcher.phase
+        self.current.reset(position, quat_xyzw, t)
+
+    def _switch(self, new, t, position, quat_xyzw, source):
+        self.switches.append({"t": float(t), "from": int(self.phase), "to": int(new), "source": source})
+        self.phase = int(new)
         self.current.reset(position, quat_xyzw, t)
 
     def update(self, t, position, quat_xyzw, linear_velocity, angular_velocity, force, torque, **ff):
-        """As :meth:`LMCController.update`; moves to the next phase when the current one ends normally."""
+        """As :meth:`LMCController.update`; switches phases as described in the class docstring."""
+        if self.switcher is not None and not self.done:
+            n_before = len(self.switcher.switches)
+            chosen = self.switcher.update(t, position, quat_xyzw, force, torque)
+            if len(self.switcher.switches) > n_before and chosen != self.phase:  # the filter changed its mind
+                self._switch(chosen, t, position, quat_xyzw, "filter")
         w = self.current.update(t, position, quat_xyzw, linear_velocity, angular_velocity, force, torque, **ff)
         c = self.current
         if c.done and not self.done:
             if c.reason != "timeout" and self.phase + 1 < len(self.controllers):
-                self.phase += 1
-                self.current.reset(position, quat_xyzw, t)
+                self._switch(self.phase + 1, t, position, quat_xyzw, "sequence")
             else:
                 self.done, self.reason = True, c.reason
         return w

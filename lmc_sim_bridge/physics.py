@@ -13,9 +13,11 @@ The hot loop avoids numpy on tiny arrays (see docs/PYBULLET_NOTES.md): plain flo
 """
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 import os
+import sys
 import tempfile
 from dataclasses import dataclass, field
 
@@ -184,6 +186,24 @@ def rotation_error(R_desired, R):
         e[1] += 0.5 * c[1]
         e[2] += 0.5 * c[2]
     return e
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Silence the C library's stdout (file descriptor 1) for the duration."""
+    try:
+        sys.stdout.flush()
+        saved = os.dup(1)
+    except (OSError, ValueError):
+        yield
+        return
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 # ---------------------------------------------------------------------------------------------- robot
@@ -538,7 +558,8 @@ class World:
         self.steps = 0
         self.control_period = int(control_period)
         self.null_refresh = int(null_refresh)
-        self.client = bullet_client.BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+        with _quiet_stdout():  # PyBullet prints "argv[0]=" on every connect
+            self.client = bullet_client.BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
         c = self.client
         c.setGravity(*GRAVITY)
         c.setTimeStep(self.dt)

@@ -102,6 +102,60 @@ def demos_for(world, count, seed, bags=None):
     return [run_demo_inprocess(world, i, seed) for i in range(count)]
 
 
+MULTIPHASE_WORLDS = ("valley_slide",)
+"""Worlds whose policy is learned multi-phase (segmentation + one LMC per phase + online phase switching)."""
+
+
+def demo_progress(demos, phase):
+    """TCP progress (m) along ``phase``'s desired direction over each of its segments, one per segment.
+
+    ``phase`` is a multi-phase policy entry; its ``diagnostics.segments`` give ``demo`` (name) and
+    ``t_start`` / ``t_end`` (s, the demo's t).
+    """
+    d = phase["translation"].get("desired_direction")
+    if d is None:
+        return []
+    d = np.asarray(d, float) / np.linalg.norm(d)
+    by_name = {dm.name: dm for dm in demos}
+    out = []
+    for seg in phase["diagnostics"].get("segments", []):
+        dm = by_name.get(seg["demo"])
+        if dm is None:
+            continue
+        t = np.asarray(dm.t, float)
+        i0, i1 = np.searchsorted(t, [seg["t_start"], seg["t_end"]])
+        i1 = min(max(i1, i0 + 1), len(t) - 1)
+        p = np.asarray(dm.position_world, float)
+        out.append(float(d @ (p[i1] - p[i0])))
+    return out
+
+
+def learn_multiphase_policy(demos, seed=0):
+    """The benchmark's learning step for :data:`MULTIPHASE_WORLDS`: ``learn_multiphase(demos, "auto")``.
+
+    The phases are LMCs without a goal. The last one (sliding along the valley bottom) would never end
+    on its own (no stop at the end of the groove; where the task object sits along the groove is not
+    observable by contact), so it gets the teacher's own termination: ``execution.goal_distance`` = the
+    largest progress along its desired direction over that phase's demo segments. The other phases end
+    by stall or by the phase filter.
+
+    Returns
+    -------
+    policy : dict
+    summary : str
+    """
+    from lmc_learning.multiphase import learn_multiphase
+
+    policy, summary, _ = learn_multiphase(demos, "auto", seed=seed)
+    last = policy["phases"][-1]
+    prog = demo_progress(demos, last)
+    if len(policy["phases"]) > 1 and prog and max(prog) > 0:
+        last.setdefault("execution", {})["goal_distance"] = round(max(prog), 4)
+        summary += (f"\nlast phase ({last['name']}): goal_distance {max(prog):.4f} m = largest demo progress "
+                    f"along its direction ({', '.join(f'{v:.4f}' for v in prog)} m)")
+    return policy, summary
+
+
 def bench_convergence(world, n_starts=36, methods=METHODS, object_offset_scale=1.0, seed=0, workers=None,
                       bags=None, n_demos=None, max_time=20.0, progress=True):
     """Run the benchmark; returns the JSON-ready result dict (``{"world", "methods": {...}, ...}``)."""
@@ -116,9 +170,13 @@ def bench_convergence(world, n_starts=36, methods=METHODS, object_offset_scale=1
     t_start = time.perf_counter()
     n_demos = n_demos or {"funnel": 4}.get(world, 2)
     demos = demos_for(world, n_demos, seed, bags)
-    learner = LMCLearner().fit(demos)
-    policy = learner.to_policy(name=world)
-    say(f"[bench] learned from {len(demos)} demonstration(s):\n{learner.summary()}")
+    if world in MULTIPHASE_WORLDS:
+        policy, summary = learn_multiphase_policy(demos, seed=seed)
+    else:
+        learner = LMCLearner().fit(demos)
+        policy = learner.to_policy(name=world)
+        summary = learner.summary()
+    say(f"[bench] learned from {len(demos)} demonstration(s):\n{summary}")
     starts = start_grid(world, n_starts)
     offsets = object_offsets(world, len(starts), seed + 1, object_offset_scale)
     jobs = [(world, policy, p.tolist(), list(q), m, demos, off, max_time)
@@ -140,7 +198,8 @@ def bench_convergence(world, n_starts=36, methods=METHODS, object_offset_scale=1
             done += 1
             say(f"[bench] {done}/{len(jobs)} {method}: {'ok' if r['success'] else 'FAIL'} ({r['reason']})")
     out = {"world": world, "seed": seed, "object_offset_scale": object_offset_scale,
-           "policy_phase": policy["phases"][0], "wall_time_s": round(time.perf_counter() - t_start, 1),
+           "policy_phase": policy["phases"][0], "policy_phases": policy["phases"],
+           "multiphase": "hmm" in policy, "wall_time_s": round(time.perf_counter() - t_start, 1),
            "methods": {}}
     for m in methods:
         rs = results[m]
