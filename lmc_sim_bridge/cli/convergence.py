@@ -198,8 +198,7 @@ def bench_convergence(world, n_starts=36, methods=METHODS, object_offset_scale=1
             done += 1
             say(f"[bench] {done}/{len(jobs)} {method}: {'ok' if r['success'] else 'FAIL'} ({r['reason']})")
     out = {"world": world, "seed": seed, "object_offset_scale": object_offset_scale,
-           "policy_phase": policy["phases"][0], "policy_phases": policy["phases"],
-           "multiphase": "hmm" in policy, "wall_time_s": round(time.perf_counter() - t_start, 1),
+           "policy_phase": policy["phases"][0], "wall_time_s": round(time.perf_counter() - t_start, 1),
            "methods": {}}
     for m in methods:
         rs = results[m]
