@@ -1,10 +1,12 @@
 """Benchmark (not a test): 10 demonstrations x 10 s at 500 Hz learned by LMCLearner in < 1 s.
 
 The demonstrations are synthetic valley slides made long (slow speed + a still tail) so each is ~10 s.
-Run: ``python benchmarks/bench_learn.py``. Prints the generation time (stand-in for the bag-read time here)
-and the learning time (median of 3 runs).
+Run: ``python benchmarks/bench_learn.py``. Writes them as rosbag2 MCAP bags (in a temporary folder), then
+times reading the bags back and learning (median of 3 runs each), side by side.
 """
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -34,9 +36,18 @@ def make_demos():
 
 
 def main():
+    from lmc_msgs_py.bags import read_demos, write_demo_bag
+
     t0 = time.perf_counter()
     demos = make_demos()
     t_gen = time.perf_counter() - t0
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = [write_demo_bag(d, Path(tmp) / f"valley_{i}") for i, d in enumerate(demos)]
+        read_times = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            demos = read_demos(paths)
+            read_times.append(time.perf_counter() - t0)
     times = []
     for _ in range(3):
         t0 = time.perf_counter()
@@ -45,7 +56,8 @@ def main():
     n = sum(len(d) for d in demos)
     dur = [d.t[-1] - d.t[0] for d in demos]
     print(f"{len(demos)} demonstrations, {n} samples, {min(dur):.1f}-{max(dur):.1f} s each at 500 Hz")
-    print(f"making the demonstrations (stand-in for reading bags): {t_gen:.2f} s")
+    print(f"making the demonstrations: {t_gen:.2f} s")
+    print(f"reading the 10 bags (read_demos), median of 3: {np.median(read_times):.3f} s")
     print(f"learning (LMCLearner.fit), median of 3: {np.median(times):.3f} s  (goal < 1 s)"
           f"  [{', '.join(f'{t:.3f}' for t in times)}]")
     err = np.rad2deg(np.arccos(-L.translation_.desired_direction_[2]))

@@ -371,12 +371,19 @@ class PolicyRunner:
     starts there, its phase time from 0), and the switch is recorded (:attr:`switches`). Policy phases are
     numbered in the teacher's order (the learner numbers them by first appearance), so:
 
-    * the run is **done** when the *last* policy phase (index ``n - 1``) is active and ends by goal or stall,
-      or when any active phase times out (``reason = "timeout"``);
+    * the run is **done** when the *last* policy phase (index ``n - 1``) is active and ends by stall, or by
+      goal *and* the TCP has come to rest (slower than ``stall_speed`` and ``stall_angular_speed``: a goal is
+      declared while moving, the held equilibrium is up to a leash ahead, so ``done`` waits until the arm
+      holds still), or when any active phase times out (``reason = "timeout"``);
     * an earlier phase that ends by goal or stall while the filter still selects it hands over to the next
       phase in order, as the sequential runner would (a ``"sequence"`` switch); the filter may switch again on
       any later block. The filter sees only the motion the running LMC produces; without this fallback a
       phase that has stalled (e.g. the descent resting at the bottom of the valley) could hold forever.
+
+    * a filter switch only happens on a *change* of the filter's choice (so a ``"sequence"`` hand-over is not
+      undone at the next block unless the filter changes its mind), and never away from a phase whose
+      controller has ended (the last phase settling after its goal: the filter sees the arm come to rest,
+      which the demos label as the coast after the teacher let go, and must not restart the task).
 
     With a single-phase policy that has an ``hmm:`` block the filter runs but never switches.
 
@@ -459,13 +466,20 @@ class PolicyRunner:
         if self.switcher is not None and not self.done:
             n_before = len(self.switcher.switches)
             chosen = self.switcher.update(t, position, quat_xyzw, force, torque)
-            if len(self.switcher.switches) > n_before and chosen != self.phase:  # the filter changed its mind
+            if len(self.switcher.switches) > n_before and chosen != self.phase and not self.current.done:
                 self._switch(chosen, t, position, quat_xyzw, "filter")
         w = self.current.update(t, position, quat_xyzw, linear_velocity, angular_velocity, force, torque, **ff)
         c = self.current
         if c.done and not self.done:
             if c.reason != "timeout" and self.phase + 1 < len(self.controllers):
                 self._switch(self.phase + 1, t, position, quat_xyzw, "sequence")
-            else:
+            elif self.switcher is None or c.reason != "goal" or self._at_rest(c, linear_velocity, angular_velocity):
                 self.done, self.reason = True, c.reason
         return w
+
+    @staticmethod
+    def _at_rest(c, linear_velocity, angular_velocity):
+        """The TCP is slower than the phase's stall speeds (a goal-ended phase has reached its held pose)."""
+        p = getattr(c, "params", None) or DEFAULT_EXECUTION
+        return (float(np.linalg.norm(linear_velocity)) < p["stall_speed"]
+                and float(np.linalg.norm(angular_velocity)) < p["stall_angular_speed"])

@@ -116,8 +116,15 @@ def tool_urdf_xml(tool: ToolSpec, tcp_offset: float, mass: float) -> str:
         visual = (f'<visual><origin xyz="0 0 {lc / 2}"/><geometry><capsule radius="{r}" length="{lc}"/>'
                   f'</geometry></visual>')
         rad = r
+    elif tool.kind == "flat_peg":  # a plain cylinder with a flat end face (no rounding); TCP = end face centre
+        r = tool.radius
+        shapes = (f'<collision><origin xyz="0 0 {tcp_offset / 2}"/><geometry><cylinder radius="{r}" '
+                  f'length="{tcp_offset}"/></geometry></collision>')
+        visual = (f'<visual><origin xyz="0 0 {tcp_offset / 2}"/><geometry><cylinder radius="{r}" '
+                  f'length="{tcp_offset}"/></geometry></visual>')
+        rad = r
     else:
-        raise ValueError(f"tool kind {tool.kind!r}: expected 'ball' or 'peg'")
+        raise ValueError(f"tool kind {tool.kind!r}: expected 'ball', 'peg' or 'flat_peg'")
     L = tcp_offset
     ixx = mass * (L * L / 12 + rad * rad / 4)
     izz = mass * rad * rad / 2
@@ -219,8 +226,10 @@ class Robot:
         self.tcp_offset = float(spec.tcp_offset if spec.tcp_offset is not None else self.tool.tcp_offset)
         self.tool_mass = float(spec.tool_mass)
         urdf = write_robot_urdf(self.tool, self.tcp_offset, self.tool_mass, urdf_dir)
-        self.body = c.loadURDF(urdf, spec.base_position, spec.base_quat_xyzw, useFixedBase=True,
-                               flags=pybullet.URDF_USE_INERTIA_FROM_FILE)
+        flags = pybullet.URDF_USE_INERTIA_FROM_FILE
+        if self.tool.kind == "flat_peg":  # an exact cylinder, not a convex hull with a ~1 mm margin
+            flags |= pybullet.URDF_USE_IMPLICIT_CYLINDER
+        self.body = c.loadURDF(urdf, spec.base_position, spec.base_quat_xyzw, useFixedBase=True, flags=flags)
         self.n = 7
         self.joints = list(range(7))
         self.ft_joint = 7

@@ -31,6 +31,10 @@ import numpy as np
 from lmc_sim_bridge.worlds import TOOL_DOWN, WorldSpec, get_world
 
 
+PEG_START_TILT_DEG = (6.0, 10.0)
+"""peg_hole demonstrations start with the peg tilted by this much (deg, uniform) off the hole axis."""
+
+
 @dataclass
 class TeacherOutput:
     """wrench6: hand wrench, world frame (force at the handle N, torque N m); intent3: unit intention,
@@ -113,6 +117,14 @@ class Teacher:
         |F| (N) above which the teacher feels contact.
     """
 
+    def __new__(cls, spec, *args, **kwargs):
+        # search worlds (issue 6) have their own, blindfolded teacher: Teacher(spec, i, rng) builds it
+        from lmc_sim_bridge.search_teacher import SearchTeacher, is_search_world
+
+        if cls is Teacher and is_search_world(spec):
+            return SearchTeacher(spec, *args, **kwargs)
+        return super().__new__(cls)
+
     def __init__(self, spec: WorldSpec, demo_index: int, rng: np.random.Generator, *, force=10.0, speed=0.04,
                  hand_damping=150.0, noise_deg=3.0, noise_tau=0.4, force_var=0.15, tilt_deg=4.0,
                  rot_stiffness=20.0, rot_damping=2.0, axis_stiffness=1.0, axis_damping=0.05,
@@ -142,12 +154,14 @@ class Teacher:
         setup = getattr(self, f"_setup_{self.kind}")
         start_position, self.R_goal = setup()
         q_start = _R_to_quat(self.R_goal)
-        if self.kind == "peg_hole":  # start tilted: the teacher's torque aligns the peg ("align")
+        if self.kind == "peg_hole":  # start tilted; the hole, not the teacher, aligns the peg (see step)
             from scipy.spatial.transform import Rotation
 
             ang, az = self._start_tilt
             q_start = (Rotation.from_rotvec(ang * np.array([math.cos(az), math.sin(az), 0.0]))
                        * Rotation.from_quat(q_start)).as_quat()
+            self._R_hold = _quat_to_R(q_start)  # free space: the teacher keeps the peg as grasped
+            self._touched = False
         self.start_pose = (np.asarray(start_position, float), np.asarray(q_start, float))
         self.intent = _unit(self.intents[0])
 
@@ -207,7 +221,11 @@ class Teacher:
         zt = axis
         xt = _unit(_cross([0, 1.0, 0], zt)) if abs(zt[1]) < 0.9 else _unit(_cross([1.0, 0, 0], zt))
         R_goal = np.column_stack([xt, _cross(zt, xt), zt])
-        self._start_tilt = (self.rng.uniform(0, math.radians(2.0)), self.rng.uniform(-math.pi, math.pi))
+        # start tilt: PEG_START_TILT_DEG, about a horizontal axis that differs by ~90 deg between even and
+        # odd demonstrations, so two demos show the hole turning the peg about both horizontal axes
+        lo, hi = (math.radians(v) for v in PEG_START_TILT_DEG)
+        tilt_az = (self.demo_index % 2) * 0.5 * math.pi + self.rng.uniform(-math.pi / 8, math.pi / 8)
+        self._start_tilt = (self.rng.uniform(lo, hi), tilt_az)
         self.intents = [_unit(c - start), axis]
         self._peg_start = start
         return start, R_goal
@@ -298,7 +316,25 @@ class Teacher:
                      + _cross(R[:, 2], self.R_goal[:, 2]))
         w_ax = (w @ z_tool) * z_tool
         e_ax = (e_R @ z_tool) * z_tool
-        torque = (self.k_rot * (e_R - e_ax) + self.k_axis * e_ax - self.d_rot * (w - w_ax) - self.d_axis * w_ax)
+        k_rot = self.k_rot
+        if self.kind == "peg_hole":
+            # peg: a loose grip centred at the tip. In free space it keeps the start (tilted) orientation;
+            # from the first contact on there is no orientation stiffness across the peg (damping only) and
+            # the push acts through the tip (the lever (flange - tip) x F of a push at the handle would tip
+            # a tilted peg over: METHODS sec. 6, rotational compliance aligns only with the CoC at the
+            # tooltip), so the chamfer and the hole walls turn the peg upright -- the environment does
+            # the rotational work and the learner sees rotational compliance.
+            self._touched = self._touched or bool(np.linalg.norm(F) > self.contact_force)
+            R_ref = self._R_hold
+            e_R = 0.5 * (_cross(R[:, 0], R_ref[:, 0]) + _cross(R[:, 1], R_ref[:, 1])
+                         + _cross(R[:, 2], R_ref[:, 2]))
+            e_ax = (e_R @ z_tool) * z_tool
+            if self._touched:
+                k_rot = 0.0
+                force_torque = _cross(-r_handle, force)
+        torque = (k_rot * (e_R - e_ax) + self.k_axis * e_ax - self.d_rot * (w - w_ax) - self.d_axis * w_ax)
+        if self.kind == "peg_hole" and self._touched:
+            torque = torque + force_torque
         # goal
         if self.spec.goal_reached(p, speed):
             self._goal_time += dt

@@ -435,3 +435,99 @@ def perturbed(spec: WorldSpec, object_offset) -> WorldSpec:
         if k in geom:
             geom[k] = tuple(_rotate(v, c, s) for v in geom[k])
     return dataclasses.replace(spec, bodies=tuple(bodies), geometry=geom, object_offset=(dx, dy, dyaw))
+
+
+# ------------------------------------------------------------------------------------ search worlds (issue 6)
+#: hole-position uncertainty of the search worlds: std 8 mm along x, 6 mm along y, correlation 0.3 (m)
+SEARCH_OFFSET_STD = (0.008, 0.006)
+SEARCH_OFFSET_CORR = 0.3
+#: the hole is drawn within this Mahalanobis radius of the nominal position
+SEARCH_OFFSET_MAX_SIGMA = 2.5
+
+
+@dataclass(frozen=True)
+class _SearchWorldSpec(WorldSpec):
+    """A :class:`WorldSpec` whose success test is the search's: the peg dropped into the hole.
+
+    (A subclass, so that the base class' ``goal_reached`` stays untouched; ``dataclasses.replace`` in
+    :func:`perturbed` keeps the subclass.)
+    """
+
+    def goal_reached(self, position_world, speed=0.0, tol=0.003, max_speed=0.05) -> bool:
+        g = self.geometry
+        if g.get("kind") != "peg_hole_search":
+            return WorldSpec.goal_reached(self, position_world, speed, tol, max_speed)
+        rel = _sub([float(v) for v in position_world], g["hole_center"])
+        return math.hypot(rel[0], rel[1]) < g["hole_radius"] and -rel[2] > g["goal_depth"]
+
+
+def search_offset_cov():
+    """array-like 2x2 (nested tuples): covariance of the true hole around the nominal one, m^2."""
+    sx, sy = SEARCH_OFFSET_STD
+    c = SEARCH_OFFSET_CORR * sx * sy
+    return ((sx * sx, c), (c, sy * sy))
+
+
+def draw_search_offset(rng, max_sigma=SEARCH_OFFSET_MAX_SIGMA):
+    """One (dx, dy) hole (or belief) offset from N(0, :func:`search_offset_cov`) within ``max_sigma``, m."""
+    import numpy as np
+
+    cov = np.asarray(search_offset_cov())
+    inv = np.linalg.inv(cov)
+    while True:
+        d = rng.multivariate_normal(np.zeros(2), cov)
+        if d @ inv @ d <= max_sigma ** 2:
+            return float(d[0]), float(d[1])
+
+
+def make_peg_hole_search(mu=0.2, top_z=0.10, peg_radius=0.0165, peg_length=0.080, clearance=0.00025,
+                         depth=0.035, n_segments=32, wall=0.015, plate_half=0.09, goal_depth=0.005):
+    """A plate with a round hole and **no chamfer** (radius peg_radius + clearance, ``depth`` deep), for the
+    blindfolded search: ``n_segments`` wall boxes tangent to the hole circle reaching the top face, a square
+    plate (``plate_half`` m half size) framing them, a floor. Tool: a flat-ended cylinder peg of the same
+    radius as in ``peg_hole`` (the capsule's round tip would centre itself from 16 mm away, no search
+    needed); TCP = the centre of its end face. Success: the end face more than ``goal_depth`` below the top
+    face, inside the hole. The true hole position of a trial is an ``object_offset`` (see
+    :func:`draw_search_offset`)."""
+    tool = ToolSpec(kind="flat_peg", tcp_offset=peg_length, radius=peg_radius)
+    c = (TASK_X, 0.0, top_z)
+    r_in = peg_radius + clearance
+    half_ang = math.pi / n_segments
+    rgba = (0.55, 0.6, 0.7, 1)
+    bodies = []
+    for k in range(n_segments):
+        ang = 2 * math.pi * k / n_segments
+        ox, oy = math.cos(ang), math.sin(ang)
+        r_out = r_in + wall
+        half_w = r_out * math.tan(half_ang) + 0.0005
+        rc = r_in + 0.5 * wall
+        bodies.append(Body("box", (0.5 * wall, half_w, 0.5 * depth),
+                           (c[0] + ox * rc, c[1] + oy * rc, c[2] - 0.5 * depth),
+                           _quat_axis_angle((0, 0, 1), ang), rgba=rgba))
+    a = (r_in + wall) / math.sqrt(2.0) - 0.001  # inner half size of the square frame: its corners under the walls
+    assert a > r_in + 0.002
+    th = 0.01
+    w = 0.5 * (plate_half - a)
+    for sx, sy, hx, hy in ((1, 0, w, plate_half), (-1, 0, w, plate_half), (0, 1, a, w), (0, -1, a, w)):
+        off = a + w
+        bodies.append(Body("box", (hx, hy, 0.5 * th), (c[0] + sx * off, c[1] + sy * off, c[2] - 0.5 * th),
+                           rgba=rgba))
+    bodies.append(Body("cylinder", (r_in + 0.005, 0.01), (c[0], c[1], c[2] - depth - 0.005), rgba=rgba))
+    return _SearchWorldSpec(
+        name="peg_hole_search", bodies=tuple(bodies), mu=mu, tool=tool,
+        geometry={"kind": "peg_hole_search", "hole_center": c, "hole_axis": (0.0, 0.0, -1.0),
+                  "hole_radius": r_in, "peg_radius": peg_radius, "clearance": clearance, "depth": depth,
+                  "goal_depth": goal_depth, "pivot": c, "n_segments": n_segments, "top_z": top_z,
+                  "nominal_hole": c, "plate_half": plate_half,
+                  "offset_std": SEARCH_OFFSET_STD, "offset_corr": SEARCH_OFFSET_CORR},
+        start=StartRegion((TASK_X, 0.0, top_z + 0.01), (0.0, 0.0, 0.0)),
+        success="peg end face inside the hole, more than goal_depth below the plate's top face",
+        params={"mu": mu, "top_z": top_z, "peg_radius": peg_radius, "peg_length": peg_length,
+                "clearance": clearance, "depth": depth, "n_segments": n_segments, "wall": wall,
+                "plate_half": plate_half, "goal_depth": goal_depth},
+        description="search: flat plate with a 16.75 mm hole, no chamfer, flat 16.5 mm peg (0.25 mm clearance); "
+                    "hole position unknown (object_offset per trial)")
+
+
+BUILDERS["peg_hole_search"] = make_peg_hole_search
+WORLDS["peg_hole_search"] = make_peg_hole_search()

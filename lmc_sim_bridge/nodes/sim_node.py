@@ -43,6 +43,9 @@ PARAMS = [
     ("tool_mass", 0.0, "tool mass, kg (0 = the world's tool default)"),
     ("start_pose", [0.0] * 7, "x y z qx qy qz qw for ~/reset (all zeros = the world's default start)"),
     ("object_offset", [0.0, 0.0, 0.0], "task object shift dx dy (m) and turn dyaw (rad)"),
+    ("joint_states_every", 5, "publish joint_states with every N-th feedback set (5: 100 Hz at 500 Hz)"),
+    ("control_period", 1, "physics steps per FRI torque update (1: 1 kHz; 2: 500 Hz, ~2x faster, F/T "
+                          "accuracy measured at 1)"),
 ]
 
 
@@ -58,7 +61,8 @@ class SimNode(Node):
             robot_kw["tool_mass"] = p["tool_mass"]
         namespaces = list(p["robots"]) or [""]
         self.world = World(spec, robots=[RobotSpec(namespace=ns, **robot_kw) for ns in namespaces],
-                           gui=p["gui"], dt=p["dt"], object_offset=tuple(p["object_offset"]))
+                           gui=p["gui"], dt=p["dt"], object_offset=tuple(p["object_offset"]),
+                           control_period=int(p["control_period"]))
         self.p = p
         self.jobs = queue.Queue()  # real time: work the physics thread does between steps
         reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
@@ -251,6 +255,8 @@ class _RobotPort:
         node.create_subscription(WrenchStamped, pre + names.TEACHER_WRENCH,
                                  lambda m: node.on_teacher(self, m), qos)
         self.pose, self.twist, self.ft, self.js = PoseStamped(), TwistStamped(), WrenchStamped(), JointState()
+        self.js_every = max(1, int(node.p["joint_states_every"]))
+        self._n_pub = -1
         for m in (self.pose, self.twist, self.ft, self.js):
             m.header.frame_id = names.WORLD_FRAME
 
@@ -274,13 +280,15 @@ class _RobotPort:
         self.peak_force = max(self.peak_force, min(fn, self._prev_force))  # a one-sample impact spike is no load
         self._prev_force = fn
         self.last_position = [float(v) for v in s.position_world]
-        self.js.name = list(s.joint_names)
-        self.js.position = [float(v) for v in s.q]
-        self.js.velocity = [float(v) for v in s.qdot]
         self.pose_pub.publish(self.pose)
         self.twist_pub.publish(self.twist)
         self.ft_pub.publish(self.ft)
-        self.js_pub.publish(self.js)
+        self._n_pub += 1
+        if self._n_pub % self.js_every == 0:
+            self.js.name = list(s.joint_names)
+            self.js.position = [float(v) for v in s.q]
+            self.js.velocity = [float(v) for v in s.qdot]
+            self.js_pub.publish(self.js)
 
 
 def main(args=None):

@@ -1,0 +1,363 @@
+"""``lmc bench search``: learned search (TSHIX) against ergodic coverage, an Archimedean spiral and a random
+walk, in the physics (issue 6).
+
+Every method runs through the executor's core (:class:`~lmc_control.executor_core.ExecutorCore`, lockstep,
+as :mod:`lmc_sim_bridge.cli.trials`) with the same :class:`~lmc_control.search_controller.SearchController`:
+the same impedance law, press, feed-forward of eq. 5.3, speed (10 mm/s), limits and time budget; only the
+planned path differs. The hole's true position is drawn per trial (seeded, the same for every method) from
+the world's offset distribution around the nominal one; every search starts above the nominal hole.
+
+Register in ``lmc_sim_bridge/cli/__init__.py`` (inside ``_add_bench``, after the convergence parser)::
+
+    from lmc_sim_bridge.cli.bench_search import add_parser as _add_bench_search; _add_bench_search(bsub)
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+METHODS = ("tshix", "ergodic", "spiral", "random")
+SEARCH_WORLDS = ("peg_hole_search",)
+FINISHED = ("done", "stopped", "fault")
+START_HEIGHT = 0.003  # m above the plate's top face
+
+
+# --------------------------------------------------------------------------------------------- learning
+def search_demos(world, count, seed, bags=None, workers=1):
+    """The search demonstrations: the given bags, or ``count`` in-process blindfolded teacher runs."""
+    if bags:
+        from lmc_msgs_py.bags import expand_bag_paths, read_demos
+
+        return read_demos(expand_bag_paths(bags))
+    from lmc_sim_bridge.search_teacher import run_search_demo
+
+    jobs = [(world, i, seed) for i in range(count)]
+    if workers > 1 and count > 1:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            return list(pool.map(_demo_job, jobs))
+    return [_demo_job(j) for j in jobs]
+
+
+def _demo_job(args):
+    from lmc_sim_bridge.search_teacher import run_search_demo
+
+    return run_search_demo(*args)
+
+
+def learn_search(demos, dim=2):
+    """SearchLearner fitted on ``demos``; ValueError with a clear message for fewer than 2 search demos or a
+    degenerate distribution."""
+    from lmc_learning.search import SearchLearner
+
+    return SearchLearner(dim=dim).fit(demos)
+
+
+def search_policy(learner, method="tshix", n_samples=300, seed=0, budget=30.0, one_tour=False, **execution):
+    """A one-phase lmc-policy/1 dict with a ``kind: search`` phase planning ``method``."""
+    from lmc_msgs_py.policy import new_policy, validate_policy
+
+    plan = {"method": method, "n_samples": int(n_samples), "seed": int(seed)}
+    if method == "spiral":
+        plan["pitch"] = execution.pop("pitch", 2e-3)
+    else:
+        execution.pop("pitch", None)
+    if method == "tshix" and one_tour:
+        plan["duration"] = None
+    phase = {"name": "search", "kind": "search", "search": learner.to_dict(), "plan": plan,
+             "execution": {"timeout": float(budget), **execution}}
+    return validate_policy(new_policy([phase]))
+
+
+# ----------------------------------------------------------------------------------------------- trials
+def workspace_of(spec):
+    """(lo, hi) x-y box (world, m) where a hole fits in the plate of a search world."""
+    g = spec.geometry
+    c = np.asarray(g["nominal_hole"], float)[:2]
+    half = g["plate_half"] - g["hole_radius"] - 0.02
+    return c - half, c + half
+
+
+def draw_holes(world, n, seed):
+    """``n`` hole offsets (dx, dy) from the nominal position (m), seeded (the same for every method)."""
+    from lmc_sim_bridge.worlds import draw_search_offset
+
+    rng = np.random.default_rng(seed)
+    return [draw_search_offset(rng) for _ in range(n)]
+
+
+def run_search_trial(world, policy, hole_offset, *, max_time=None, steps_per_command=2, max_force=80.0,
+                     path_every=10, settle_time=0.2):
+    """One search from above the nominal hole with the hole moved by ``hole_offset`` (dx, dy, m).
+
+    Returns
+    -------
+    dict
+        ``hole`` (world x, y, m), ``success``, ``time`` (s to the drop, or the time spent), ``path_length``
+        (m, the TCP's x-y path), ``reason``, ``state``, ``path`` (x, y every ``path_every`` commands).
+    """
+    from lmc_control.executor_core import ExecutorCore
+    from lmc_control.search_controller import search_controller_factory
+    from lmc_learning.search import check_in_workspace
+    from lmc_sim_bridge.cli.trials import feed_state
+    from lmc_sim_bridge.physics import World
+    from lmc_sim_bridge.worlds import get_world
+
+    base = get_world(world)
+    nominal = np.asarray(base.geometry["nominal_hole"], float)
+    hole = nominal[:2] + np.asarray(hole_offset, float)[:2]
+    check_in_workspace(hole, workspace_of(base), "hole")
+    spec = get_world(world, object_offset=(float(hole_offset[0]), float(hole_offset[1]), 0.0))
+    budget = float(policy["phases"][0].get("execution", {}).get("timeout", 30.0))
+    max_time = budget + 5.0 if max_time is None else float(max_time)
+    start = np.array([nominal[0], nominal[1], base.geometry["top_z"] + START_HEIGHT])
+    with World(spec) as sim:
+        robot = sim.robots[0]
+        robot.reset(start, np.asarray(spec.start.quat_xyzw, float))
+        core = ExecutorCore(policy, lockstep=True, max_force=max_force,
+                            controller_factory=search_controller_factory)
+        t0 = sim.t
+        core.start(t0)
+        path, k, done_at, length, prev = [], 0, None, 0.0, None
+        while True:
+            s = robot.state()
+            xy = s.position_world[:2]
+            if prev is not None:
+                length += math.hypot(xy[0] - prev[0], xy[1] - prev[1])
+            prev = (float(xy[0]), float(xy[1]))
+            if k % path_every == 0:
+                path.append([round(prev[0], 5), round(prev[1], 5)])
+            feed_state(core, s, sim.t)
+            robot.set_wrench_command(core.step(sim.t))
+            if core.state in FINISHED and done_at is None:
+                done_at = sim.t
+            if done_at is not None and (core.state != "done" or sim.t - done_at >= settle_time):
+                break
+            if sim.t - t0 >= max_time:
+                break
+            sim.step(steps_per_command)
+            k += 1
+        s = robot.state()
+        ctrl = core.runner.current
+        reason = ctrl.reason if core.state == "done" else (core.last_fault or "timeout")
+        success = core.state == "done" and reason == "goal" and spec.goal_reached(s.position_world)
+        found = ctrl.found_time
+        return {"hole": [round(float(v), 6) for v in hole], "hole_offset": [float(v) for v in hole_offset[:2]],
+                "success": bool(success), "time": round(float(found if success else (done_at or sim.t) - t0), 3),
+                "path_length": round(float(length), 5), "reason": reason, "state": core.state,
+                "final_position": [round(float(v), 5) for v in s.position_world], "path": path}
+
+
+def _trial_job(args):
+    world, policy, offset, label = args
+    return label, run_search_trial(world, policy, offset)
+
+
+def _run_jobs(jobs, workers, say):
+    results = {}
+    done = 0
+    if workers > 1 and len(jobs) > 1:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            it = pool.map(_trial_job, jobs)
+            for label, r in it:
+                results.setdefault(label, []).append(r)
+                done += 1
+                say(f"[bench search] {done}/{len(jobs)} {label}: {'ok' if r['success'] else 'FAIL'} "
+                    f"({r['reason']}, {r['time']:.1f} s)")
+    else:
+        for job in jobs:
+            label, r = _trial_job(job)
+            results.setdefault(label, []).append(r)
+            done += 1
+            say(f"[bench search] {done}/{len(jobs)} {label}: {'ok' if r['success'] else 'FAIL'} ({r['reason']})")
+    return results
+
+
+def _summary(rs):
+    ok = [r for r in rs if r["success"]]
+    return {"success_rate": len(ok) / len(rs) if rs else 0.0, "trials": len(rs),
+            "mean_time_success": round(float(np.mean([r["time"] for r in ok])), 3) if ok else None,
+            "results": rs}
+
+
+def bench_search(world="peg_hole_search", trials=30, samples=300, methods=METHODS, seed=0, workers=None,
+                 bags=None, n_demos=12, budget=30.0, sweep_samples=(), holes=None, progress=True):
+    """Run the benchmark; returns the JSON-ready dict ``{"world", "methods": {NAME: {...}}, ...}``.
+
+    ``holes`` (list of (dx, dy), m) replaces the seeded draw (tests, bad input). Raises ValueError for an
+    unknown world or method, fewer than 2 search demonstrations, a degenerate distribution or a hole
+    outside the workspace.
+    """
+    from lmc_sim_bridge.worlds import get_world
+
+    if world not in SEARCH_WORLDS:
+        raise ValueError(f"unknown search world {world!r}; valid: {', '.join(SEARCH_WORLDS)}")
+    bad = [m for m in methods if m not in METHODS]
+    if bad:
+        raise ValueError(f"unknown method(s) {bad}; valid: {', '.join(METHODS)}")
+    if trials < 1:
+        raise ValueError(f"--trials: expected at least 1, got {trials}")
+    if samples < 1:
+        raise ValueError(f"--samples: expected at least 1, got {samples}")
+    say = (lambda m: print(m, file=sys.stderr, flush=True)) if progress else (lambda m: None)
+    workers = workers or os.cpu_count() or 1
+    t_start = time.perf_counter()
+    spec = get_world(world)
+    if holes is None:
+        holes = draw_holes(world, trials, seed + 1)
+    else:
+        holes = [tuple(float(v) for v in h) for h in holes]
+    from lmc_learning.search import check_in_workspace
+
+    nominal = np.asarray(spec.geometry["nominal_hole"], float)[:2]
+    for h in holes:  # before any demonstration or trial runs
+        check_in_workspace(nominal + np.asarray(h)[:2], workspace_of(spec), "hole")
+    demos = search_demos(world, n_demos, seed, bags, workers)
+    found = sum(bool(d.meta.get("done", True)) for d in demos)
+    learner = learn_search(demos)
+    say(f"[bench search] learned from {learner.n_demos_} search demonstrations ({found} found the hole): "
+        f"{learner.n_components_} component(s), std {np.sqrt(np.diag(learner.cov_)).round(5).tolist()} m")
+    jobs = []
+    for m in methods:
+        for i, h in enumerate(holes):
+            pol = search_policy(learner, m, samples, seed=seed * 1000 + i, budget=budget)
+            jobs.append((world, pol, h, m))
+    for n in sweep_samples:
+        for i, h in enumerate(holes):
+            pol = search_policy(learner, "tshix", n, seed=seed * 1000 + i, budget=budget, one_tour=True)
+            jobs.append((world, pol, h, f"sweep{int(n)}"))
+    results = _run_jobs(jobs, workers, say)
+    out = {"world": world, "seed": seed, "samples": int(samples), "budget_s": budget,
+           "speed_m_s": 0.01, "n_demos": int(learner.n_demos_),
+           "demos_found": int(found), "distribution": learner.distribution_.to_dict(),
+           "start": nominal.tolist(), "methods": {}}
+    for m in methods:
+        out["methods"][m] = _summary(results.get(m, []))
+    if sweep_samples:
+        out["sweep"] = {str(int(n)): {k: v for k, v in _summary(results.get(f"sweep{int(n)}", [])).items()
+                                      if k != "results"} for n in sweep_samples}
+        out["sweep_note"] = "tshix, one tour of N samples (the thesis' Table 5.2), same holes and budget"
+    out["wall_time_s"] = round(time.perf_counter() - t_start, 1)
+    out["_learner"] = learner  # dropped by write_json; used by plot_paths
+    return out
+
+
+# ----------------------------------------------------------------------------------------------- output
+def format_table(result):
+    lines = [f"world {result['world']}: {next(iter(result['methods'].values()))['trials']} holes, "
+             f"N = {result['samples']} samples, budget {result['budget_s']:.0f} s at 10 mm/s, "
+             f"{result['wall_time_s']:.0f} s wall",
+             f"{'method':<8} {'success':>12} {'mean time s':>12} {'mean path m':>12}"]
+    for m, r in result["methods"].items():
+        ok = [x for x in r["results"] if x["success"]]
+        mean_t = np.mean([x["time"] for x in ok]) if ok else float("nan")
+        mean_l = np.mean([x["path_length"] for x in ok]) if ok else float("nan")
+        n_ok = len(ok)
+        lines.append(f"{m:<8} {n_ok:>3}/{r['trials']:<3} {100 * r['success_rate']:>4.0f}% {mean_t:>12.2f} "
+                     f"{mean_l:>12.3f}")
+    for n, r in result.get("sweep", {}).items():
+        lines.append(f"tshix one tour, N = {n:>4}: {100 * r['success_rate']:.0f}% of {r['trials']}")
+    return "\n".join(lines)
+
+
+def write_json(result, path):
+    clean = {k: v for k, v in result.items() if not k.startswith("_")}
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(clean, indent=1))
+    return path
+
+
+def plot_paths(result, out_dir, trials=None):
+    """PNGs ``search_<world>_trial<i>.png``: each method's executed TCP path over the learned distribution's
+    1/2/3 σ ellipses, the start and the true hole; for trial 0 and the first TSHIX failure (if any)."""
+    from lmc_learning.search_plots import plot_search_paths
+
+    learner = result["_learner"]
+    methods = result["methods"]
+    first = next(iter(methods.values()))["results"]
+    if trials is None:
+        trials = [0]
+        fails = [i for i, r in enumerate(methods.get("tshix", {}).get("results", [])) if not r["success"]]
+        if fails:
+            trials.append(fails[0])
+    written = []
+    for i in trials:
+        if i >= len(first):
+            continue
+        paths = {m: np.asarray(r["results"][i]["path"], float) for m, r in methods.items()}
+        hole = first[i]["hole"]
+        flags = ", ".join(f"{m} {'ok' if r['results'][i]['success'] else 'fail'}" for m, r in methods.items())
+        out = Path(out_dir) / f"search_{result['world']}_trial{i:02d}.png"
+        plot_search_paths(paths, learner.distribution_, result["start"], hole, out,
+                          capture_radius=None, title=f"{result['world']}, trial {i} (executed paths; {flags})")
+        written.append(out)
+    return written
+
+
+# ---------------------------------------------------------------------------------------------- the CLI
+def _parse_list(text):
+    try:
+        return [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ValueError(f"--sweep-samples: expected comma-separated integers, got {text!r}") from None
+
+
+def add_parser(bench_subparsers):
+    """Add ``search`` to the ``lmc bench`` subparsers."""
+    c = bench_subparsers.add_parser(
+        "search", help="learned search (tshix) vs ergodic, spiral, random walk in the physics",
+        description="Learn the search from blindfolded demonstrations, then search for holes placed per trial "
+                    "(seeded, the same for every method) with each method under the same impedance law.")
+    c.add_argument("--world", default="peg_hole_search", help="peg_hole_search")
+    c.add_argument("--trials", type=int, default=30, help="hole positions (default 30)")
+    c.add_argument("--samples", type=int, default=300, help="TSHIX samples N (default 300)")
+    c.add_argument("--methods", default=",".join(METHODS), help="comma-separated subset")
+    c.add_argument("--sweep-samples", default="", help="e.g. 100,200,300,400,500: TSHIX one tour per N")
+    c.add_argument("--demos", type=int, default=12, help="search demonstrations to learn from (default 12)")
+    c.add_argument("--bags", nargs="*", default=None, help="learn from these bags instead of fresh demos")
+    c.add_argument("--budget", type=float, default=30.0, help="search time budget per trial, s (default 30)")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--workers", type=int, default=None, help="parallel trials (default: the cores)")
+    c.add_argument("--json", default=None, metavar="OUT")
+    c.add_argument("--plot", default=None, metavar="DIR")
+    c.set_defaults(func=_cmd)
+    return c
+
+
+def _cmd(a):
+    res = bench_search(a.world, trials=a.trials, samples=a.samples,
+                       methods=[m for m in a.methods.split(",") if m], seed=a.seed, workers=a.workers,
+                       bags=a.bags, n_demos=a.demos, budget=a.budget, sweep_samples=_parse_list(a.sweep_samples))
+    print(format_table(res))
+    if a.json:
+        write_json(res, a.json)
+        print(f"wrote {a.json}")
+    if a.plot:
+        for p in plot_paths(res, a.plot):
+            print(f"wrote {p}")
+    return 0
+
+
+def main(argv=None):
+    """Standalone entry (``python -m lmc_sim_bridge.cli.bench_search ...``) until it is registered."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="lmc bench")
+    sub = parser.add_subparsers(dest="bench")
+    add_parser(sub)
+    a = parser.parse_args(["search", *(sys.argv[1:] if argv is None else argv)])
+    try:
+        return a.func(a)
+    except ValueError as exc:
+        print(f"lmc bench search: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,187 @@
+"""Scripted *blindfolded* search teacher for the search worlds (issue 6): presses down and wanders until the
+peg drops in.
+
+Pure Python (no rclpy). Like :class:`lmc_sim_bridge.teacher.Teacher` it pushes the handle of the
+gravity-compensated robot; unlike it, it does not use where the hole is. Per demonstration:
+
+* **belief**: the teacher believes the hole is at ``nominal - e``, ``e`` drawn from the world's hole-offset
+  distribution (:func:`lmc_sim_bridge.worlds.draw_search_offset`); so the true hole is at ``belief + e``,
+  the same relation as between the executor's start and a bench trial's hole;
+* **descend** (phase 0): from 8-12 mm above the belief straight down, pushing ~``force`` N, until the
+  contact force passes ``contact_force``;
+* **search** (phase 1): presses down with ``press`` N (varying ~15 %, slowly) while the hand follows a
+  wandering target: underdamped Langevin dynamics whose stationary distribution is ``N(belief, Σ)``
+  (Σ = the world's offset covariance), RMS speed ``speed_rms`` -- a person sweeping back and forth over the
+  region they believe holds the hole. Hand lateral force ``K_h (x_target - x) - D_h v``;
+* **insert** (phase 2): once the tool has sunk ``drop_depth`` below the contact height, the target stops
+  moving and the press goes on until the world's success test holds for ``settle_time`` (``done``).
+
+The orientation is held (tool down) by a weak torque as in the kinesthetic teacher.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from lmc_sim_bridge.teacher import TeacherOutput, _cross, _quat_to_R
+from lmc_sim_bridge.worlds import TOOL_DOWN, WorldSpec, draw_search_offset, get_world, search_offset_cov
+
+SEARCH_KINDS = ("peg_hole_search",)
+
+
+def is_search_world(spec) -> bool:
+    """True if ``spec`` (WorldSpec or name) is a search world (its scenario is a :class:`SearchTeacher`)."""
+    try:
+        spec = get_world(spec) if isinstance(spec, str) else spec
+        return spec.geometry.get("kind") in SEARCH_KINDS
+    except (ValueError, AttributeError):
+        return False
+
+
+class SearchTeacher:
+    """Blindfolded searcher for one demonstration of a search world (the interface of ``Teacher``).
+
+    Parameters
+    ----------
+    spec : WorldSpec or str
+    demo_index : int
+    rng : numpy.random.Generator
+        Belief error, start, wander and force noise.
+    force : float
+        Push while descending, N.
+    press : float
+        Downward press while searching, N (the thesis' teacher: about 10 N).
+    speed_rms : float
+        RMS speed of the wandering target, m/s.
+    damping : float
+        Langevin damping of the wander, 1/s.
+    hand_stiffness, hand_damping : float
+        Lateral hand spring K_h (N/m) to the target and viscous resistance D_h (N s/m).
+    drop_depth : float
+        Sinking below the contact height that tells the teacher the peg is in, m.
+    give_up : float
+        Search seconds after which the teacher stops wandering (``done`` stays False).
+    settle_time : float
+        s the success test must hold before ``done``.
+    contact_force : float
+        |F_z| (N) that counts as touching the plate.
+    """
+
+    def __init__(self, spec: WorldSpec, demo_index: int, rng: np.random.Generator, *, force=8.0, press=10.0,
+                 speed_rms=0.008, damping=1.0, hand_stiffness=1500.0, hand_damping=120.0, drop_depth=0.002,
+                 give_up=90.0, settle_time=0.2, contact_force=2.0, force_var=0.15, noise_tau=0.4,
+                 rot_stiffness=20.0, rot_damping=2.0, axis_stiffness=1.0, axis_damping=0.05, **_ignored):
+        if isinstance(spec, str):
+            spec = get_world(spec)
+        if not is_search_world(spec):
+            raise ValueError(f"world {spec.name!r} is not a search world ({', '.join(SEARCH_KINDS)})")
+        self.spec = spec
+        self.demo_index = int(demo_index)
+        self.rng = rng
+        self.force, self.press = float(force), float(press)
+        self.speed_rms, self.damping = float(speed_rms), float(damping)
+        self.k_hand, self.d_hand = float(hand_stiffness), float(hand_damping)
+        self.drop_depth, self.give_up = float(drop_depth), float(give_up)
+        self.settle_time, self.contact_force = float(settle_time), float(contact_force)
+        self.force_var, self.noise_tau = float(force_var), float(noise_tau)
+        self.k_rot, self.d_rot = float(rot_stiffness), float(rot_damping)
+        self.k_axis, self.d_axis = float(axis_stiffness), float(axis_damping)
+        self.tcp_offset = spec.tool.tcp_offset
+        self.geometry = g = spec.geometry
+        self.kind = g["kind"]
+        nominal = np.asarray(g.get("nominal_hole", g["hole_center"]), float)
+        e = np.asarray(draw_search_offset(rng))
+        # the teacher's belief: the nominal hole minus the belief error (the sim puts the hole at nominal)
+        self.belief = nominal[:2] - e
+        self.cov = np.asarray(search_offset_cov(), float)
+        self._chol = np.linalg.cholesky(self.cov)
+        self._sigma = math.sqrt(np.trace(self.cov) / 2.0)
+        self.R_goal = _quat_to_R(TOOL_DOWN)
+        top = float(g.get("top_z", nominal[2]))
+        start = np.array([self.belief[0], self.belief[1], top + rng.uniform(0.008, 0.012)])
+        self.start_pose = (start, np.asarray(TOOL_DOWN, float))
+        self.phase = 0
+        self.done = False
+        self.found = False
+        self.intent = np.array([0.0, 0.0, -1.0])
+        self._t_prev = None
+        self._z_contact = None
+        self._contact_t = None
+        self._goal_time = 0.0
+        self._fnoise = 0.0
+        self._z = np.zeros(2)  # whitened wander position (stationary N(0, I))
+        self._zv = rng.standard_normal(2) * (self.speed_rms / self._sigma)  # whitened velocity
+        self.target = self.belief.copy()
+
+    # ------------------------------------------------------------------------------------------ wander
+    def _wander(self, dt):
+        """Advance the target by underdamped Langevin dynamics with stationary N(belief, cov)."""
+        omega = self.speed_rms / self._sigma
+        g = self.damping
+        n = max(1, int(math.ceil(dt / 0.01)))
+        h = dt / n
+        for _ in range(n):
+            self._zv += (-omega * omega * self._z - g * self._zv) * h + math.sqrt(2 * g * h) * omega * \
+                self.rng.standard_normal(2)
+            self._z += self._zv * h
+        self.target = self.belief + self._chol @ self._z
+
+    # ------------------------------------------------------------------------------------------ step
+    def step(self, t, state) -> TeacherOutput:
+        """Hand wrench for the robot state at sim time ``t`` (s); see ``Teacher.step``."""
+        dt = 0.0 if self._t_prev is None else max(0.0, t - self._t_prev)
+        self._t_prev = t
+        p = np.asarray(state.position_world, float)
+        v = np.asarray(state.linear_velocity_world, float)
+        w = np.asarray(state.angular_velocity_world, float)
+        F = np.asarray(state.force_world, float)
+        R = _quat_to_R(np.asarray(state.quat_xyzw, float))
+        z_tool = R[:, 2]
+        if dt > 0:
+            a = dt / self.noise_tau
+            self._fnoise += -a * self._fnoise + self.force_var * math.sqrt(2 * a) * self.rng.standard_normal()
+        in_contact = F[2] > self.contact_force
+        if self.phase == 0 and in_contact:
+            self.phase, self._z_contact, self._contact_t = 1, float(p[2]), t
+            self.target = p[:2].copy()
+            self.belief = p[:2].copy()  # the wander is about where it touched down
+        if self.phase == 1:
+            if p[2] < self._z_contact - self.drop_depth:
+                self.phase, self.found = 2, True
+                self.target = p[:2].copy()
+            elif t - self._contact_t < self.give_up:
+                self._wander(dt)
+        # hand force at the handle; the resistance is collocated (handle velocity)
+        r_handle = -self.tcp_offset * z_tool
+        v_handle = v + _cross(w, r_handle)
+        push = (self.force if self.phase == 0 else self.press) * max(0.3, 1.0 + self._fnoise)
+        force = np.zeros(3)
+        force[2] = -push - self.d_hand * v_handle[2] * (1.0 if self.phase == 0 else 0.3)
+        if self.phase == 0:
+            force[:2] = -self.d_hand * v_handle[:2] + self.k_hand * (self.belief - p[:2])
+        else:
+            force[:2] = self.k_hand * (self.target - p[:2]) - self.d_hand * v_handle[:2]
+        n = np.linalg.norm(force)
+        self.intent = force / n if n > 1e-9 else np.array([0.0, 0.0, -1.0])
+        e_R = 0.5 * (_cross(R[:, 0], self.R_goal[:, 0]) + _cross(R[:, 1], self.R_goal[:, 1])
+                     + _cross(R[:, 2], self.R_goal[:, 2]))
+        w_ax = (w @ z_tool) * z_tool
+        e_ax = (e_R @ z_tool) * z_tool
+        torque = (self.k_rot * (e_R - e_ax) + self.k_axis * e_ax - self.d_rot * (w - w_ax) - self.d_axis * w_ax)
+        speed = float(np.linalg.norm(v))
+        if self.phase == 2 and self.spec.goal_reached(p, speed):
+            self._goal_time += dt
+        else:
+            self._goal_time = 0.0
+        if self._goal_time >= self.settle_time:
+            self.done = True
+        return TeacherOutput(np.concatenate([force, torque]), self.intent.copy(), int(self.phase), bool(self.done))
+
+
+def run_search_demo(world, demo_index, seed, max_time=120.0, **kw):
+    """One search demonstration in-process (:func:`lmc_sim_bridge.teacher.run_demo_inprocess` with a time
+    limit that fits a search); ``meta["done"]`` tells whether the teacher found the hole."""
+    from lmc_sim_bridge.teacher import run_demo_inprocess
+
+    return run_demo_inprocess(world, demo_index, seed, max_time=max_time, **kw)
