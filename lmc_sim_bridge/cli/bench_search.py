@@ -284,7 +284,7 @@ def plot_paths(result, out_dir, trials=None):
     if trials is None:
         trials = [0]
         fails = [i for i, r in enumerate(methods.get("tshix", {}).get("results", [])) if not r["success"]]
-        if fails:
+        if fails and fails[0] != 0:
             trials.append(fails[0])
     written = []
     for i in trials:
