@@ -111,3 +111,25 @@ def test_unknown_world_lists_the_worlds(tmp_path):
     cmd = [sys.executable, "-m", "lmc_sim_bridge.cli", "record-demos", "--world", "moon", "--out", str(tmp_path)]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and "valley" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_ctrl_c_stops_every_node(tmp_path):
+    """SIGINT to `lmc record-demos` mid-run: exit 130, a clear line, and no node process left behind."""
+    import os
+    import signal
+    import time
+
+    cmd = [sys.executable, "-m", "lmc_sim_bridge.cli", "record-demos", "--world", "valley", "--count", "3",
+           "--out", str(tmp_path)]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not (tmp_path / "valley_0").exists():
+        time.sleep(0.2)
+    assert (tmp_path / "valley_0").exists(), "recording never started"
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err[-2000:]
+    assert "interrupted" in err and "Traceback" not in err
+    time.sleep(1.0)
+    left = subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True, text=True).stdout.split()
+    assert not [pid for pid in left if int(pid) != os.getpid()], left
