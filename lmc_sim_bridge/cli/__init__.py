@@ -102,7 +102,8 @@ def _cmd_learn(a):
 
 
 def _add_bench(sub):
-    p = sub.add_parser("bench", help="benchmarks: convergence (lmc vs replay, dmp, stiff)",
+    p = sub.add_parser("bench", help="benchmarks: convergence (lmc vs replay, dmp, stiff), search (tshix vs "
+                                     "ergodic, spiral, random)",
                        description="Benchmarks that measure what the method buys.")
     bsub = p.add_subparsers(dest="bench", metavar="BENCH")
     c = bsub.add_parser("convergence", help="one learned policy from many start poses, object moved per trial",
@@ -120,6 +121,9 @@ def _add_bench(sub):
     c.add_argument("--json", default=None, metavar="OUT")
     c.add_argument("--plot", default=None, metavar="FILE.png")
     c.set_defaults(func=_cmd_bench_convergence)
+    from lmc_sim_bridge.cli.bench_search import add_parser as add_bench_search
+
+    add_bench_search(bsub)
     p.set_defaults(func=lambda a: p.print_help() or 2)
 
 
