@@ -31,7 +31,7 @@ import numpy as np
 from lmc_sim_bridge.worlds import TOOL_DOWN, WorldSpec, get_world
 
 
-PEG_START_TILT_DEG = (6.0, 10.0)
+PEG_START_TILT_DEG = (8.0, 12.0)
 """peg_hole demonstrations start with the peg tilted by this much (deg, uniform) off the hole axis."""
 
 
