@@ -9,13 +9,19 @@ from pathlib import Path
 import numpy as np
 
 
+def _angle_deg(q1, q2):
+    return float(np.rad2deg(2 * np.arccos(min(1.0, abs(float(np.dot(q1, q2)))))))
+
+
 def unseen_starts(world, n, demo_starts):
-    """``n`` start poses from the convergence grid, each at least 10 mm from every demonstration start."""
+    """``n`` start poses from the convergence grid, none of them a demonstration's: each is at least 10 mm or
+    3 deg away from every demonstration start pose (position (3,), quat_xyzw (4,))."""
     from lmc_sim_bridge.cli.convergence import start_grid
 
     grid = start_grid(world, 36)
-    demo_starts = [np.asarray(p, float) for p in demo_starts]
-    far = [(p, q) for p, q in grid if all(np.linalg.norm(p - d) > 0.01 for d in demo_starts)]
+    demo_starts = [(np.asarray(p, float), np.asarray(q, float)) for p, q in demo_starts]
+    far = [(p, q) for p, q in grid
+           if all(np.linalg.norm(p - dp) > 0.01 or _angle_deg(q, dq) > 3.0 for dp, dq in demo_starts)]
     idx = np.linspace(0, len(far) - 1, min(n, len(far))).round().astype(int)
     return [far[i] for i in idx]
 
@@ -67,7 +73,7 @@ def run_demo(world="valley", out="lmc-demo-out", seed=0, n_demos=2, n_starts=5, 
     say("[demo] 2/3 learning")
     res = learn_from_bags(bags, out / "policy.yaml", plot_dir=out)
     print(res.summary)
-    starts = unseen_starts(world, n_starts, [make_teacher(world, i, seed).start_pose[0] for i in range(n_demos)])
+    starts = unseen_starts(world, n_starts, [make_teacher(world, i, seed).start_pose for i in range(n_demos)])
     say(f"[demo] 3/3 executing the policy through lmc-executor from {len(starts)} unseen start poses")
     results = execute_over_dds(res.policy_path, world, starts, object_offset=object_offset, log_dir=out / "logs")
     print(f"\n{'start [m]':<26} {'result':<8} {'time s':>7} {'peak N':>7}  reason")
