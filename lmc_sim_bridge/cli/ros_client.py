@@ -97,5 +97,6 @@ class RosClient:
             self.executor.shutdown(timeout_sec=1.0)
         except Exception:
             pass
+        self._thread.join(timeout=2.0)  # no callback may run on a node being destroyed
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
