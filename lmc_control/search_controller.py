@@ -5,7 +5,7 @@ The phase dict::
 
     {"kind": "search", "name": "search",
      "search": SearchLearner.to_dict(),            # distribution + pose-invariant dynamics, search frame
-     "plan": {"method": "tshix", "n_samples": 300, "seed": 0, "duration": 30.0, ...},   # planner settings
+     "plan": {"method": "tshix", "n_samples": 200, "n_shells": 4, "seed": 0, "duration": 30.0, ...},   # planner settings
      "path": [[dx, dy(, dyaw)], ...],              # optional: a precomputed path in the search frame
      "execution": {...}}                            # optional, keys of DEFAULT_SEARCH_EXECUTION
 

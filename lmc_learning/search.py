@@ -909,7 +909,7 @@ def savgol_smooth_path(waypoints, spacing, window, polyorder=3, yaw_scale=0.05):
 
 def plan_tshix(distribution, start_xy, rng, n_samples=300, spacing=0.25e-3, smooth_window=2e-3, polyorder=3,
                yaw_scale=0.05, tsp_runs=1, duration=None, speed=DEFAULT_SPEED, yaw_speed=DEFAULT_YAW_SPEED,
-               workspace=None, info=None):
+               workspace=None, n_shells=1, info=None):
     """TSHIX: sample the exploration distribution, order the samples by TSP, smooth the tour.
 
     Parameters
@@ -937,6 +937,12 @@ def plan_tshix(distribution, start_xy, rng, n_samples=300, spacing=0.25e-3, smoo
         m/s, rad/s; only used with ``duration``.
     workspace : (lo, hi) or None
         World x-y box (m); the start must be inside, the path is clipped to it.
+    n_shells : int
+        1 (default, the thesis): one TSP tour over all N samples. K > 1: density-ordered tour -- the N samples
+        are ranked by the distribution's density and split into K blocks of equal count (equal probability
+        mass, growing area: the densest first), and each block is toured by TSP from where the previous one
+        ended. The hole is distributed like the samples, so visiting the dense blocks first lowers the
+        expected time to find it; an unordered tour reaches the centre at a random time.
     info : dict or None
         Filled with ``samples_world`` (N, d), ``tour_world`` (N+1, d), ``tsp_solver``, ``tour_length`` (m)
         of the first tour, and ``n_tours``.
@@ -949,13 +955,24 @@ def plan_tshix(distribution, start_xy, rng, n_samples=300, spacing=0.25e-3, smoo
     start = _check_start(start_xy, distribution.dim, workspace)
     if n_samples < 1:
         raise ValueError(f"n_samples must be >= 1, got {n_samples}")
+    if int(n_shells) < 1:
+        raise ValueError(f"n_shells must be >= 1, got {n_shells}")
     here = np.zeros(distribution.dim)
     pieces, n_tours = [], 0
     while True:
         samples = distribution.sample(int(n_samples), rng)
-        pts = np.vstack([here[None], samples])
-        order, solver = tsp_open_path(pts, 0, yaw_scale, tsp_runs)
-        tour = pts[order]
+        if n_shells > 1:
+            rank = np.argsort(-distribution.pdf(samples), kind="stable")
+            blocks = [samples[b] for b in np.array_split(rank, min(int(n_shells), len(samples)))]
+        else:
+            blocks = [samples]
+        tours, cur = [], here
+        for block in blocks:
+            pts = np.vstack([cur[None], block])
+            order, solver = tsp_open_path(pts, 0, yaw_scale, tsp_runs)
+            tours.append(pts[order] if not tours else pts[order][1:])
+            cur = pts[order][-1]
+        tour = np.vstack(tours)
         smoothed = savgol_smooth_path(tour, spacing, smooth_window, polyorder, yaw_scale)
         if n_tours == 0 and info is not None:
             info.update(samples_world=samples + start, tour_world=tour + start, tsp_solver=solver,

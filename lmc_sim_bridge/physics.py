@@ -123,8 +123,19 @@ def tool_urdf_xml(tool: ToolSpec, tcp_offset: float, mass: float) -> str:
         visual = (f'<visual><origin xyz="0 0 {tcp_offset / 2}"/><geometry><cylinder radius="{r}" '
                   f'length="{tcp_offset}"/></geometry></visual>')
         rad = r
+    elif tool.kind == "lug_peg":  # capsule peg + one box lug along the tool's +x (coupler world)
+        r = tool.radius
+        lc = tcp_offset - r
+        lx = r - 0.001 + 0.5 * (tool.lug_length + 0.001)  # lug from 1 mm inside the peg to lug_length out
+        lug = (f'<origin xyz="{lx} 0 {tcp_offset - tool.lug_height}"/><geometry><box size="'
+               f'{tool.lug_length + 0.001} {2 * tool.lug_half_width} {2 * tool.lug_half_height}"/></geometry>')
+        shapes = (f'<collision><origin xyz="0 0 {lc / 2}"/><geometry><capsule radius="{r}" length="{lc}"/>'
+                  f'</geometry></collision><collision>{lug}</collision>')
+        visual = (f'<visual><origin xyz="0 0 {lc / 2}"/><geometry><capsule radius="{r}" length="{lc}"/>'
+                  f'</geometry></visual><visual>{lug}</visual>')
+        rad = r
     else:
-        raise ValueError(f"tool kind {tool.kind!r}: expected 'ball', 'peg' or 'flat_peg'")
+        raise ValueError(f"tool kind {tool.kind!r}: expected 'ball', 'peg', 'flat_peg' or 'lug_peg'")
     L = tcp_offset
     ixx = mass * (L * L / 12 + rad * rad / 4)
     izz = mass * rad * rad / 2

@@ -28,11 +28,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lmc_sim_bridge.worlds import TOOL_DOWN, WorldSpec, get_world
+from lmc_sim_bridge.worlds import TOOL_DOWN, WorldSpec, get_world, goal_test
 
 
 PEG_START_TILT_DEG = (8.0, 12.0)
 """peg_hole demonstrations start with the peg tilted by this much (deg, uniform) off the hole axis."""
+
+COUPLER_TWIST = {"torque": 0.5, "speed": 0.6, "damping": 0.4, "press": 3.0}
+"""coupler phase 1: twist torque about +z (N m, eased off above ``speed`` rad/s), the hand's rotational
+resistance (N m s/rad) and the light push on the bore floor (N) while twisting."""
 
 
 @dataclass
@@ -247,6 +251,20 @@ class Teacher:
         self.intents = [_unit(goal - start)]
         return start, _quat_to_R(TOOL_DOWN)
 
+    def _setup_coupler(self):
+        """Coupler (issue 5): above the socket (tip 10-15 mm over the top, 0.5-2 mm off the axis, lug yaw
+        +-8 deg off the slot); phase 0 pushes down (the chamfer centres the peg, the lug runs down the slot),
+        phase 1 (tip at the bore floor) twists about world +z with :data:`COUPLER_TWIST` until locked (yaw
+        relative to the slot, ``geometry["slot_yaw"]``)."""
+        g = self.geometry
+        c = np.array(g["hole_center"], float)
+        lat, az = self.rng.uniform(0.5e-3, 2e-3), self.rng.uniform(-math.pi, math.pi)
+        start = c + np.array([lat * math.cos(az), lat * math.sin(az), self.rng.uniform(0.010, 0.015)])
+        yaw = g["slot_yaw"] + self.spec.object_offset[2] + math.radians(self.rng.uniform(-8.0, 8.0))
+        Rz = np.array([[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0], [0, 0, 1.0]])
+        self.intents = [self._down_tilted(), np.array([0, 0, -1.0])]
+        return start, Rz @ _quat_to_R(TOOL_DOWN)
+
     # ---------------------------------------------------------------------------- phases
     def _update_phase(self, p, v, F, dt):
         g = self.geometry
@@ -273,6 +291,12 @@ class Teacher:
             depth = (p - np.array(g["hole_center"])) @ np.array(g["hole_axis"])
             if self.phase == 0 and depth > 0.002:
                 self.phase = 1
+        elif self.kind == "coupler":
+            depth = (p - np.array(g["hole_center"])) @ np.array(g["hole_axis"])
+            if self.phase == 0 and depth > g["depth"] - 0.002:
+                self.phase = 1
+            if self.phase == 1:
+                scale = COUPLER_TWIST["press"] / self.force  # press lightly on the floor while twisting
         elif self.kind == "free":
             remaining = (np.array(g["goal_point"]) - p) @ self.intents[0]
             scale = min(1.0, max(0.0, remaining / 0.03))
@@ -335,8 +359,14 @@ class Teacher:
         torque = (k_rot * (e_R - e_ax) + self.k_axis * e_ax - self.d_rot * (w - w_ax) - self.d_axis * w_ax)
         if self.kind == "peg_hole" and self._touched:
             torque = torque + force_torque
+        if self.kind == "coupler" and self.phase == 1:  # twist about world +z instead of holding the yaw
+            tw = COUPLER_TWIST
+            wz = float(w[2])
+            ease_r = min(1.0, max(0.0, 1.0 - 2.0 * (wz - tw["speed"]) / tw["speed"]))
+            tz = tw["torque"] * max(0.3, 1.0 + self._fnoise) * ease_r - tw["damping"] * wz
+            torque = torque - self.k_axis * e_ax + np.array([0.0, 0.0, tz])
         # goal
-        if self.spec.goal_reached(p, speed):
+        if goal_test(self.spec, p, speed, state.quat_xyzw, float(np.linalg.norm(w))):
             self._goal_time += dt
         else:
             self._goal_time = 0.0

@@ -102,3 +102,22 @@ def test_bad_inputs(learner):
         SearchController({"kind": "lmc"})
     with pytest.raises(ValueError, match="unknown search execution setting"):
         SearchController(bs.search_policy(learner)["phases"][0], wobble=1.0)
+
+
+def test_density_ordered_tshix_tours_the_dense_blocks_first(learner):
+    from lmc_learning.search import plan_tshix
+
+    dist = learner.distribution_
+    info = {}
+    wp = plan_tshix(dist, np.zeros(2), np.random.default_rng(0), n_samples=200, n_shells=4, info=info)
+    tour = info["tour_world"][1:]  # without the start
+    assert info["n_tours"] == 1 and tour.shape == (200, 2) and len(wp) > 200
+    dens = dist.pdf(tour)
+    quarters = [dens[i * 50:(i + 1) * 50] for i in range(4)]
+    assert all(quarters[i].min() >= quarters[i + 1].max() - 1e-12 for i in range(3))  # equal-mass blocks, densest first
+    assert sorted(map(tuple, tour)) == sorted(map(tuple, info["samples_world"]))  # every sample once
+    pol = bs.search_policy(learner, "tshix")
+    assert pol["phases"][0]["plan"]["n_shells"] == bs.TSHIX_SHELLS
+    assert pol["phases"][0]["plan"]["n_samples"] == bs.TSHIX_SAMPLES
+    with pytest.raises(ValueError, match="n_shells"):
+        plan_tshix(dist, np.zeros(2), np.random.default_rng(0), n_samples=20, n_shells=0)

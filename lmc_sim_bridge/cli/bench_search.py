@@ -59,8 +59,17 @@ def learn_search(demos, dim=2):
     return SearchLearner(dim=dim).fit(demos)
 
 
-def search_policy(learner, method="tshix", n_samples=300, seed=0, budget=30.0, one_tour=False, **execution):
-    """A one-phase lmc-policy/1 dict with a ``kind: search`` phase planning ``method``."""
+TSHIX_SAMPLES = 200  # N per tour: one density-ordered tour over the learned distribution is ~0.34 m (~34 s at
+#                     10 mm/s), about the 30 s budget; what the budget cuts is the sparse outer block
+TSHIX_SHELLS = 4  # density-ordered tour: 4 equal-mass blocks of N/4 samples, the densest toured first
+
+
+def search_policy(learner, method="tshix", n_samples=TSHIX_SAMPLES, seed=0, budget=30.0, one_tour=False,
+                  n_shells=TSHIX_SHELLS, **execution):
+    """A one-phase lmc-policy/1 dict with a ``kind: search`` phase planning ``method``.
+
+    TSHIX plans ``n_samples`` per tour in ``n_shells`` density-ordered blocks
+    (:func:`lmc_learning.search.plan_tshix`), tours repeated until the budget unless ``one_tour``."""
     from lmc_msgs_py.policy import new_policy, validate_policy
 
     plan = {"method": method, "n_samples": int(n_samples), "seed": int(seed)}
@@ -68,8 +77,10 @@ def search_policy(learner, method="tshix", n_samples=300, seed=0, budget=30.0, o
         plan["pitch"] = execution.pop("pitch", 2e-3)
     else:
         execution.pop("pitch", None)
-    if method == "tshix" and one_tour:
-        plan["duration"] = None
+    if method == "tshix":
+        plan["n_shells"] = int(n_shells)
+        if one_tour:
+            plan["duration"] = None
     phase = {"name": "search", "kind": "search", "search": learner.to_dict(), "plan": plan,
              "execution": {"timeout": float(budget), **execution}}
     return validate_policy(new_policy([phase]))
@@ -186,7 +197,7 @@ def _summary(rs):
             "results": rs}
 
 
-def bench_search(world="peg_hole_search", trials=30, samples=300, methods=METHODS, seed=0, workers=None,
+def bench_search(world="peg_hole_search", trials=30, samples=TSHIX_SAMPLES, methods=METHODS, seed=0, workers=None,
                  bags=None, n_demos=12, budget=30.0, sweep_samples=(), holes=None, progress=True):
     """Run the benchmark; returns the JSON-ready dict ``{"world", "methods": {NAME: {...}}, ...}``.
 
@@ -316,7 +327,8 @@ def add_parser(bench_subparsers):
                     "(seeded, the same for every method) with each method under the same impedance law.")
     c.add_argument("--world", default="peg_hole_search", help="peg_hole_search")
     c.add_argument("--trials", type=int, default=30, help="hole positions (default 30)")
-    c.add_argument("--samples", type=int, default=300, help="TSHIX samples N (default 300)")
+    c.add_argument("--samples", type=int, default=TSHIX_SAMPLES,
+                   help=f"TSHIX samples N per tour (default {TSHIX_SAMPLES})")
     c.add_argument("--methods", default=",".join(METHODS), help="comma-separated subset")
     c.add_argument("--sweep-samples", default="", help="e.g. 100,200,300,400,500: TSHIX one tour per N")
     c.add_argument("--demos", type=int, default=12, help="search demonstrations to learn from (default 12)")

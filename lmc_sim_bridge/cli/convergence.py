@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 METHODS = ("lmc", "replay", "dmp", "stiff")
-BENCH_WORLDS = ("valley", "funnel", "peg_hole", "valley_slide")
+BENCH_WORLDS = ("valley", "funnel", "peg_hole", "valley_slide", "coupler")
 
 
 def start_grid(world, n):
@@ -64,6 +64,16 @@ def start_grid(world, n):
                 r = Rotation.from_rotvec(np.deg2rad(tilt) * axis) * Rotation.from_quat(q0)
                 shift = 0.002 * np.array([math.cos(ang + 1.0), math.sin(ang + 1.0), 0.0])
                 poses.append((c + shift, r.as_quat()))
+    elif g["kind"] == "coupler":  # +-3 mm around the axis (8 azimuths), yaw -10..+10 deg off the slot
+        from scipy.spatial.transform import Rotation
+
+        yaws = [-10.0, -5.0, 0.0, 5.0, 10.0, -7.5, 7.5, 2.5]
+        k = max(1, n)
+        for i in range(k):
+            ang = 2 * math.pi * i / k
+            r = Rotation.from_euler("z", yaws[i % len(yaws)], degrees=True) * Rotation.from_quat(q0)
+            shift = 0.003 * np.array([math.cos(ang), math.sin(ang), 0.0])
+            poses.append((c + shift, r.as_quat()))
     else:
         raise ValueError(f"no start grid for world {world!r}; benchmark worlds: {', '.join(BENCH_WORLDS)}")
     idx = np.linspace(0, len(poses) - 1, min(n, len(poses))).round().astype(int)
@@ -78,7 +88,7 @@ def object_offsets(world, n, seed, scale=1.0):
     """
     rng = np.random.default_rng(seed)
     limits = {"valley": (0.015, 0.015, 10.0), "valley_slide": (0.015, 0.015, 5.0), "funnel": (0.01, 0.01, 5.0),
-              "peg_hole": (0.001, 0.001, 0.0)}.get(world, (0.0, 0.0, 0.0))
+              "peg_hole": (0.001, 0.001, 0.0), "coupler": (0.001, 0.001, 5.0)}.get(world, (0.0, 0.0, 0.0))
     lim = np.array([limits[0], limits[1], np.deg2rad(limits[2])]) * scale
     return [tuple(float(v) for v in rng.uniform(-lim, lim)) for _ in range(n)]
 
@@ -156,6 +166,20 @@ def learn_multiphase_policy(demos, seed=0):
     return policy, summary
 
 
+COUPLER_SEGMENTATION = {"state": ("position", "rotation"), "inputs": ("force", "torque")}
+"""coupler: the AR-HMM sees pose and wrench with rotation and torque (the default, position/force, cannot see
+the twist phase)."""
+
+
+def learn_coupler_policy(demos, seed=0):
+    """The benchmark's learning step for ``coupler``: ``learn_multiphase(demos, 2)`` with
+    :data:`COUPLER_SEGMENTATION` (push down, then twist; both phases end by stall). Returns (policy, summary)."""
+    from lmc_learning.multiphase import learn_multiphase
+
+    policy, summary, _ = learn_multiphase(demos, 2, seed=seed, seg_params=dict(COUPLER_SEGMENTATION))
+    return policy, summary
+
+
 def bench_convergence(world, n_starts=36, methods=METHODS, object_offset_scale=1.0, seed=0, workers=None,
                       bags=None, n_demos=None, max_time=20.0, progress=True):
     """Run the benchmark; returns the JSON-ready result dict (``{"world", "methods": {...}, ...}``)."""
@@ -170,7 +194,9 @@ def bench_convergence(world, n_starts=36, methods=METHODS, object_offset_scale=1
     t_start = time.perf_counter()
     n_demos = n_demos or {"funnel": 4}.get(world, 2)
     demos = demos_for(world, n_demos, seed, bags)
-    if world in MULTIPHASE_WORLDS:
+    if world == "coupler":
+        policy, summary = learn_coupler_policy(demos, seed=seed)
+    elif world in MULTIPHASE_WORLDS:
         policy, summary = learn_multiphase_policy(demos, seed=seed)
     else:
         learner = LMCLearner().fit(demos)

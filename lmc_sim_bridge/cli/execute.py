@@ -48,7 +48,7 @@ def execute_over_dds(policy_path, world, starts, *, object_offset=(0.0, 0.0, 0.0
 
     from lmc_sim_bridge.cli.procs import NodeGroup
     from lmc_sim_bridge.cli.ros_client import RosClient
-    from lmc_sim_bridge.worlds import get_world
+    from lmc_sim_bridge.worlds import get_world, goal_test
 
     spec = get_world(world, object_offset=tuple(object_offset))
     say = (lambda m: print(m, file=sys.stderr, flush=True)) if progress else (lambda m: None)
@@ -102,7 +102,7 @@ def execute_over_dds(policy_path, world, starts, *, object_offset=(0.0, 0.0, 0.0
                 final = np.asarray(robot["tcp_position"], float)
                 # "settled" is the executor's own verdict: done = stalled (slower than stall_speed for
                 # stall_time) or goal; then the position must pass the world's test
-                success = status["state"] == "done" and spec.goal_reached(final)
+                success = status["state"] == "done" and goal_test(spec, final, 0.0, robot["tcp_quat_xyzw"])
                 r = {"start": [float(v) for v in position], "success": bool(success),
                      "time": float((finished_at or sim["t"]) - t_reset), "peak_force": float(robot["peak_force"]),
                      "final_position": final.round(5).tolist(), "state": status["state"],

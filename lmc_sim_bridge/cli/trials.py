@@ -76,7 +76,7 @@ def run_trial(world, policy, start_position, start_quat_xyzw=None, *, method="lm
     """
     from lmc_control.baselines import make_controller
     from lmc_sim_bridge.physics import World
-    from lmc_sim_bridge.worlds import get_world
+    from lmc_sim_bridge.worlds import get_world, goal_test
 
     spec = get_world(world, object_offset=tuple(object_offset))
     overrides = dict(execution or {})
@@ -111,7 +111,8 @@ def run_trial(world, policy, start_position, start_quat_xyzw=None, *, method="lm
             k += 1
         s = robot.state()
         speed = float(np.linalg.norm(s.linear_velocity_world))
-        success = core.state in ("done", "running") and spec.goal_reached(s.position_world, speed)
+        success = core.state in ("done", "running") and goal_test(spec, s.position_world, speed, s.quat_xyzw,
+                                                                  float(np.linalg.norm(s.angular_velocity_world)))
         reason = core.runner.current.reason if core.state == "done" else (core.last_fault or "timeout")
         return TrialResult(start=[float(v) for v in start_position], success=bool(success),
                            time=float((done_at or sim.t) - t0), peak_force=float(peak),

@@ -192,7 +192,8 @@ class SimNode(Node):
                                                            "holding": port.holding,
                                                            "dropped_messages": port.dropped,
                                                            "peak_force": port.peak_force,
-                                                           "tcp_position": port.last_position}
+                                                           "tcp_position": port.last_position,
+                                                           "tcp_quat_xyzw": port.last_quat}
                              for port in self.ports}}
         self.status_pub.publish(String(data=json.dumps(status)))
 
@@ -244,7 +245,7 @@ class _RobotPort:
         self.dropped = 0
         self.peak_force = 0.0  # N, largest |ft_wrench force| held for 2 samples since the last reset
         self._prev_force = 0.0
-        self.last_position = None
+        self.last_position = self.last_quat = None
         self._last_drop_log = 0.0
         self.pose_pub = node.create_publisher(PoseStamped, pre + names.TCP_POSE, qos)
         self.twist_pub = node.create_publisher(TwistStamped, pre + names.TCP_TWIST, qos)
@@ -280,6 +281,7 @@ class _RobotPort:
         self.peak_force = max(self.peak_force, min(fn, self._prev_force))  # a one-sample impact spike is no load
         self._prev_force = fn
         self.last_position = [float(v) for v in s.position_world]
+        self.last_quat = [float(v) for v in s.quat_xyzw]
         self.pose_pub.publish(self.pose)
         self.twist_pub.publish(self.twist)
         self.ft_pub.publish(self.ft)
