@@ -24,18 +24,6 @@ Why the extra steps around the colleague's core (``lmc_learning.hmm``):
   two phases whose learned translational desired directions are within ``lmc_merge_deg`` (or both absent)
   are merged and EM is rerun from the merged responsibilities, as :func:`lmc_learning.hmm.merge_phases`
   does.
-* *Ridge on the force terms* (``ridge`` = 0.3 instead of the core's 1e-3; the constant column is never
-  shrunk). With a nearly free force->motion matrix ``B_k`` a phase can "explain" sliding by its friction:
-  friction points against the motion, so a law ``Δs ≈ -c F_friction`` fits a plate slide and a bottom
-  slide alike, and a phase fitted on the narrow force range of one part of the task extrapolates to the
-  other (measured: the bottom-slide phase predicted the fast stretch of a plate slide better than the
-  plate phase did; a friction-driven phase took the first 0.3 s of the bottom slide). Both put the
-  plate -> bottom boundary 0.3-0.5 s off (12/30 sim demos at 1e-3). Shrinking the force terms leaves the
-  constant velocity — the intention, which is what changes at the boundary — to decide. Too much
-  shrinkage (>= 1) loses the one law shared by free descent and plate slide (``v = g (f_teacher +
-  f_contact)``), and the synthetic demos' plate phase is then kept apart by its LMC direction (47 deg >
-  ``lmc_merge_deg``). Measured window (docs/SEGMENTATION.md): 0.3 passes both; 0.1 and 0.5 miss 2/30
-  sim demos each — a tuned value, not a robust margin.
 """
 from __future__ import annotations
 
@@ -59,7 +47,6 @@ DEFAULTS = {
     "lmc_merge_deg": 40.0,   # deg: merge phases whose LMC directions agree this well (None: off; see docs)
     "lmc_merge_refit": False,  # False: keep the HMM, map its phases to LMC phases; True: rerun EM merged
     "n_restarts": 3,
-    "ridge": 0.3,            # ridge on the force terms of eq. 6.1 (core default 1e-3); see the module docstring
 }
 
 
@@ -331,7 +318,7 @@ def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_par
         For the per-phase LMCs used by the LMC merge (see :class:`LMCLearner`).
     **seg_params
         Override :data:`DEFAULTS` (``k_max``, ``min_segment_s``, ``idle_speed``, ``lmc_merge_deg`` (None: no
-        LMC merge), ``n_restarts``, ``ridge``) or pass further :class:`~lmc_learning.hmm.InputDrivenARHMM` arguments.
+        LMC merge), ``n_restarts``) or pass further :class:`~lmc_learning.hmm.InputDrivenARHMM` arguments.
 
     Returns
     -------

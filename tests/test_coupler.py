@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from lmc_sim_bridge.worlds import get_world, goal_test, tool_yaw
 
-SEG = {"state": ("position", "rotation"), "inputs": ("force", "torque")}
+from lmc_sim_bridge.cli.convergence import COUPLER_SEGMENTATION as SEG  # noqa: E402
 
 
 @pytest.fixture(scope="module")

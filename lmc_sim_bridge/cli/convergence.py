@@ -166,9 +166,10 @@ def learn_multiphase_policy(demos, seed=0):
     return policy, summary
 
 
-COUPLER_SEGMENTATION = {"state": ("position", "rotation"), "inputs": ("force", "torque")}
+COUPLER_SEGMENTATION = {"state": ("position", "rotation"), "inputs": ("force", "torque"), "ridge": 0.3}
 """coupler: the AR-HMM sees pose and wrench with rotation and torque (the default, position/force, cannot see
-the twist phase)."""
+the twist phase), and a ridge of 0.3 on the input terms, so each phase is told by its constant velocity (the
+intention) rather than by the friction it causes (see docs/SEGMENTATION.md)."""
 
 
 def learn_coupler_policy(demos, seed=0):
