@@ -25,7 +25,6 @@ import numpy as np
 
 METHODS = ("tshix", "ergodic", "spiral", "random")
 SEARCH_WORLDS = ("peg_hole_search",)
-FINISHED = ("done", "stopped", "fault")
 START_HEIGHT = 0.003  # m above the plate's top face
 
 
@@ -116,7 +115,7 @@ def run_search_trial(world, policy, hole_offset, *, max_time=None, steps_per_com
     from lmc_control.executor_core import ExecutorCore
     from lmc_control.search_controller import search_controller_factory
     from lmc_learning.search import check_in_workspace
-    from lmc_sim_bridge.cli.trials import feed_state
+    from lmc_sim_bridge.cli.trials import run_lockstep
     from lmc_sim_bridge.physics import World
     from lmc_sim_bridge.worlds import get_world
 
@@ -133,27 +132,18 @@ def run_search_trial(world, policy, hole_offset, *, max_time=None, steps_per_com
         robot.reset(start, np.asarray(spec.start.quat_xyzw, float))
         core = ExecutorCore(policy, lockstep=True, max_force=max_force,
                             controller_factory=search_controller_factory)
-        t0 = sim.t
-        core.start(t0)
-        path, k, done_at, length, prev = [], 0, None, 0.0, None
-        while True:
-            s = robot.state()
+        path, length, prev = [], 0.0, None
+
+        def observe(k, s):
+            nonlocal length, prev
             xy = s.position_world[:2]
             if prev is not None:
                 length += math.hypot(xy[0] - prev[0], xy[1] - prev[1])
             prev = (float(xy[0]), float(xy[1]))
             if k % path_every == 0:
                 path.append([round(prev[0], 5), round(prev[1], 5)])
-            feed_state(core, s, sim.t)
-            robot.set_wrench_command(core.step(sim.t))
-            if core.state in FINISHED and done_at is None:
-                done_at = sim.t
-            if done_at is not None and (core.state != "done" or sim.t - done_at >= settle_time):
-                break
-            if sim.t - t0 >= max_time:
-                break
-            sim.step(steps_per_command)
-            k += 1
+        t0, done_at = run_lockstep(sim, robot, core, max_time=max_time, settle_time=settle_time,
+                                   steps_per_command=steps_per_command, observe=observe)
         s = robot.state()
         ctrl = core.runner.current
         reason = ctrl.reason if core.state == "done" else (core.last_fault or "timeout")

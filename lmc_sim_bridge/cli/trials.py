@@ -48,6 +48,45 @@ def feed_state(core, state, stamp):
     core.feed(FT_WRENCH, stamp, WORLD_FRAME, stamp, state.force_world, state.torque_world)
 
 
+def run_lockstep(sim, robot, core, *, max_time, settle_time=0.3, steps_per_command=2, observe=None):
+    """Drive ``core`` (an ExecutorCore) against ``robot`` in ``sim`` exactly as the two nodes do in lockstep.
+
+    Every cycle: the robot state goes to the core as the three feedback messages would, the core's wrench is
+    commanded, and the world advances ``steps_per_command`` physics steps. Stops ``settle_time`` sim seconds
+    after the core reports done (holding), at once on a fault or stop, or after ``max_time`` sim seconds.
+
+    Parameters
+    ----------
+    observe : callable (k, RobotState) -> None, optional
+        Called with every state before it is fed (cycle index k), e.g. to log the path or the peak force.
+
+    Returns
+    -------
+    t0 : float
+        Sim time at the start, s.
+    done_at : float or None
+        Sim time the core first finished (done, stopped or fault), s.
+    """
+    t0 = sim.t
+    core.start(t0)
+    k, done_at = 0, None
+    while True:
+        s = robot.state()
+        if observe is not None:
+            observe(k, s)
+        feed_state(core, s, sim.t)
+        robot.set_wrench_command(core.step(sim.t))
+        if core.state in FINISHED and done_at is None:
+            done_at = sim.t
+        if done_at is not None and (core.state != "done" or sim.t - done_at >= settle_time):
+            break
+        if sim.t - t0 >= max_time:
+            break
+        sim.step(steps_per_command)
+        k += 1
+    return t0, done_at
+
+
 def run_trial(world, policy, start_position, start_quat_xyzw=None, *, method="lmc", demos=None,
               object_offset=(0.0, 0.0, 0.0), max_time=25.0, settle_time=0.3, steps_per_command=2,
               max_force=80.0, path_every=20, execution=None):
@@ -89,26 +128,17 @@ def run_trial(world, policy, start_position, start_quat_xyzw=None, *, method="lm
         quat = spec.start.quat_xyzw if start_quat_xyzw is None else start_quat_xyzw
         robot.reset(np.asarray(start_position, float), np.asarray(quat, float))
         core = ExecutorCore(policy, lockstep=True, max_force=max_force, controller_factory=factory, **overrides)
-        t0 = sim.t
-        core.start(t0)
-        peak, prev, path, k, done_at = 0.0, 0.0, [], 0, None
-        while True:
-            s = robot.state()
+        peak, prev, path = 0.0, 0.0, []
+
+        def observe(k, s):
+            nonlocal peak, prev
             fn = math.sqrt(float(s.force_world @ s.force_world))
             peak = max(peak, min(fn, prev))  # as the sim node: a one-sample impact spike of rigid contact is no load
             prev = fn
             if k % path_every == 0:
                 path.append([round(float(v), 5) for v in s.position_world])
-            feed_state(core, s, sim.t)
-            robot.set_wrench_command(core.step(sim.t))
-            if core.state in FINISHED and done_at is None:
-                done_at = sim.t
-            if done_at is not None and (core.state != "done" or sim.t - done_at >= settle_time):
-                break
-            if sim.t - t0 >= max_time:
-                break
-            sim.step(steps_per_command)
-            k += 1
+        t0, done_at = run_lockstep(sim, robot, core, max_time=max_time, settle_time=settle_time,
+                                   steps_per_command=steps_per_command, observe=observe)
         s = robot.state()
         speed = float(np.linalg.norm(s.linear_velocity_world))
         success = core.state in ("done", "running") and goal_test(spec, s.position_world, speed, s.quat_xyzw,
