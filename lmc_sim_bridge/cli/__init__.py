@@ -1,4 +1,4 @@
-"""``lmc``: one command line for the whole pipeline (record -> inspect -> learn -> execute -> benchmark).
+"""lmc: one command line for the whole pipeline (record -> inspect -> learn -> execute -> benchmark).
 
 Each subcommand's module is imported only when it runs, so ``lmc --help`` is fast and a missing optional
 part cannot break the others. Known errors (bad bags, bad policies, bad arguments) are printed as one
