@@ -21,7 +21,9 @@ feed-forward of eq. 5.3)::
 
 ``F_f, T_f = E[a | Δs]`` from ``PoseInvariantDynamics`` for the planned Δs over its ``dt``
 (:func:`lmc_learning.search.feedforward_along`). Once the TCP has sunk ``drop_depth`` below the contact
-height the equilibrium stops (it takes the TCP's x, y) so the spring does not drag the peg out of the hole.
+height the equilibrium stops (it takes the TCP's x, y) so the spring does not drag the peg out of the hole;
+in 3-D (x, y, yaw) the path clock and the planned yaw go on meanwhile: the bore is found but a key/pin may
+still stand on the top face (``plug_socket``), so the rotation search continues with x, y held.
 
 Termination: ``goal`` -- the TCP is ``goal_depth`` below the contact height; ``timeout`` -- ``timeout`` s in
 the phase, or the path is over (plus ``end_grace`` s) without a drop: a reported failure, never a hang.
@@ -234,8 +236,8 @@ class SearchController:
         depth = 0.0 if self.contact_z is None else self.contact_z - float(x[2])
         if not self.done:
             self.sinking = depth > p["drop_depth"]
-            if self.contact_z is not None and not self.sinking:
-                self.search_time += dt
+            if self.contact_z is not None and (not self.sinking or self.dim == 3):
+                self.search_time += dt  # 3-D: the path's yaw goes on while x, y are held (see below)
             if depth > p["goal_depth"]:
                 self.done, self.reason, self.found_time = True, "goal", self.phase_time
             elif self.phase_time >= p["timeout"] or self.search_time >= self.path_duration + p["end_grace"]:
@@ -249,7 +251,7 @@ class SearchController:
         else:
             self.position_d[:2] = state[:2]
         self.position_d[2] = x[2]
-        if self.dim == 3 and not (self.sinking or self.done):
+        if self.dim == 3 and not self.done:  # sinking: x, y held, the yaw search goes on (a pin touches)
             self.quat_d_xyzw = quat_multiply(_yaw_quat(state[2] - self.yaw0), self.quat0)
         force_cmd = self.K @ (self.position_d - x) - self.D @ v
         force_cmd[:2] += F_f[:2]

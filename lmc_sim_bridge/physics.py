@@ -134,8 +134,20 @@ def tool_urdf_xml(tool: ToolSpec, tcp_offset: float, mass: float) -> str:
         visual = (f'<visual><origin xyz="0 0 {lc / 2}"/><geometry><capsule radius="{r}" length="{lc}"/>'
                   f'</geometry></visual><visual>{lug}</visual>')
         rad = r
+    elif tool.kind == "keyed_peg":  # flat_peg + one box key along the tool's +x (plug_socket world)
+        r = tool.radius
+        kx = r - 0.001 + 0.5 * (tool.key_length + 0.001)  # key from 1 mm inside the peg to key_length out
+        kz = tcp_offset - tool.key_low - tool.key_half_height
+        key = (f'<origin xyz="{kx} 0 {kz}"/><geometry><box size="{tool.key_length + 0.001} '
+               f'{2 * tool.key_half_width} {2 * tool.key_half_height}"/></geometry>')
+        shapes = (f'<collision><origin xyz="0 0 {tcp_offset / 2}"/><geometry><cylinder radius="{r}" '
+                  f'length="{tcp_offset}"/></geometry></collision><collision>{key}</collision>')
+        visual = (f'<visual><origin xyz="0 0 {tcp_offset / 2}"/><geometry><cylinder radius="{r}" '
+                  f'length="{tcp_offset}"/></geometry></visual><visual>{key}</visual>')
+        rad = r
     else:
-        raise ValueError(f"tool kind {tool.kind!r}: expected 'ball', 'peg', 'flat_peg' or 'lug_peg'")
+        raise ValueError(f"tool kind {tool.kind!r}: expected 'ball', 'peg', 'flat_peg', 'lug_peg' or "
+                         f"'keyed_peg'")
     L = tcp_offset
     ixx = mass * (L * L / 12 + rad * rad / 4)
     izz = mass * rad * rad / 2
@@ -238,7 +250,7 @@ class Robot:
         self.tool_mass = float(spec.tool_mass)
         urdf = write_robot_urdf(self.tool, self.tcp_offset, self.tool_mass, urdf_dir)
         flags = pybullet.URDF_USE_INERTIA_FROM_FILE
-        if self.tool.kind == "flat_peg":  # an exact cylinder, not a convex hull with a ~1 mm margin
+        if self.tool.kind in ("flat_peg", "keyed_peg"):  # an exact cylinder, not a convex hull with a ~1 mm margin
             flags |= pybullet.URDF_USE_IMPLICIT_CYLINDER
         self.body = c.loadURDF(urdf, spec.base_position, spec.base_quat_xyzw, useFixedBase=True, flags=flags)
         self.n = 7

@@ -17,6 +17,14 @@ gravity-compensated robot; unlike it, it does not use where the hole is. Per dem
   moving and the press goes on until the world's success test holds for ``settle_time`` (``done``).
 
 The orientation is held (tool down) by a weak torque as in the kinesthetic teacher.
+
+``plug_socket`` (the 3-D search: x, y, yaw) -- translation first, rotation after a pin touches, as the thesis
+observed: the belief error includes the socket's yaw (:func:`lmc_sim_bridge.worlds.draw_plug_offset`), the
+teacher starts with the key turned to its believed keyway yaw and holds that yaw while it wanders in x, y;
+once the end face has sunk ``drop_depth`` (the bore is found, the key stands on the top face) it holds
+x, y where they are and wanders the yaw instead (1-D Langevin about where it was, std ``yaw_std``, RMS
+rate ``yaw_rate_rms``) with a stiffer torque about the tool axis (``yaw_stiffness``), until the plug sinks
+``key_low + 1.5 mm`` below the contact height: the key is in the keyway (phase 2, insert).
 """
 from __future__ import annotations
 
@@ -25,9 +33,10 @@ import math
 import numpy as np
 
 from lmc_sim_bridge.teacher import TeacherOutput, _cross, _quat_to_R
-from lmc_sim_bridge.worlds import TOOL_DOWN, WorldSpec, draw_search_offset, get_world, search_offset_cov
+from lmc_sim_bridge.worlds import (TOOL_DOWN, WorldSpec, draw_plug_offset, draw_search_offset, get_world,
+                                   search_offset_cov)
 
-SEARCH_KINDS = ("peg_hole_search",)
+SEARCH_KINDS = ("peg_hole_search", "plug_socket")
 
 
 def is_search_world(spec) -> bool:
@@ -71,7 +80,8 @@ class SearchTeacher:
     def __init__(self, spec: WorldSpec, demo_index: int, rng: np.random.Generator, *, force=8.0, press=10.0,
                  speed_rms=0.008, damping=1.0, hand_stiffness=1500.0, hand_damping=120.0, drop_depth=0.002,
                  give_up=90.0, settle_time=0.2, contact_force=2.0, force_var=0.15, noise_tau=0.4,
-                 rot_stiffness=20.0, rot_damping=2.0, axis_stiffness=1.0, axis_damping=0.05, **_ignored):
+                 rot_stiffness=20.0, rot_damping=2.0, axis_stiffness=1.0, axis_damping=0.05, yaw_stiffness=3.0,
+                 yaw_damping=0.3, yaw_rate_rms=0.15, yaw_std=None, **_ignored):
         if isinstance(spec, str):
             spec = get_world(spec)
         if not is_search_world(spec):
@@ -91,16 +101,25 @@ class SearchTeacher:
         self.geometry = g = spec.geometry
         self.kind = g["kind"]
         nominal = np.asarray(g.get("nominal_hole", g["hole_center"]), float)
-        e = np.asarray(draw_search_offset(rng))
+        self.plug = self.kind == "plug_socket"
+        e = np.asarray(draw_plug_offset(rng) if self.plug else draw_search_offset(rng))
         # the teacher's belief: the nominal hole minus the belief error (the sim puts the hole at nominal)
-        self.belief = nominal[:2] - e
+        self.belief = nominal[:2] - e[:2]
+        self.rotating = False
+        self.yaw_err0 = float(e[2]) if self.plug else 0.0  # believed keyway yaw = true - yaw_err0
+        self.yaw_target = 0.0  # yaw about world z relative to the world's start orientation, rad
+        self.yaw_std = float(yaw_std if yaw_std is not None else g.get("yaw_std", 0.2))
+        self.k_yaw, self.d_yaw, self.yaw_rate_rms = float(yaw_stiffness), float(yaw_damping), float(yaw_rate_rms)
+        self._yv = 0.0
         self.cov = np.asarray(search_offset_cov(), float)
         self._chol = np.linalg.cholesky(self.cov)
         self._sigma = math.sqrt(np.trace(self.cov) / 2.0)
-        self.R_goal = _quat_to_R(TOOL_DOWN)
+        self.q_start = np.asarray(spec.start.quat_xyzw if self.plug else TOOL_DOWN, float)
+        self.yaw_target = -self.yaw_err0
+        self.R_goal = self._R_at(self.yaw_target)
         top = float(g.get("top_z", nominal[2]))
         start = np.array([self.belief[0], self.belief[1], top + rng.uniform(0.008, 0.012)])
-        self.start_pose = (start, np.asarray(TOOL_DOWN, float))
+        self.start_pose = (start, self._quat_at(self.yaw_target))
         self.phase = 0
         self.done = False
         self.found = False
@@ -113,6 +132,29 @@ class SearchTeacher:
         self._z = np.zeros(2)  # whitened wander position (stationary N(0, I))
         self._zv = rng.standard_normal(2) * (self.speed_rms / self._sigma)  # whitened velocity
         self.target = self.belief.copy()
+
+    def _quat_at(self, yaw):
+        """Start orientation turned by ``yaw`` about world z (quat_xyzw)."""
+        from lmc_sim_bridge.worlds import _quat_mul
+
+        q = (0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
+        return np.asarray(_quat_mul(q, tuple(self.q_start)), float)
+
+    def _R_at(self, yaw):
+        return _quat_to_R(self._quat_at(yaw)) if self.plug else _quat_to_R(TOOL_DOWN)
+
+    def _wander_yaw(self, dt):
+        """Advance the yaw target (plug_socket): underdamped Langevin about ``_yaw_c``, std ``yaw_std``."""
+        omega = self.yaw_rate_rms / self.yaw_std
+        g = self.damping
+        n = max(1, int(math.ceil(dt / 0.01)))
+        h = dt / n
+        for _ in range(n):
+            y = self.yaw_target - self._yaw_c
+            self._yv += (-omega * omega * y - g * self._yv) * h + math.sqrt(2 * g * h) * omega * \
+                self.yaw_std * self.rng.standard_normal()
+            self.yaw_target += self._yv * h
+        self.R_goal = self._R_at(self.yaw_target)
 
     # ------------------------------------------------------------------------------------------ wander
     def _wander(self, dt):
@@ -146,7 +188,21 @@ class SearchTeacher:
             self.phase, self._z_contact, self._contact_t = 1, float(p[2]), t
             self.target = p[:2].copy()
             self.belief = p[:2].copy()  # the wander is about where it touched down
-        if self.phase == 1:
+        if self.phase == 1 and self.plug:
+            if not self.rotating and p[2] < self._z_contact - self.drop_depth:
+                # the bore is found, the key stands on the top face: hold x, y, turn
+                self.rotating = True
+                self.target = p[:2].copy()
+                self._yaw_c = self.yaw_target
+            if p[2] < self._z_contact - (self.geometry["key_low"] + 0.0015):
+                self.phase, self.found = 2, True
+                self.target = p[:2].copy()
+            elif t - self._contact_t < self.give_up:
+                if self.rotating:
+                    self._wander_yaw(dt)
+                else:
+                    self._wander(dt)
+        elif self.phase == 1:
             if p[2] < self._z_contact - self.drop_depth:
                 self.phase, self.found = 2, True
                 self.target = p[:2].copy()
@@ -168,7 +224,8 @@ class SearchTeacher:
                      + _cross(R[:, 2], self.R_goal[:, 2]))
         w_ax = (w @ z_tool) * z_tool
         e_ax = (e_R @ z_tool) * z_tool
-        torque = (self.k_rot * (e_R - e_ax) + self.k_axis * e_ax - self.d_rot * (w - w_ax) - self.d_axis * w_ax)
+        k_ax, d_ax = (self.k_yaw, self.d_yaw) if self.plug else (self.k_axis, self.d_axis)
+        torque = (self.k_rot * (e_R - e_ax) + k_ax * e_ax - self.d_rot * (w - w_ax) - d_ax * w_ax)
         speed = float(np.linalg.norm(v))
         if self.phase == 2 and self.spec.goal_reached(p, speed):
             self._goal_time += dt

@@ -24,7 +24,14 @@ from pathlib import Path
 import numpy as np
 
 METHODS = ("tshix", "ergodic", "spiral", "random")
-SEARCH_WORLDS = ("peg_hole_search",)
+SEARCH_WORLDS = ("peg_hole_search", "plug_socket")
+#: search-state dimension per world: (x, y) or (x, y, yaw)
+WORLD_DIM = {"peg_hole_search": 2, "plug_socket": 3}
+#: methods that only exist in 2-D (reported "n/a" in a 3-D world)
+METHODS_2D_ONLY = ("spiral",)
+#: the learner's drop depth per world: plug_socket's plug sinks key_low (3 mm) when the bore is found and the
+#: key stands on the top face; the rotation search after that is still search (4 mm)
+LEARN_DROP_DEPTH = {"peg_hole_search": 2e-3, "plug_socket": 4e-3}
 START_HEIGHT = 0.003  # m above the plate's top face
 
 
@@ -50,12 +57,12 @@ def _demo_job(args):
     return run_search_demo(*args)
 
 
-def learn_search(demos, dim=2):
+def learn_search(demos, dim=2, drop_depth=2e-3):
     """SearchLearner fitted on ``demos``; ValueError with a clear message for fewer than 2 search demos or a
     degenerate distribution."""
     from lmc_learning.search import SearchLearner
 
-    return SearchLearner(dim=dim).fit(demos)
+    return SearchLearner(dim=dim, drop_depth=drop_depth).fit(demos)
 
 
 TSHIX_SAMPLES = 200  # N per tour: one density-ordered tour over the learned distribution is ~0.34 m (~34 s at
@@ -95,16 +102,19 @@ def workspace_of(spec):
 
 
 def draw_holes(world, n, seed):
-    """``n`` hole offsets (dx, dy) from the nominal position (m), seeded (the same for every method)."""
-    from lmc_sim_bridge.worlds import draw_search_offset
+    """``n`` hole offsets (dx, dy) from the nominal position (m), or (dx, dy, dyaw) (m, m, rad) in a 3-D
+    world, seeded (the same for every method)."""
+    from lmc_sim_bridge.worlds import draw_plug_offset, draw_search_offset
 
     rng = np.random.default_rng(seed)
-    return [draw_search_offset(rng) for _ in range(n)]
+    draw = draw_plug_offset if WORLD_DIM.get(world, 2) == 3 else draw_search_offset
+    return [draw(rng) for _ in range(n)]
 
 
 def run_search_trial(world, policy, hole_offset, *, max_time=None, steps_per_command=2, max_force=80.0,
                      path_every=10, settle_time=0.2):
-    """One search from above the nominal hole with the hole moved by ``hole_offset`` (dx, dy, m).
+    """One search from above the nominal hole with the hole moved by ``hole_offset`` (dx, dy, m), or
+    (dx, dy, dyaw) (the socket also turned by dyaw, rad, about its axis) in a 3-D world.
 
     Returns
     -------
@@ -123,7 +133,8 @@ def run_search_trial(world, policy, hole_offset, *, max_time=None, steps_per_com
     nominal = np.asarray(base.geometry["nominal_hole"], float)
     hole = nominal[:2] + np.asarray(hole_offset, float)[:2]
     check_in_workspace(hole, workspace_of(base), "hole")
-    spec = get_world(world, object_offset=(float(hole_offset[0]), float(hole_offset[1]), 0.0))
+    dyaw = float(hole_offset[2]) if len(hole_offset) > 2 else 0.0
+    spec = get_world(world, object_offset=(float(hole_offset[0]), float(hole_offset[1]), dyaw))
     budget = float(policy["phases"][0].get("execution", {}).get("timeout", 30.0))
     max_time = budget + 5.0 if max_time is None else float(max_time)
     start = np.array([nominal[0], nominal[1], base.geometry["top_z"] + START_HEIGHT])
@@ -149,10 +160,17 @@ def run_search_trial(world, policy, hole_offset, *, max_time=None, steps_per_com
         reason = ctrl.reason if core.state == "done" else (core.last_fault or "timeout")
         success = core.state == "done" and reason == "goal" and spec.goal_reached(s.position_world)
         found = ctrl.found_time
-        return {"hole": [round(float(v), 6) for v in hole], "hole_offset": [float(v) for v in hole_offset[:2]],
+        return {"hole": [round(float(v), 6) for v in hole], "hole_offset": [float(v) for v in hole_offset],
+                "final_yaw": round(float(_yaw_of(s.quat_xyzw)), 4),
                 "success": bool(success), "time": round(float(found if success else (done_at or sim.t) - t0), 3),
                 "path_length": round(float(length), 5), "reason": reason, "state": core.state,
                 "final_position": [round(float(v), 5) for v in s.position_world], "path": path}
+
+
+def _yaw_of(quat_xyzw):
+    from lmc_learning.search import tool_yaw
+
+    return tool_yaw(np.asarray(quat_xyzw, float)[None])[0]
 
 
 def _trial_job(args):
@@ -180,7 +198,9 @@ def _run_jobs(jobs, workers, say):
     return results
 
 
-def _summary(rs):
+def _summary(rs, note=None):
+    if note is not None:
+        return {"success_rate": None, "trials": 0, "mean_time_success": None, "results": [], "note": note}
     ok = [r for r in rs if r["success"]]
     return {"success_rate": len(ok) / len(rs) if rs else 0.0, "trials": len(rs),
             "mean_time_success": round(float(np.mean([r["time"] for r in ok])), 3) if ok else None,
@@ -219,13 +239,18 @@ def bench_search(world="peg_hole_search", trials=30, samples=TSHIX_SAMPLES, meth
     nominal = np.asarray(spec.geometry["nominal_hole"], float)[:2]
     for h in holes:  # before any demonstration or trial runs
         check_in_workspace(nominal + np.asarray(h)[:2], workspace_of(spec), "hole")
+    dim = WORLD_DIM.get(world, 2)
     demos = search_demos(world, n_demos, seed, bags, workers)
     found = sum(bool(d.meta.get("done", True)) for d in demos)
-    learner = learn_search(demos)
+    learner = learn_search(demos, dim, LEARN_DROP_DEPTH.get(world, 2e-3))
     say(f"[bench search] learned from {learner.n_demos_} search demonstrations ({found} found the hole): "
         f"{learner.n_components_} component(s), std {np.sqrt(np.diag(learner.cov_)).round(5).tolist()} m")
     jobs = []
+    skipped = [m for m in methods if dim == 3 and m in METHODS_2D_ONLY]
     for m in methods:
+        if m in skipped:
+            say(f"[bench search] {m}: n/a in the 3-D world {world} (a 2-D search), skipped")
+            continue
         for i, h in enumerate(holes):
             pol = search_policy(learner, m, samples, seed=seed * 1000 + i, budget=budget)
             jobs.append((world, pol, h, m))
@@ -238,8 +263,10 @@ def bench_search(world="peg_hole_search", trials=30, samples=TSHIX_SAMPLES, meth
            "speed_m_s": 0.01, "n_demos": int(learner.n_demos_),
            "demos_found": int(found), "distribution": learner.distribution_.to_dict(),
            "start": nominal.tolist(), "methods": {}}
+    out["dim"] = int(dim)
     for m in methods:
-        out["methods"][m] = _summary(results.get(m, []))
+        out["methods"][m] = (_summary([], note=f"n/a: {m} is a 2-D search, {world} is 3-D (x, y, yaw)")
+                             if m in skipped else _summary(results.get(m, [])))
     if sweep_samples:
         out["sweep"] = {str(int(n)): {k: v for k, v in _summary(results.get(f"sweep{int(n)}", [])).items()
                                       if k != "results"} for n in sweep_samples}
@@ -251,11 +278,15 @@ def bench_search(world="peg_hole_search", trials=30, samples=TSHIX_SAMPLES, meth
 
 # ----------------------------------------------------------------------------------------------- output
 def format_table(result):
-    lines = [f"world {result['world']}: {next(iter(result['methods'].values()))['trials']} holes, "
+    n_holes = max(r["trials"] for r in result["methods"].values())
+    lines = [f"world {result['world']}: {n_holes} holes, "
              f"N = {result['samples']} samples, budget {result['budget_s']:.0f} s at 10 mm/s, "
              f"{result['wall_time_s']:.0f} s wall",
              f"{'method':<8} {'success':>12} {'mean time s':>12} {'mean path m':>12}"]
     for m, r in result["methods"].items():
+        if r.get("note"):
+            lines.append(f"{m:<8} {'n/a':>12} ({r['note']})")
+            continue
         ok = [x for x in r["results"] if x["success"]]
         mean_t = np.mean([x["time"] for x in ok]) if ok else float("nan")
         mean_l = np.mean([x["path_length"] for x in ok]) if ok else float("nan")
@@ -280,7 +311,7 @@ def plot_paths(result, out_dir, trials=None):
     from lmc_learning.search_plots import plot_search_paths
 
     learner = result["_learner"]
-    methods = result["methods"]
+    methods = {m: r for m, r in result["methods"].items() if r["results"]}
     first = next(iter(methods.values()))["results"]
     if trials is None:
         trials = [0]
@@ -315,7 +346,7 @@ def add_parser(bench_subparsers):
         "search", help="learned search (tshix) vs ergodic, spiral, random walk in the physics",
         description="Learn the search from blindfolded demonstrations, then search for holes placed per trial "
                     "(seeded, the same for every method) with each method under the same impedance law.")
-    c.add_argument("--world", default="peg_hole_search", help="peg_hole_search")
+    c.add_argument("--world", default="peg_hole_search", help="peg_hole_search or plug_socket (3-D)")
     c.add_argument("--trials", type=int, default=30, help="hole positions (default 30)")
     c.add_argument("--samples", type=int, default=TSHIX_SAMPLES,
                    help=f"TSHIX samples N per tour (default {TSHIX_SAMPLES})")
