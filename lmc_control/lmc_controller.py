@@ -413,7 +413,12 @@ class PolicyRunner:
     """
 
     def __init__(self, policy, controller_factory=None, switching=None, **overrides):
-        factory = controller_factory or LMCController
+        factory = controller_factory
+        if factory is None:  # kind: search phases get the search controller (the executor node runs them too)
+            if any(ph.get("kind", "lmc") == "search" for ph in policy["phases"]):
+                from lmc_control.search_controller import search_controller_factory as factory
+            else:
+                factory = LMCController
         self.policy = policy
         self.controllers = []
         for i, ph in enumerate(policy["phases"]):

@@ -76,6 +76,8 @@ def test_policy_runner_dispatches_search_phases(learner):
     w = c.update(0.002, [0.6, 0.0, 0.103], [1.0, 0, 0, 0], np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3))
     assert w.shape == (6,) and w[2] <= -8.0  # pressing down before contact
     assert not c.done
+    # without a factory (as the executor node builds it) the search phase gets the search controller too
+    assert isinstance(ExecutorCore(pol, lockstep=True).runner.current, SearchController)
 
 
 def test_bad_inputs(learner):
