@@ -305,6 +305,17 @@ def _cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
+def _bore_wall(center, r_in, wall, n_segments, ang, z0, z1, rgba):
+    """One straight wall box of a bore built from ``n_segments`` boxes: its inner face tangent to the circle of
+    radius ``r_in`` at angle ``ang`` (rad, about world z), from ``z0`` to ``z1`` (m, relative to ``center``'s
+    height), ``wall`` thick; a little wider than its share of the circle so neighbours overlap."""
+    half_w = (r_in + wall) * math.tan(math.pi / n_segments) + 0.0005
+    rc = r_in + 0.5 * wall
+    return Body("box", (0.5 * wall, half_w, 0.5 * (z1 - z0)),
+                (center[0] + math.cos(ang) * rc, center[1] + math.sin(ang) * rc, center[2] + 0.5 * (z0 + z1)),
+                _quat_axis_angle((0, 0, 1), ang), rgba=rgba)
+
+
 def make_peg_hole(mu=0.2, top_z=0.10, peg_radius=0.0165, peg_length=0.080, clearance=0.00025,
                   depth=0.035, chamfer=0.002, n_segments=32, wall=0.015, goal_depth=0.030):
     """A round hole (radius peg_radius + clearance, ``depth`` deep, with a 45 deg chamfer of ``chamfer``)
@@ -324,11 +335,7 @@ def make_peg_hole(mu=0.2, top_z=0.10, peg_radius=0.0165, peg_length=0.080, clear
         ox, oy = math.cos(ang), math.sin(ang)
         qz = _quat_axis_angle((0, 0, 1), ang)
         # straight wall
-        r_out = r_in + wall
-        half_w = r_out * math.tan(half_ang) + 0.0005
-        rc = r_in + 0.5 * wall
-        bodies.append(Body("box", (0.5 * wall, half_w, 0.5 * wall_z),
-                           (c[0] + ox * rc, c[1] + oy * rc, c[2] - depth + 0.5 * wall_z), qz, rgba=rgba))
+        bodies.append(_bore_wall(c, r_in, wall, n_segments, ang, -depth, -depth + wall_z, rgba))
         # chamfer: face from (r_in, top - chamfer) to (r_in + chamfer, top), box 5 mm thick behind it
         th = 0.005
         s_len = chamfer * math.sqrt(2.0)
@@ -496,14 +503,7 @@ def make_peg_hole_search(mu=0.2, top_z=0.10, peg_radius=0.0165, peg_length=0.080
     rgba = (0.55, 0.6, 0.7, 1)
     bodies = []
     for k in range(n_segments):
-        ang = 2 * math.pi * k / n_segments
-        ox, oy = math.cos(ang), math.sin(ang)
-        r_out = r_in + wall
-        half_w = r_out * math.tan(half_ang) + 0.0005
-        rc = r_in + 0.5 * wall
-        bodies.append(Body("box", (0.5 * wall, half_w, 0.5 * depth),
-                           (c[0] + ox * rc, c[1] + oy * rc, c[2] - 0.5 * depth),
-                           _quat_axis_angle((0, 0, 1), ang), rgba=rgba))
+        bodies.append(_bore_wall(c, r_in, wall, n_segments, 2 * math.pi * k / n_segments, -depth, 0.0, rgba))
     a = (r_in + wall) / math.sqrt(2.0) - 0.001  # inner half size of the square frame: its corners under the walls
     assert a > r_in + 0.002
     th = 0.01
@@ -626,11 +626,7 @@ def make_coupler(mu=0.2, top_z=0.10, peg_radius=0.012, peg_length=0.080, clearan
     bodies = []
 
     def wall_box(ang, z0, z1, col=rgba):
-        ox, oy = math.cos(ang), math.sin(ang)
-        rc = r_in + 0.5 * wall
-        return Body("box", (0.5 * wall, half_w, 0.5 * (z1 - z0)),
-                    (c[0] + ox * rc, c[1] + oy * rc, c[2] + 0.5 * (z0 + z1)), _quat_axis_angle((0, 0, 1), ang),
-                    rgba=col)
+        return _bore_wall(c, r_in, wall, n_segments, ang, z0, z1, col)
 
     for k in range(n_segments):
         rel = 2 * math.pi * k / n_segments
@@ -772,15 +768,9 @@ def make_plug_socket(mu=0.2, top_z=0.10, peg_radius=0.0165, peg_length=0.080, cl
     for k in range(n_segments):
         rel = 2 * math.pi * k / n_segments
         ang = slot_yaw + rel
-        ox, oy = math.cos(ang), math.sin(ang)
-        r_out = r_in + wall
-        half_w = r_out * math.tan(half_ang) + 0.0005
-        rc = r_in + 0.5 * wall
         in_slot = abs(_wrap(rel)) < (half_slot * 2 * half_ang) - 1e-9
         z_top = -keyway_depth if in_slot else 0.0
-        bodies.append(Body("box", (0.5 * wall, half_w, 0.5 * (depth + z_top)),
-                           (c[0] + ox * rc, c[1] + oy * rc, c[2] - 0.5 * (depth - z_top)),
-                           _quat_axis_angle((0, 0, 1), ang), rgba=key_rgba if in_slot else rgba))
+        bodies.append(_bore_wall(c, r_in, wall, n_segments, ang, -depth, z_top, key_rgba if in_slot else rgba))
     a = (r_in + wall) / math.sqrt(2.0) - 0.001
     th = 0.01
     w = 0.5 * (plate_half - a)
