@@ -179,23 +179,9 @@ def _trial_job(args):
 
 
 def _run_jobs(jobs, workers, say):
-    results = {}
-    done = 0
-    if workers > 1 and len(jobs) > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            it = pool.map(_trial_job, jobs)
-            for label, r in it:
-                results.setdefault(label, []).append(r)
-                done += 1
-                say(f"[bench search] {done}/{len(jobs)} {label}: {'ok' if r['success'] else 'FAIL'} "
-                    f"({r['reason']}, {r['time']:.1f} s)")
-    else:
-        for job in jobs:
-            label, r = _trial_job(job)
-            results.setdefault(label, []).append(r)
-            done += 1
-            say(f"[bench search] {done}/{len(jobs)} {label}: {'ok' if r['success'] else 'FAIL'} ({r['reason']})")
-    return results
+    from lmc_sim_bridge.cli.trials import run_jobs
+
+    return run_jobs(_trial_job, jobs, workers, say, "bench search")
 
 
 def _summary(rs, note=None):

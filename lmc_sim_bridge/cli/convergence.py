@@ -8,7 +8,6 @@ import math
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -209,21 +208,9 @@ def bench_convergence(world, n_starts=36, methods=METHODS, object_offset_scale=1
     jobs = [(world, policy, p.tolist(), list(q), m, demos, off, max_time)
             for m in methods for (p, q), off in zip(starts, offsets)]
     workers = workers or os.cpu_count() or 1
-    results = {m: [] for m in methods}
-    done = 0
-    if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for method, r in pool.map(_one, jobs):
-                results[method].append(r)
-                done += 1
-                say(f"[bench] {done}/{len(jobs)} {method}: {'ok' if r['success'] else 'FAIL'} "
-                    f"({r['reason']}, {r['time']:.1f} s)")
-    else:
-        for job in jobs:
-            method, r = _one(job)
-            results[method].append(r)
-            done += 1
-            say(f"[bench] {done}/{len(jobs)} {method}: {'ok' if r['success'] else 'FAIL'} ({r['reason']})")
+    from lmc_sim_bridge.cli.trials import run_jobs
+
+    results = run_jobs(_one, jobs, workers, say, "bench")
     out = {"world": world, "seed": seed, "object_offset_scale": object_offset_scale,
            "policy_phase": policy["phases"][0], "wall_time_s": round(time.perf_counter() - t_start, 1),
            "methods": {}}

@@ -48,6 +48,31 @@ def feed_state(core, state, stamp):
     core.feed(FT_WRENCH, stamp, WORLD_FRAME, stamp, state.force_world, state.torque_world)
 
 
+def run_jobs(fn, jobs, workers, say, tag):
+    """Run independent trials, in worker processes when ``workers`` > 1 (each builds its own physics client).
+
+    ``fn(job) -> (label, result)`` must be a module-level function; ``result`` a dict with ``success``,
+    ``reason`` and ``time``. Returns ``{label: [result, ...]}`` in job order, the same as a serial run.
+    ``say`` gets one progress line per finished trial, prefixed ``[tag]``.
+    """
+    from concurrent.futures import ProcessPoolExecutor
+
+    results = {}
+
+    def record(done, label, r):
+        results.setdefault(label, []).append(r)
+        say(f"[{tag}] {done}/{len(jobs)} {label}: {'ok' if r['success'] else 'FAIL'} "
+            f"({r['reason']}, {r['time']:.1f} s)")
+    if workers > 1 and len(jobs) > 1:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for done, (label, r) in enumerate(pool.map(fn, jobs), 1):
+                record(done, label, r)
+    else:
+        for done, job in enumerate(jobs, 1):
+            record(done, *fn(job))
+    return results
+
+
 def run_lockstep(sim, robot, core, *, max_time, settle_time=0.3, steps_per_command=2, observe=None):
     """Drive ``core`` (an ExecutorCore) against ``robot`` in ``sim`` exactly as the two nodes do in lockstep.
 
