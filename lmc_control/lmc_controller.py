@@ -16,8 +16,9 @@ the compliant axes, so the environment steers the tool there). On top of the the
 * **Saturation.** The commanded force is scaled down to norm ``force_limit`` (N), the torque to
   ``torque_limit`` (N m); direction is kept.
 * **Termination** (checked in this order): ``goal`` -- the TCP is within ``goal_tolerance`` of
-  ``goal_position`` or has progressed ``goal_distance`` along the desired direction from the phase start
-  (both optional, off by default: an LMC does not know where its goal is); ``stalled`` -- in contact
+  ``goal_position``, has progressed ``goal_distance`` along the desired direction from the phase start, or
+  has crossed the plane ``d . p = goal_along`` (world, d the desired direction)
+  (all optional, off by default: an LMC does not know where its goal is); ``stalled`` -- in contact
   (|F_m| >= ``contact_force`` or |T_m| >= ``contact_torque``), the leash taut (the equilibrium at least
   ``taut_fraction`` of the leash ahead on some moving part, or no moving part) and the TCP slower than
   ``stall_speed`` and ``stall_angular_speed`` continuously for ``stall_time``; ``timeout`` -- ``timeout``
@@ -42,6 +43,7 @@ DEFAULT_EXECUTION = {
     "goal_position": None,  # [x, y, z] world, m; None = off
     "goal_tolerance": 0.003,  # m
     "goal_distance": None,  # m of TCP progress along the desired direction; None = off
+    "goal_along": None,  # m, world coordinate d . p along the desired direction d where the phase ends; None = off
     "contact_force": 2.0,  # N, |F_m| from here on counts as contact
     "contact_torque": 0.2,  # N m, |T_m| from here on counts as contact
     "stall_speed": 0.003,  # m/s
@@ -79,7 +81,11 @@ def execution_params(phase, **overrides):
                 raise ValueError(f"{where}.{key}: unknown execution setting; valid: {sorted(DEFAULT_EXECUTION)}")
             if value is None:
                 continue
-            if key == "goal_position":
+            if key == "goal_along":
+                if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+                    raise ValueError(f"{where}.goal_along: expected a finite number (m), got {value!r}")
+                value = float(value)
+            elif key == "goal_position":
                 value = np.asarray(value, dtype=float)
                 if value.shape != (3,) or not np.all(np.isfinite(value)):
                     raise ValueError(f"{where}.goal_position: expected 3 finite numbers, got {value.tolist()}")
@@ -207,13 +213,18 @@ def is_stall_sample(linear_speed, angular_speed, force_norm, torque_norm, taut, 
     return bool(in_contact and still and taut)
 
 
-def goal_reached(position_world, progress, params):
-    """True if the optional goal tests of ``params`` pass (``goal_position`` / ``goal_distance``).
+def goal_reached(position_world, progress, params, direction=None):
+    """True if an optional goal test of ``params`` passes (``goal_position`` / ``goal_distance`` / ``goal_along``).
 
-    ``progress`` is the TCP's displacement along the desired direction since the phase start, m.
+    ``progress`` is the TCP's displacement along the desired direction since the phase start, m;
+    ``direction`` the unit desired direction (world), needed by ``goal_along`` (the TCP has crossed the
+    plane ``direction . p = goal_along``).
     """
     g = params["goal_position"]
     if g is not None and np.linalg.norm(np.asarray(position_world) - g) <= params["goal_tolerance"]:
+        return True
+    ga = params.get("goal_along")
+    if ga is not None and direction is not None and float(np.asarray(direction) @ np.asarray(position_world)) >= ga:
         return True
     return params["goal_distance"] is not None and progress >= params["goal_distance"]
 
@@ -300,7 +311,7 @@ class LMCController:
         p = self.params
         if self.trans["direction"] is not None:
             self.progress = float(self.trans["direction"] @ (np.asarray(position) - self._start))
-        if goal_reached(position, self.progress, p):
+        if goal_reached(position, self.progress, p, self.trans["direction"]):
             return "goal"
         if is_stall_sample(np.linalg.norm(linear_velocity), np.linalg.norm(angular_velocity),
                            np.linalg.norm(force), np.linalg.norm(torque), self._taut(), p):

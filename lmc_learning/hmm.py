@@ -269,7 +269,7 @@ def viterbi(log_startprob, log_trans, log_lik):
 
 # ----------------------------------------------------------------------------------- parameter counting
 def n_parameters(n_phases, n_state, n_input, transitions="input", autoregression="identity",
-                 covariance_type="diag", convention="full"):
+                 covariance_type="diag", convention="full", input_gain="phase"):
     """Number of free scalars of the model, as used by BIC and AIC.
 
     ``convention='full'`` (default) counts everything that is fitted::
@@ -282,8 +282,10 @@ def n_parameters(n_phases, n_state, n_input, transitions="input", autoregression
                               ds               (Σ, covariance_type='diag'), or
                               ds (ds + 1) / 2  (Σ, covariance_type='full')
 
-    so for the default (ds = da = 3, input transitions, A = I, diagonal Σ)
-    ``p(K) = (K - 1) + 4 K (K - 1) + 15 K``.
+    with ``input_gain='shared'`` the ``ds da`` force columns of ``B`` are counted once, not per phase.
+    So for ds = da = 3, input transitions, A = I, diagonal Σ:
+    ``p(K) = (K - 1) + 4 K (K - 1) + 15 K`` (per-phase gains) or ``(K - 1) + 4 K (K - 1) + 9 + 6 K``
+    (shared gain).
 
     ``convention='thesis'`` is the thesis' ``p = K^2 + 2K - 1``, which counts only start and transition
     parameters (of a plain HMM) and ignores the dynamics; kept for comparison (docs/SEGMENTATION.md).
@@ -298,7 +300,19 @@ def n_parameters(n_phases, n_state, n_input, transitions="input", autoregression
     per_phase = n_state * (n_input + 1) + n_cov
     if autoregression == "full":
         per_phase += n_state * n_state
-    return (k - 1) + k * (k - 1) * p + k * per_phase
+    shared = 0
+    if input_gain == "shared":
+        per_phase -= n_state * n_input
+        shared = n_state * n_input
+    return (k - 1) + k * (k - 1) * p + k * per_phase + shared
+
+
+def _weighted_ridge(X, Y, w, lam):
+    """``argmin_θ Σ_t w_t |Y_t - X_t θ|² + Σ_w Σ_c lam_c θ_c²`` (ridge scaled by the weight sum), (q, ds)."""
+    sw = max(float(w.sum()), 1e-12)
+    Xw = X * w[:, None]
+    G = X.T @ Xw + np.diag(lam * sw + 1e-12)
+    return np.linalg.solve(G, Xw.T @ Y)
 
 
 # --------------------------------------------------------------------------------------------- estimator
@@ -347,6 +361,13 @@ class InputDrivenARHMM:
         L2 weight on the (standardised) transition weights ``W``.
     covar_floor : float
         Added to every ``Σ_k``, relative to the per-axis variance of ``Δs`` over the data.
+    input_gain : {'phase', 'shared'}
+        ``'phase'``: every phase has its own force columns of ``B_k`` (eq. 6.1 as written). ``'shared'``:
+        the force columns are one matrix for all phases and only the constant column (the desired
+        displacement per step) and ``Σ_k`` are per phase. For a person guiding a gravity-compensated arm
+        that is the physics: the arm's admittance (force -> motion) does not change with the task phase,
+        only the person's intention does; per-phase force gains can instead "explain" a slide by the
+        friction it causes (docs/SEGMENTATION.md).
     random_state : int or None
 
     Attributes
@@ -371,7 +392,8 @@ class InputDrivenARHMM:
 
     def __init__(self, n_phases=3, transitions="input", autoregression="identity", state=("position",),
                  inputs=("force",), rate_hz=50.0, covariance_type="diag", n_restarts=3, max_iter=100,
-                 tol=1e-4, ridge=1e-3, transition_l2=1.0, covar_floor=1e-3, random_state=None):
+                 tol=1e-4, ridge=1e-3, transition_l2=1.0, covar_floor=1e-3, input_gain="phase",
+                 random_state=None):
         self.n_phases = n_phases
         self.transitions = transitions
         self.autoregression = autoregression
@@ -385,10 +407,12 @@ class InputDrivenARHMM:
         self.ridge = ridge
         self.transition_l2 = transition_l2
         self.covar_floor = covar_floor
+        self.input_gain = input_gain
         self.random_state = random_state
 
     _PARAMS = ("n_phases", "transitions", "autoregression", "state", "inputs", "rate_hz", "covariance_type",
-               "n_restarts", "max_iter", "tol", "ridge", "transition_l2", "covar_floor", "random_state")
+               "n_restarts", "max_iter", "tol", "ridge", "transition_l2", "covar_floor", "input_gain",
+               "random_state")
 
     def get_params(self):
         """Constructor arguments as a dict (sklearn style)."""
@@ -407,6 +431,8 @@ class InputDrivenARHMM:
             raise ValueError(f"autoregression must be 'identity' or 'full', got {self.autoregression!r}")
         if self.covariance_type not in ("full", "diag"):
             raise ValueError(f"covariance_type must be 'full' or 'diag', got {self.covariance_type!r}")
+        if self.input_gain not in ("phase", "shared"):
+            raise ValueError(f"input_gain must be 'phase' or 'shared', got {self.input_gain!r}")
         if int(self.n_restarts) < 1:
             raise ValueError(f"n_restarts must be >= 1, got {self.n_restarts}")
         for name in self.state:
@@ -506,33 +532,85 @@ class InputDrivenARHMM:
         return ll, gamma_flat, zeta_flat
 
     # ------------------------------------------------------------------ M-step
+    def _shared_cols(self, q):
+        """Columns of the regressors ``X`` whose coefficients all phases share (the force columns)."""
+        if self.input_gain != "shared":
+            return np.zeros(0, dtype=int)
+        start = self._n_state if self.autoregression == "full" else 0
+        return np.arange(start, start + self._n_input)
+
     def _m_step_dynamics(self, data, gamma, stats):
         k = gamma.shape[1]
         ds = data.s_prev.shape[1]
         X = stats["X"]
         Y = stats["Y"]
         lam = stats["lam"]
+        sh = self._shared_cols(X.shape[1])
+        if len(sh) and k > 1:
+            theta = self._solve_shared(X, Y, gamma, lam, sh, np.ones((k, ds)))
+            var = np.stack([((Y - X @ theta[j]) ** 2 * gamma[:, [j]]).sum(0) / max(gamma[:, j].sum(), 1e-12)
+                            for j in range(k)])
+            theta = self._solve_shared(X, Y, gamma, lam, sh, 1.0 / (var + np.diag(stats["floor"])))
+        else:
+            theta = np.stack([_weighted_ridge(X, Y, gamma[:, j], lam) for j in range(k)])
         A = np.empty((k, ds, ds))
         B = np.empty((k, ds, self._n_input + 1))
         covars = np.empty((k, ds, ds))
         for j in range(k):
             w = gamma[:, j]
             sw = max(float(w.sum()), 1e-12)
-            Xw = X * w[:, None]
-            G = X.T @ Xw + np.diag(lam * sw + 1e-12)
-            theta = np.linalg.solve(G, Xw.T @ Y)  # (q, ds)
-            r = Y - X @ theta
+            r = Y - X @ theta[j]
             c = (r * w[:, None]).T @ r / sw
             if self.covariance_type == "diag":
                 c = np.diag(np.diag(c))
             covars[j] = c + stats["floor"]
             if self.autoregression == "full":
-                A[j] = np.eye(ds) + theta[:ds].T
-                B[j] = theta[ds:].T
+                A[j] = np.eye(ds) + theta[j][:ds].T
+                B[j] = theta[j][ds:].T
             else:
                 A[j] = np.eye(ds)
-                B[j] = theta.T
+                B[j] = theta[j].T
         return A, B, covars
+
+    @staticmethod
+    def _solve_shared(X, Y, gamma, lam, sh, inv_var):
+        """Weighted ridge least squares with the columns ``sh`` of ``X`` shared by all phases.
+
+        Minimises, for every output axis d separately, ``Σ_t Σ_k γ_tk w_kd (Y_td - X_t θ_k[:, d])²`` plus
+        the ridge, with ``θ_k[sh] `` equal for all k and ``w_kd = 1 / σ²_kd`` (the diagonal of the phase's
+        noise; a full ``Σ_k`` is represented by its diagonal here). Returns ``θ``, shape (K, q, ds).
+        """
+        n, q = X.shape
+        k, ds = gamma.shape[1], Y.shape[1]
+        own = np.setdiff1d(np.arange(q), sh)
+        Xs, Xo = X[:, sh], X[:, own]
+        m, p = len(sh), len(own)
+        sw = gamma.sum(0)
+        # per-phase blocks of the normal equations, independent of the axis weights
+        Gss = np.einsum("nk,ni,nj->kij", gamma, Xs, Xs)
+        Gso = np.einsum("nk,ni,nj->kij", gamma, Xs, Xo)
+        Goo = np.einsum("nk,ni,nj->kij", gamma, Xo, Xo)
+        rs = np.einsum("nk,ni,nd->kid", gamma, Xs, Y)
+        ro = np.einsum("nk,ni,nd->kid", gamma, Xo, Y)
+        theta = np.empty((k, q, ds))
+        size = m + k * p
+        for d in range(ds):
+            w = inv_var[:, d]
+            G = np.zeros((size, size))
+            r = np.zeros(size)
+            G[:m, :m] = np.tensordot(w, Gss, 1) + np.diag(lam[sh] * float(w @ sw))
+            r[:m] = w @ rs[:, :, d]
+            for j in range(k):
+                sl = slice(m + j * p, m + (j + 1) * p)
+                G[sl, sl] = w[j] * Goo[j] + np.diag(lam[own] * w[j] * sw[j])
+                G[:m, sl] = w[j] * Gso[j]
+                G[sl, :m] = G[:m, sl].T
+                r[sl] = w[j] * ro[j, :, d]
+            sol = np.linalg.solve(G + 1e-12 * np.eye(size), r)
+            theta[:, sh, d] = sol[:m]
+            for j in range(k):
+                theta[j, own, d] = sol[m + j * p:m + (j + 1) * p]
+        return theta
 
     def _m_step_transitions(self, xi_std, zeta, W_std, n_newton=3):
         """Weighted multinomial logistic regression, one softmax per previous phase i.
@@ -876,7 +954,7 @@ class InputDrivenARHMM:
         """Free scalars of the fitted model; see :func:`n_parameters` for the count written out."""
         self._check_fitted()
         return n_parameters(self.n_phases_, self._n_state, self._n_input, self.transitions,
-                            self.autoregression, self.covariance_type, convention)
+                            self.autoregression, self.covariance_type, convention, self.input_gain)
 
     def bic(self, demos, convention="full"):
         """Bayesian information criterion, ``-2 log L + p log N`` (lower is better).
@@ -941,6 +1019,7 @@ class InputDrivenARHMM:
             "inputs": list(self.inputs),
             "rate_hz": None if self.rate_hz is None else float(self.rate_hz),
             "covariance_type": self.covariance_type,
+            "input_gain": self.input_gain,
             "startprob": self.startprob_.tolist(),
             "transition_weights": self.transition_weights_.tolist(),
             "dynamics": [{"A": self.A_[k].tolist(), "B": self.B_[k].tolist(),
@@ -958,7 +1037,8 @@ class InputDrivenARHMM:
             model = cls(n_phases=k, transitions=d["transitions"],
                         autoregression=d.get("autoregression", "identity"),
                         state=tuple(d["state"]), inputs=tuple(d["inputs"]), rate_hz=d.get("rate_hz"),
-                        covariance_type=d.get("covariance_type", "full"))
+                        covariance_type=d.get("covariance_type", "full"),
+                        input_gain=d.get("input_gain", "phase"))
         except KeyError as exc:
             raise ValueError(f"hmm: missing field {exc.args[0]!r}") from None
         model._check_params()
@@ -1085,7 +1165,10 @@ class OnlinePhaseFilter:
 def _merge_cost(model, data, stats, i, j):
     """Loss in log-likelihood per sample when phases i and j share one mean law ``A, B`` (nats, >= ~0).
 
-    Each phase keeps its own noise covariance (re-estimated from its residuals), so the cost measures only
+    The pair gets its own force gain even when the model shares one (``input_gain='shared'``): the question
+    is whether one linear law explains both, and a gain fitted inside phases whose contact force barely
+    varies is not identified (the offsets absorb the mean motion), while the pair's two contact states
+    identify it. Each phase keeps its own noise covariance (re-estimated from its residuals), so the cost measures only
     how differently the two phases map (s, a) to the next s: with covariances ``Σ_m`` fitted to weighted
     residuals, ``log L_m = -n_m/2 (log det Σ_m + ds (1 + log 2π))``, and the cost is
     ``Σ_m n_m/2 (log det Σ_m^shared - log det Σ_m^own) / (n_i + n_j)``.
@@ -1099,9 +1182,7 @@ def _merge_cost(model, data, stats, i, j):
     lam = stats["lam"]
 
     def theta(weights):
-        Xw = X * weights[:, None]
-        G = X.T @ Xw + np.diag(lam * max(weights.sum(), 1e-12) + 1e-12)
-        return np.linalg.solve(G, Xw.T @ Y)
+        return _weighted_ridge(X, Y, weights, lam)
 
     def logdet(weights, th):
         r = Y - X @ th

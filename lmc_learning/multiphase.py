@@ -44,9 +44,13 @@ DEFAULTS = {
     "k_max": 6,              # BIC sweep K = 1..k_max (capped by what the data supports)
     "min_segment_s": 0.2,    # s; shorter Viterbi runs are absorbed; shorter segments skipped for LMCs
     "idle_speed": 0.005,     # m/s; slower leading / trailing samples are outside the active window
+    "idle_fraction": 0.5,    # ... and so are those slower than this fraction of the demo's median speed
     "lmc_merge_deg": 40.0,   # deg: merge phases whose LMC directions agree this well (None: off; see docs)
     "lmc_merge_refit": False,  # False: keep the HMM, map its phases to LMC phases; True: rerun EM merged
     "n_restarts": 3,
+    "lmc_lead_in_s": 0.4,    # s of each later segment's entry also given to its policy LMC (learn_multiphase)
+    "input_gain": "shared",  # one force -> motion gain for all phases: the arm's, not the task's (see docs)
+    "ridge": 0.1,            # on the force gain; with a shared gain 0.01..10 all give 30/30 sim boundaries
 }
 
 
@@ -157,16 +161,40 @@ def slice_demo(demo, t_start, t_end, t_zero=True):
 
 
 # ---------------------------------------------------------------------------------------- helpers
-def _active_window(demo, idle_speed, rate_hz):
-    """(t_first, t_last) of the moving part: from the first to the last model-rate step > idle_speed."""
-    s, _, t = _hmm.demo_features(demo, rate_hz=rate_hz)
+def _active_window(demo, idle_speed, rate_hz, idle_fraction=0.0, idle_angular_speed=None):
+    """(t_first, t_last) of the moving part: from the first to the last model-rate step that moves.
+
+    A step moves when its speed exceeds ``max(idle_speed, idle_fraction * median moving speed)`` (m/s) or its
+    angular speed exceeds ``max(idle_angular_speed, idle_fraction * median moving angular speed)`` (rad/s;
+    None: rotation is not looked at — the segmentation passes it when its state includes rotation).
+    The relative part cuts the coast after the teacher lets go (the tool rolls out at a fraction of the
+    task's speed, pushed by nobody: it shows no intention) as well as the standstill.
+    """
+    s, _, t = _hmm.demo_features(demo, state=("position", "rotation"), rate_hz=rate_hz)
     if len(t) < 3:
         return float(demo.t[0]), float(demo.t[-1])
-    speed = np.linalg.norm(np.diff(s[:, :3] if s.shape[1] >= 3 else s, axis=0), axis=1) / np.diff(t)
-    moving = np.flatnonzero(speed > idle_speed)
+    dt = np.diff(t)
+    moving = np.zeros(len(dt), bool)
+    parts = [(s[:, :3], idle_speed)] + ([] if idle_angular_speed is None else [(s[:, 3:], idle_angular_speed)])
+    for part, floor in parts:
+        speed = np.linalg.norm(np.diff(part, axis=0), axis=1) / dt
+        fast = speed[speed > floor]
+        thr = max(floor, idle_fraction * float(np.median(fast))) if len(fast) else floor
+        moving |= speed > thr
+    moving = np.flatnonzero(moving)
     if len(moving) == 0:
         return float(demo.t[0]), float(demo.t[-1])
     return float(t[moving[0]]), float(t[moving[-1] + 1])
+
+
+def _clip_segments(segs, window):
+    """Segments cut to the active window (those outside dropped), for learning LMCs from them."""
+    out = []
+    for sg in segs:
+        a, b = max(sg["t_start"], window[0]), min(sg["t_end"], window[1])
+        if b > a:
+            out.append({**sg, "t_start": a, "t_end": b})
+    return out
 
 
 def _clean_runs(segs, min_s):
@@ -205,8 +233,12 @@ def _labels_from_segments(segs, t):
     return lab
 
 
-def _learn_phase_lmcs(demos, segs_per_demo, k, min_s, learner_params, strict=True):
-    """One LMCLearner per phase id 0..k-1 from that phase's segments; returns (learners, used, skipped)."""
+def _learn_phase_lmcs(demos, segs_per_demo, k, min_s, learner_params, strict=True, lead_in_s=0.0):
+    """One LMCLearner per phase id 0..k-1 from that phase's segments; returns (learners, used, skipped).
+
+    ``lead_in_s`` > 0 also gives each segment's LMC the ``lead_in_s`` seconds before it (not before the demo's
+    start): how the tool entered the phase (see :func:`learn_multiphase`).
+    """
     learners, used, skipped = [], [], []
     for ph in range(k):
         parts, u, sk = [], [], []
@@ -219,7 +251,10 @@ def _learn_phase_lmcs(demos, segs_per_demo, k, min_s, learner_params, strict=Tru
                 if s["t_end"] - s["t_start"] < min_s:
                     sk.append(rec)
                     continue
-                part = slice_demo(d, s["t_start"], s["t_end"])
+                t0 = max(float(d.t[0]), s["t_start"] - lead_in_s) if lead_in_s > 0 else s["t_start"]
+                part = slice_demo(d, t0, s["t_end"])
+                if t0 < s["t_start"]:
+                    rec["lead_in_from"] = round(float(t0), 4)
                 if not _moves(part, learner_params):
                     sk.append({**rec, "reason": "no motion"})
                     continue
@@ -339,12 +374,19 @@ def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_par
     k_max, min_s = int(opts.pop("k_max")), float(opts.pop("min_segment_s"))
     idle, merge_deg = opts.pop("idle_speed"), opts.pop("lmc_merge_deg")
     opts_refit = opts.pop("lmc_merge_refit")
+    lead_in = float(opts.pop("lmc_lead_in_s"))
+    idle_frac = float(opts.pop("idle_fraction"))
     hmm_kw = {"transitions": transitions, "random_state": seed, **opts}
     rate = hmm_kw.get("rate_hz", 50.0)
     learner_params = dict(learner_params or {})
 
-    windows = [_active_window(d, idle, rate) if idle else (float(d.t[0]), float(d.t[-1])) for d in demos]
+    idle_ang = 0.1 if "rotation" in tuple(hmm_kw.get("state", ("position",))) else None  # rad/s
+    windows = [_active_window(d, idle, rate, idle_frac, idle_ang) if idle else (float(d.t[0]), float(d.t[-1]))
+               for d in demos]
     active = [slice_demo(d, *w, t_zero=False) for d, w in zip(demos, windows)]
+
+    def clip(segs):  # LMCs learn from the active window only (the idle ends show no intention)
+        return [_clip_segments(sg, w) for sg, w in zip(segs, windows)]
     k_req = check_phases(phases, active, rate if rate else 50.0)
     caught = []
     with warnings.catch_warnings(record=True) as rec:
@@ -384,7 +426,7 @@ def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_par
 
         refit = bool(opts_refit)
         strict = k_req != "auto"
-        learners, used, skipped = _learn_phase_lmcs(demos, segs, model.n_phases_, min_s, learner_params,
+        learners, used, skipped = _learn_phase_lmcs(demos, clip(segs), model.n_phases_, min_s, learner_params,
                                                     strict=False)
         if k_req == "auto":
             for _ in range(_hmm.MAX_PHASES):
@@ -418,10 +460,10 @@ def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_par
                     mapping = {p: gi for gi, g in enumerate(groups) for p in g}
                     phase_map = [mapping[p] for p in (phase_map or range(k))]
                     segs, labs = label(model, phase_map)
-                learners, used, skipped = _learn_phase_lmcs(demos, segs, n_pol(), min_s,
+                learners, used, skipped = _learn_phase_lmcs(demos, clip(segs), n_pol(), min_s,
                                                             learner_params, strict=False)
         if strict:
-            learners, used, skipped = _learn_phase_lmcs(demos, segs, n_pol(), min_s, learner_params,
+            learners, used, skipped = _learn_phase_lmcs(demos, clip(segs), n_pol(), min_s, learner_params,
                                                         strict=True)
         caught = [str(w.message) for w in rec if issubclass(w.category, _hmm.HMMConvergenceWarning)]
     converged = bool(model.converged_)
@@ -437,7 +479,8 @@ def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_par
                       "log_likelihood": float(model.log_likelihood_), "n_samples": int(model.n_samples_),
                       "bic": float(model.bic(active)), "aic": float(model.aic(active)),
                       "transitions": transitions, "seed": int(seed), "warnings": caught,
-                      "min_segment_s": min_s, "idle_speed": idle, "lmc_merge_deg": merge_deg})
+                      "min_segment_s": min_s, "idle_speed": idle, "lmc_merge_deg": merge_deg,
+                      "lmc_lead_in_s": lead_in})
     return {"model": model, "n_phases": int(k_final), "phase_map": phase_map, "segments": segs, "labels": labs,
             "windows": windows, "criterion": criterion, "learners": learners, "used": used,
             "skipped": skipped, "active": active}
@@ -490,7 +533,8 @@ def segment_bags(bags, phases="auto", transitions="input", seed=0, pose_topic=No
 
 
 # -------------------------------------------------------------------------------------- learning
-def learn_multiphase(demos, phases, bags=(), transitions="input", seed=0, seg_params=None, **learner_params):
+def learn_multiphase(demos, phases, bags=(), transitions="input", seed=0, seg_params=None, lead_in_s=None,
+                     **learner_params):
     """Segment, then learn one LMC per phase; build a multi-phase ``lmc-policy/1`` dict.
 
     Parameters
@@ -519,8 +563,11 @@ def learn_multiphase(demos, phases, bags=(), transitions="input", seed=0, seg_pa
     res = segment_demos(demos, phases=phases, transitions=transitions, seed=seed,
                         learner_params=learner_params, **(seg_params or {}))
     model = res["model"]
-    learners, used, skipped = _learn_phase_lmcs(list(demos), res["segments"], res["n_phases"],
-                                                res["criterion"]["min_segment_s"], learner_params, strict=True)
+    lead = res["criterion"]["lmc_lead_in_s"] if lead_in_s is None else float(lead_in_s)
+    clipped = [_clip_segments(sg, w) for sg, w in zip(res["segments"], res["windows"])]
+    learners, used, skipped = _learn_phase_lmcs(list(demos), clipped, res["n_phases"],
+                                                res["criterion"]["min_segment_s"], learner_params, strict=True,
+                                                lead_in_s=lead)
     phase_dicts = []
     for i, (ln, u, sk) in enumerate(zip(learners, used, skipped)):
         ph = ln.to_phase_dict(f"phase{i}")

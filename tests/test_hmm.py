@@ -197,6 +197,36 @@ def test_parameter_counts():
     # (K-1) + K(K-1)(da+1) + K (ds(da+1) + ds)
     assert hmm.n_parameters(3, 3, 3) == 2 + 3 * 2 * 4 + 3 * (12 + 3)
     assert hmm.n_parameters(2, 3, 3, "fixed", "full", "full") == 1 + 2 + 2 * (9 + 12 + 6)
+    # shared force gain: ds*da once, the constant column and the diagonal noise per phase
+    assert hmm.n_parameters(3, 3, 3, input_gain="shared") == 2 + 3 * 2 * 4 + 9 + 3 * (3 + 3)
+
+
+def test_shared_input_gain_recovers_one_gain_and_per_phase_offsets():
+    """Two phases with the same force -> motion gain and different constant velocities (the intention)."""
+    rng = np.random.default_rng(7)
+    G = np.array([[0.02, 0.0, 0.0], [0.0, 0.03, 0.005], [0.0, 0.0, 0.025]])
+    c = np.array([[0.0, 0.0, -0.02], [0.0, 0.03, 0.0]])
+    states, inputs, truth = [], [], []
+    for _ in range(3):
+        n = 400
+        a = rng.normal(0.0, 1.0, (n, 3))
+        ph = (np.arange(n - 1) >= n // 2).astype(int)
+        s = np.zeros((n, 3))
+        for t in range(n - 1):
+            s[t + 1] = s[t] + G @ a[t] + c[ph[t]] + 0.002 * rng.standard_normal(3)
+        states.append(s)
+        inputs.append(a)
+        truth.append(ph)
+    fit = InputDrivenARHMM(n_phases=2, rate_hz=None, input_gain="shared", random_state=0).fit_features(states,
+                                                                                                      inputs)
+    np.testing.assert_allclose(fit.B_[0][:, :3], fit.B_[1][:, :3])  # one gain
+    np.testing.assert_allclose(fit.B_[0][:, :3], G, atol=2e-3)
+    order = np.argsort(fit.B_[:, 2, 3])  # the descending phase first
+    np.testing.assert_allclose(fit.B_[order, :, 3], c, atol=1e-3)
+    back = InputDrivenARHMM.from_dict(fit.to_dict())
+    assert back.input_gain == "shared" and back.n_parameters() == fit.n_parameters()
+    with pytest.raises(ValueError, match="input_gain"):
+        InputDrivenARHMM(n_phases=2, input_gain="tied").fit_features(states, inputs)
 
 
 def test_segments():

@@ -137,6 +137,16 @@ def test_termination_goal_distance_and_goal_position():
     assert r["reason"] == "goal" and np.linalg.norm(r["position"] - [0.0, 0.0, 0.15]) <= 0.003
 
 
+def test_termination_goal_along_is_a_world_plane():
+    # direction -z: d . p = -z, so goal_along = -0.17 ends the phase when the TCP is 3 cm lower, wherever it started
+    r, _ = simulate(lc.LMCController(valley_phase(goal_along=-0.17)), [0.0, 0.0, 0.2], env=free_force)
+    assert r["reason"] == "goal" and r["position"][2] == pytest.approx(0.17, abs=0.001)
+    r, _ = simulate(lc.LMCController(valley_phase(goal_along=-0.17)), [0.01, 0.0, 0.18], env=free_force)
+    assert r["reason"] == "goal" and r["position"][2] == pytest.approx(0.17, abs=0.001)
+    with pytest.raises(ValueError, match="goal_along"):
+        lc.LMCController(valley_phase(goal_along="far"))
+
+
 def test_hold_after_done_keeps_equilibrium():
     c = lc.LMCController(valley_phase(), timeout=0.1)
     c.reset(Z3, Q0, 0.0)

@@ -124,3 +124,18 @@ def test_nonconvergence_reported(synth):
 def test_empty_phase_is_an_error(synth):
     with pytest.raises(SegmentationError, match="phase"):
         learn_multiphase([slice_demo(synth[0], 0.0, 1.0)], 5, seed=0)
+
+
+def test_active_window_cuts_the_coast_after_the_teacher_lets_go():
+    """Slow trailing samples (the tool rolling out, < idle_fraction of the demo's median speed) are idle."""
+    from lmc_learning.multiphase import _active_window
+
+    t = np.arange(0.0, 3.0, 0.002)
+    speed = np.where(t < 2.0, 0.04, 0.04 * np.exp(-(t - 2.0) / 0.1) + 0.008 * (t < 2.6))  # stop, then a coast
+    pos = np.column_stack([np.zeros_like(t), np.cumsum(speed) * 0.002, np.full_like(t, 0.1)])
+    from lmc_msgs_py.demo import Demo
+
+    d = Demo(t=t, position_world=pos, quat_xyzw=np.tile([0, 0, 0, 1.0], (len(t), 1)),
+             force_world=np.zeros((len(t), 3)), torque_world=np.zeros((len(t), 3)), name="coast")
+    assert _active_window(d, 0.005, 50.0)[1] > 2.5           # an absolute 5 mm/s keeps the 8 mm/s coast
+    assert 2.0 < _active_window(d, 0.005, 50.0, 0.5)[1] < 2.2  # where it slows below 20 mm/s, ~0.07 s after

@@ -37,14 +37,17 @@ def synth_bags(tmp_path_factory):
     return demos, [str(write_demo_bag(d, root / f"synth_{i}")) for i, d in enumerate(demos)]
 
 
+def _sim_bags(root, seed):
+    from lmc_sim_bridge.teacher import run_demo_inprocess
+
+    demos = [run_demo_inprocess("valley_slide", i, seed) for i in (0, 1)]
+    return demos, [str(write_demo_bag(d, root / f"valley_slide_{seed}_{i}")) for i, d in enumerate(demos)]
+
+
 @pytest.fixture(scope="module")
 def sim_bags(tmp_path_factory):
     """One simulator demo from each side (even / odd index), recorded as bags (~2 s of CPU each)."""
-    from lmc_sim_bridge.teacher import run_demo_inprocess
-
-    root = tmp_path_factory.mktemp("sim")
-    demos = [run_demo_inprocess("valley_slide", i, 0) for i in (0, 1)]
-    return demos, [str(write_demo_bag(d, root / f"valley_slide_{i}")) for i, d in enumerate(demos)]
+    return _sim_bags(tmp_path_factory.mktemp("sim"), 0)
 
 
 def _check_segments(result, demos, bags):
@@ -89,11 +92,18 @@ def test_segment_missing_bag(capsys, tmp_path):
     assert rc == 2 and out == ""
 
 
-@pytest.mark.xfail(strict=False, reason="sim demos: labels agree and K=2, but in 4/9 (demo seed x EM seed) runs a "
-                   "plate stretch is labelled as the bottom slide (boundary 0.3-0.5 s off); see docs/SEGMENTATION.md")
 def test_segment_json_sim(capsys, sim_bags):
     demos, bags = sim_bags
     rc, out, err = _run(capsys, ["segment", *bags, "--phases", "auto", "--json"])
+    assert rc == 0, err
+    _check_segments(json.loads(out), demos, bags)
+
+
+@pytest.mark.parametrize("sim_seed,em_seed", [(3, 1), (4, 2)])
+def test_segment_json_sim_more_seeds(capsys, tmp_path, sim_seed, em_seed):
+    """Demo seeds that, with per-phase force gains, had a plate stretch labelled as the bottom slide."""
+    demos, bags = _sim_bags(tmp_path, sim_seed)
+    rc, out, err = _run(capsys, ["segment", *bags, "--phases", "auto", "--json", "--seed", str(em_seed)])
     assert rc == 0, err
     _check_segments(json.loads(out), demos, bags)
 

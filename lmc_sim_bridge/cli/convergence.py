@@ -82,11 +82,12 @@ def start_grid(world, n):
 def object_offsets(world, n, seed, scale=1.0):
     """Per-trial perturbation of the task object (dx, dy m; dyaw rad), seeded; ``scale=0`` turns it off.
 
-    valley: +-15 mm across and along, +-10 deg about z. funnel: +-10 mm, +-5 deg. peg_hole: +-1 mm (what
-    the chamfer catches), no turn.
+    valley: +-15 mm across and along, +-10 deg about z. valley_slide: +-15 mm across, +-5 deg, not along the
+    groove (there the task ends where the demos ended; no contact tells where the object sits along it).
+    funnel: +-10 mm, +-5 deg. peg_hole: +-1 mm (what the chamfer catches), no turn.
     """
     rng = np.random.default_rng(seed)
-    limits = {"valley": (0.015, 0.015, 10.0), "valley_slide": (0.015, 0.015, 5.0), "funnel": (0.01, 0.01, 5.0),
+    limits = {"valley": (0.015, 0.015, 10.0), "valley_slide": (0.015, 0.0, 5.0), "funnel": (0.01, 0.01, 5.0),
               "peg_hole": (0.001, 0.001, 0.0), "coupler": (0.001, 0.001, 5.0)}.get(world, (0.0, 0.0, 0.0))
     lim = np.array([limits[0], limits[1], np.deg2rad(limits[2])]) * scale
     return [tuple(float(v) for v in rng.uniform(-lim, lim)) for _ in range(n)]
@@ -115,12 +116,8 @@ MULTIPHASE_WORLDS = ("valley_slide",)
 """Worlds whose policy is learned multi-phase (segmentation + one LMC per phase + online phase switching)."""
 
 
-def demo_progress(demos, phase):
-    """TCP progress (m) along ``phase``'s desired direction over each of its segments, one per segment.
-
-    ``phase`` is a multi-phase policy entry; its ``diagnostics.segments`` give ``demo`` (name) and
-    ``t_start`` / ``t_end`` (s, the demo's t).
-    """
+def demo_end_along(demos, phase):
+    """World coordinate ``d . p`` (m) at the end of each of ``phase``'s demo segments, d its desired direction."""
     d = phase["translation"].get("desired_direction")
     if d is None:
         return []
@@ -129,13 +126,9 @@ def demo_progress(demos, phase):
     out = []
     for seg in phase["diagnostics"].get("segments", []):
         dm = by_name.get(seg["demo"])
-        if dm is None:
-            continue
-        t = np.asarray(dm.t, float)
-        i0, i1 = np.searchsorted(t, [seg["t_start"], seg["t_end"]])
-        i1 = min(max(i1, i0 + 1), len(t) - 1)
-        p = np.asarray(dm.position_world, float)
-        out.append(float(d @ (p[i1] - p[i0])))
+        if dm is not None:
+            i1 = min(int(np.searchsorted(dm.t, seg["t_end"])), len(dm.t) - 1)
+            out.append(float(d @ np.asarray(dm.position_world[i1], float)))
     return out
 
 
@@ -143,10 +136,11 @@ def learn_multiphase_policy(demos, seed=0):
     """The benchmark's learning step for :data:`MULTIPHASE_WORLDS`: ``learn_multiphase(demos, "auto")``.
 
     The phases are LMCs without a goal. The last one (sliding along the valley bottom) would never end
-    on its own (no stop at the end of the groove; where the task object sits along the groove is not
-    observable by contact), so it gets the teacher's own termination: ``execution.goal_distance`` = the
-    largest progress along its desired direction over that phase's demo segments. The other phases end
-    by stall or by the phase filter.
+    on its own (the groove has no stop at its end), so it gets the teacher's own termination: it ends where
+    the demonstrations ended, ``execution.goal_along`` = the largest ``d . p`` (world, m) at the end of its
+    demo segments (d its desired direction). Where the task object sits *along* the groove is not
+    observable by contact, so the benchmark does not shift it along the groove (:func:`object_offsets`).
+    The other phases end by stall or by the phase filter.
 
     Returns
     -------
@@ -157,18 +151,20 @@ def learn_multiphase_policy(demos, seed=0):
 
     policy, summary, _ = learn_multiphase(demos, "auto", seed=seed)
     last = policy["phases"][-1]
-    prog = demo_progress(demos, last)
-    if len(policy["phases"]) > 1 and prog and max(prog) > 0:
-        last.setdefault("execution", {})["goal_distance"] = round(max(prog), 4)
-        summary += (f"\nlast phase ({last['name']}): goal_distance {max(prog):.4f} m = largest demo progress "
-                    f"along its direction ({', '.join(f'{v:.4f}' for v in prog)} m)")
+    ends = demo_end_along(demos, last)
+    if len(policy["phases"]) > 1 and ends:
+        last.setdefault("execution", {})["goal_along"] = round(max(ends), 4)
+        summary += (f"\nlast phase ({last['name']}): goal_along {max(ends):.4f} m = largest d.p at the end of "
+                    f"its demo segments ({', '.join(f'{v:.4f}' for v in ends)} m)")
     return policy, summary
 
 
-COUPLER_SEGMENTATION = {"state": ("position", "rotation"), "inputs": ("force", "torque"), "ridge": 0.3}
+COUPLER_SEGMENTATION = {"state": ("position", "rotation"), "inputs": ("force", "torque"), "ridge": 0.3,
+                        "lmc_lead_in_s": 0.0}
 """coupler: the AR-HMM sees pose and wrench with rotation and torque (the default, position/force, cannot see
 the twist phase), and a ridge of 0.3 on the input terms, so each phase is told by its constant velocity (the
-intention) rather than by the friction it causes (see docs/SEGMENTATION.md)."""
+intention) rather than by the friction it causes (see docs/SEGMENTATION.md). No lead-in: the twist's LMC must
+not learn the push before it as a translation of its own (with 0.4 s it did, and the lock failed)."""
 
 
 def learn_coupler_policy(demos, seed=0):

@@ -31,11 +31,14 @@ class TrialResult:
     reason: str | None
     object_offset: list
     path: list = field(default_factory=list)
+    switches: list = field(default_factory=list)
 
     def as_dict(self, with_path=False):
         d = {"start": self.start, "success": self.success, "time": round(self.time, 4),
              "peak_force": round(self.peak_force, 3), "final_position": self.final_position,
              "state": self.state, "reason": self.reason, "object_offset": self.object_offset}
+        if self.switches:  # phase changes of a multi-phase policy: when, from -> to, filter or sequence
+            d["switches"] = self.switches
         if with_path:
             d["path"] = self.path
         return d
@@ -172,4 +175,6 @@ def run_trial(world, policy, start_position, start_quat_xyzw=None, *, method="lm
         return TrialResult(start=[float(v) for v in start_position], success=bool(success),
                            time=float((done_at or sim.t) - t0), peak_force=float(peak),
                            final_position=[round(float(v), 5) for v in s.position_world], state=core.state,
-                           reason=reason, object_offset=[float(v) for v in object_offset], path=path)
+                           reason=reason, object_offset=[float(v) for v in object_offset], path=path,
+                           switches=[{**sw, "t": round(float(sw["t"]) - t0, 4)}
+                                     for sw in getattr(core.runner, "switches", [])])
