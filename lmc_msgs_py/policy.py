@@ -1,13 +1,13 @@
 """The policy file: YAML of plain types, ``schema: lmc-policy/1``, checked field by field on load.
 
-Layout (see docs/POLICY.md)::
+Layout::
 
     schema: lmc-policy/1
     frame: world
     source: {bags: [...], created: ISO-8601, version: ...}
     phases:
       - name: ...
-        kind: lmc            # optional, default "lmc"; later: "search"
+        kind: lmc            # optional, "lmc" (default) or "search"
         translation: {desired_direction: [x, y, z] or null, speed: m/s, compliant_axes: [[x, y, z], ...],
                       stiffness: 3x3 N/m, damping: 3x3 N s/m}
         rotation:    {desired_direction: [...] or null, speed: rad/s, compliant_axes: [...],
@@ -15,8 +15,26 @@ Layout (see docs/POLICY.md)::
         pitch: m/rad or null
         diagnostics: {...}   # free-form plain types
         execution: {...}     # optional executor settings (leash, timeout, ...), plain numbers
+      - name: ...
+        kind: search         # instead of translation / rotation / pitch:
+        search:              # lmc_learning.search.SearchLearner.to_dict(); d = dim, K = len(weights)
+          kind: search       # optional, if given "search"
+          frame: start       # optional, if given "start" (world axes, origin at the search start)
+          dim: 2 | 3         # state (x, y) m or (x, y, yaw) m, m, rad
+          state: [x, y(, yaw)]                               # optional, if given as dim says
+          distribution: {weights: (K,) >= 0 summing to 1, means: (K, d),
+                         covariances: (K, d, d) symmetric positive definite}
+          dynamics: {dt: s > 0, mean: (d + 6,), cov: (d + 6, d + 6) symmetric PSD with its Δs block
+                     [:d, :d] positive definite, state: [...], order: [dx, dy(, dyaw), -F_x, ..., -T_z]}
+          params: {...}      # optional, SearchLearner constructor arguments only
+          diagnostics: {...} # optional; bic {K: number}, n_demos int, n_effective number are read back
+        plan: {...}          # optional planner settings (not checked here)
+        path: [[...], ...]   # optional precomputed path (checked by the search controller)
     hmm: {...}               # optional, multi-phase policies (segmentation issue)
-    search: {...}            # optional, search phases (search issue)
+
+See :func:`_check_search_block` for the checks of a search phase's ``search:`` block: everything
+``SearchLearner.from_dict`` checks at execution time and more (written here: ``lmc_msgs_py`` must not import
+``lmc_learning``; tests/test_policy_search_block.py guards the copied names against drift).
 """
 from __future__ import annotations
 
@@ -107,6 +125,213 @@ def _check_motion(block, where):
             raise PolicyError(f"{where}.stiffness: must be zero along compliant_axes[{i}] = {a.tolist()}")
 
 
+# ----------------------------------------------------------------------------------------------------
+# the search block of a ``kind: search`` phase (lmc_learning.search.SearchLearner.to_dict())
+# ----------------------------------------------------------------------------------------------------
+
+#: state names per search dimension (= lmc_learning.search.STATE_NAMES)
+SEARCH_STATE_NAMES = {2: ("x", "y"), 3: ("x", "y", "yaw")}
+#: the action part of the pose-invariant dynamics (= lmc_learning.search.WRENCH_NAMES)
+SEARCH_WRENCH_NAMES = ("-F_x", "-F_y", "-F_z", "-T_x", "-T_y", "-T_z")
+#: ``search.params``: the SearchLearner constructor arguments besides ``dim``, and their kind
+SEARCH_PARAMS = {"max_components": "int>=1", "contact_force": ">=0", "drop_depth": ">=0",
+                 "point_spacing": ">=0", "yaw_scale": ">=0", "dynamics_dt": ">0", "min_std": "min_std",
+                 "random_state": "int>=0"}
+#: tolerance of ``sum(weights) == 1``
+WEIGHT_SUM_TOL = 1e-6
+
+
+def _type_of(value):
+    return f"{type(value).__name__} {value!r}"[:80]
+
+
+def _all_numbers(value):
+    """True for a number or (nested) lists of numbers; bools, strings and None are not numbers."""
+    if isinstance(value, (list, tuple)):
+        return all(_all_numbers(v) for v in value)
+    if isinstance(value, np.ndarray):
+        return value.dtype.kind in "iuf"
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
+
+def _number_array(value, where, shape=None, ndim=None):
+    """Finite float array of exactly ``shape`` (or of ``ndim`` dimensions) from (nested) lists of numbers."""
+    want = f"shape {shape}" if shape is not None else f"{ndim}-D"
+    if not _all_numbers(value):
+        raise PolicyError(f"{where}: expected a list of numbers ({want}), got {_type_of(value)}")
+    try:
+        arr = np.asarray(value, dtype=float)
+    except ValueError:
+        raise PolicyError(f"{where}: expected a list of numbers ({want}), got a ragged list") from None
+    if shape is not None and arr.shape != tuple(shape):
+        raise PolicyError(f"{where}: expected shape {tuple(shape)}, got {arr.shape}")
+    if ndim is not None and arr.ndim != ndim:
+        raise PolicyError(f"{where}: expected a {ndim}-D list of numbers, got shape {arr.shape}")
+    bad = np.argwhere(~np.isfinite(arr))
+    if bad.size:
+        idx = tuple(int(i) for i in bad[0])
+        raise PolicyError(f"{where}: expected finite numbers, got {arr[idx]} at index {list(idx)}")
+    return arr
+
+
+def _integer(value, where, minimum=None):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise PolicyError(f"{where}: expected an integer, got {_type_of(value)}")
+    if minimum is not None and value < minimum:
+        raise PolicyError(f"{where}: expected an integer >= {minimum}, got {value}")
+    return int(value)
+
+
+def _mapping(value, where):
+    if not isinstance(value, dict):
+        raise PolicyError(f"{where}: expected a mapping, got {_type_of(value)}")
+    return value
+
+
+def _require(block, keys, where):
+    for key in keys:
+        if key not in block:
+            raise PolicyError(f"{where}.{key}: missing")
+
+
+def _names(value, expected, where):
+    if not isinstance(value, list) or [str(v) for v in value] != list(expected) \
+            or not all(isinstance(v, str) for v in value):
+        raise PolicyError(f"{where}: expected {list(expected)}, got {_type_of(value)}")
+
+
+def _symmetric_matrix(arr, where):
+    """Symmetric up to 1e-9 of ``sqrt(a_ii a_jj)`` per entry (scale-free: m², rad², N² mix in one matrix)."""
+    d = np.abs(np.diag(arr))
+    excess = np.abs(arr - arr.T) - 1e-9 * np.sqrt(np.outer(d, d))
+    if np.any(excess > 0):
+        i, j = (int(v) for v in np.unravel_index(np.argmax(excess), arr.shape))
+        raise PolicyError(f"{where}: expected a symmetric matrix, got [{i}][{j}] = {arr[i, j]:.6g} but "
+                          f"[{j}][{i}] = {arr[j, i]:.6g}")
+
+
+def _positive_definite(arr, where, what="matrix"):
+    eig = np.linalg.eigvalsh(arr)
+    if not eig.min() > 0:
+        raise PolicyError(f"{where}: expected a positive definite {what}, smallest eigenvalue {eig.min():.4g}")
+
+
+def _check_search_distribution(block, where, dim):
+    _mapping(block, where)
+    _require(block, ("weights", "means", "covariances"), where)
+    w = _number_array(block["weights"], f"{where}.weights", ndim=1)
+    k = len(w)
+    if k < 1:
+        raise PolicyError(f"{where}.weights: expected at least one mixture component, got none")
+    if np.any(w < 0):
+        i = int(np.argmin(w))
+        raise PolicyError(f"{where}.weights: expected non-negative weights, got {w[i]} at index [{i}]")
+    if abs(w.sum() - 1.0) > WEIGHT_SUM_TOL:
+        raise PolicyError(f"{where}.weights: expected weights summing to 1, got sum {w.sum():.9g}")
+    _number_array(block["means"], f"{where}.means", shape=(k, dim))
+    cov = _number_array(block["covariances"], f"{where}.covariances", shape=(k, dim, dim))
+    for i, c in enumerate(cov):
+        _symmetric_matrix(c, f"{where}.covariances[{i}]")
+        _positive_definite(c, f"{where}.covariances[{i}]", "covariance")
+
+
+def _check_search_dynamics(block, where, dim):
+    _mapping(block, where)
+    _require(block, ("dt", "mean", "cov"), where)
+    dt = _number(block["dt"], f"{where}.dt")
+    if not dt > 0:
+        raise PolicyError(f"{where}.dt: expected a positive number of seconds, got {dt}")
+    n = dim + 6
+    _number_array(block["mean"], f"{where}.mean", shape=(n,))
+    cov = _number_array(block["cov"], f"{where}.cov", shape=(n, n))
+    _symmetric_matrix(cov, f"{where}.cov")
+    var = np.diag(cov)
+    if np.any(var <= 0):
+        i = int(np.argmin(var))
+        raise PolicyError(f"{where}.cov: expected positive variances on the diagonal, got {var[i]:.4g} at [{i}][{i}]")
+    corr = cov / np.sqrt(np.outer(var, var))
+    eig = np.linalg.eigvalsh(corr)
+    if eig.min() < -1e-9:
+        raise PolicyError(f"{where}.cov: expected a positive semi-definite matrix, smallest eigenvalue of its "
+                          f"correlation matrix {eig.min():.4g}")
+    # conditioning on the planned Δs inverts this block (lmc_learning.search.condition_gaussian): it must
+    # not be singular, judged on the correlation scale (Δx, Δy in m, Δyaw in rad)
+    eig_ds = np.linalg.eigvalsh(corr[:dim, :dim])
+    if not eig_ds.min() > 1e-12:
+        raise PolicyError(f"{where}.cov[:{dim}, :{dim}]: expected a positive definite Δs block (it is inverted to "
+                          f"condition on the planned Δs), smallest eigenvalue of its correlation matrix "
+                          f"{eig_ds.min():.4g}")
+    if "state" in block:
+        _names(block["state"], SEARCH_STATE_NAMES[dim], f"{where}.state")
+    if "order" in block:
+        _names(block["order"], [f"d{s}" for s in SEARCH_STATE_NAMES[dim]] + list(SEARCH_WRENCH_NAMES),
+               f"{where}.order")
+
+
+def _check_search_params(block, where, dim):
+    _mapping(block, where)
+    for key, value in block.items():
+        at = f"{where}.{key}"
+        rule = SEARCH_PARAMS.get(key)
+        if rule is None:
+            raise PolicyError(f"{at}: unknown search learner parameter; valid: {sorted(SEARCH_PARAMS)}")
+        if rule.startswith("int>="):
+            _integer(value, at, minimum=int(rule[5:]))
+        elif rule == ">=0":
+            _number(value, at, minimum=0.0)
+        elif rule == ">0":
+            if not _number(value, at) > 0:
+                raise PolicyError(f"{at}: expected a positive number, got {value}")
+        else:  # min_std: per-axis floors (m, m[, rad]), at least dim of them
+            arr = _number_array(value, at, ndim=1)
+            if not dim <= len(arr) <= 3 or np.any(arr < 0):
+                count = "3" if dim == 3 else "2 or 3"
+                raise PolicyError(f"{at}: expected {count} numbers >= 0 (m, m[, rad]), got {arr.tolist()}")
+
+
+def _check_search_diagnostics(block, where):
+    """Free-form, except what ``SearchLearner.from_dict`` reads back."""
+    _mapping(block, where)
+    if "bic" in block:
+        bic = _mapping(block["bic"], f"{where}.bic")
+        for key, value in bic.items():
+            try:
+                ok = not isinstance(key, bool) and int(key) >= 1 and float(key) == int(key)
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                raise PolicyError(f"{where}.bic: expected mixture sizes (integers >= 1) as keys, got {key!r}")
+            _number(value, f"{where}.bic[{key}]")
+    if "n_demos" in block:
+        _integer(block["n_demos"], f"{where}.n_demos", minimum=0)
+    if "n_effective" in block:
+        _number(block["n_effective"], f"{where}.n_effective", minimum=0.0)
+
+
+def _check_search_block(block, where):
+    """Check a ``kind: search`` phase's ``search:`` block field by field (what ``SearchLearner.from_dict``
+    and the search controller rely on); raise :class:`PolicyError` naming the field."""
+    _mapping(block, where)
+    _require(block, ("dim", "distribution", "dynamics"), where)
+    if "kind" in block and block["kind"] != "search":
+        raise PolicyError(f"{where}.kind: expected 'search', got {block['kind']!r}")
+    if "frame" in block and block["frame"] != "start":
+        raise PolicyError(f"{where}.frame: expected 'start' (world axes, origin at the search start), "
+                          f"got {block['frame']!r}")
+    dim = block["dim"]
+    if isinstance(dim, (bool, np.bool_)) or not isinstance(dim, (int, np.integer)) or dim not in (2, 3):
+        raise PolicyError(f"{where}.dim: expected 2 (x, y) or 3 (x, y, yaw), got {_type_of(dim)}")
+    dim = int(dim)
+    if "state" in block:
+        _names(block["state"], SEARCH_STATE_NAMES[dim], f"{where}.state")
+    _check_search_distribution(block["distribution"], f"{where}.distribution", dim)
+    _check_search_dynamics(block["dynamics"], f"{where}.dynamics", dim)
+    if "params" in block:
+        _check_search_params(block["params"], f"{where}.params", dim)
+    if "diagnostics" in block:
+        _check_search_diagnostics(block["diagnostics"], f"{where}.diagnostics")
+
+
 def validate_policy(policy) -> dict:
     """Check a policy dict against ``lmc-policy/1``; return it unchanged or raise :class:`PolicyError`."""
     if not isinstance(policy, dict):
@@ -134,6 +359,10 @@ def validate_policy(policy) -> dict:
                     raise PolicyError(f"{where}.{part}: missing")
                 _check_motion(ph[part], f"{where}.{part}")
             _number(ph.get("pitch"), f"{where}.pitch", allow_null=True)
+        elif kind == "search":
+            if "search" not in ph:
+                raise PolicyError(f"{where}.search: missing (SearchLearner.to_dict())")
+            _check_search_block(ph["search"], f"{where}.search")
         ex = ph.get("execution", {})
         if not isinstance(ex, dict):
             raise PolicyError(f"{where}.execution: expected a mapping")
