@@ -6,7 +6,12 @@ For each seed: two demos (left and right plate). Reports, per transition model,
 and, for the input-driven model, which K each criterion picks before merging (BIC with our full
 parameter count, BIC with the thesis' p = K^2 + 2K - 1, AIC). Prints Markdown tables (docs/SEGMENTATION.md).
 
-    /work/venv/bin/python benchmarks/compare_transitions.py [--seeds 5] [--noise 1]
+    /work/venv/bin/python benchmarks/compare_transitions.py [--seeds 5] [--noise 1] [--input-gain shared]
+        [--ridge 0.1] [--sim]
+
+``--input-gain`` / ``--ridge`` set the dynamics model (core defaults: per-phase gain, ridge 1e-3; the
+segmentation's defaults: shared, 0.1). ``--sim``: the simulator's demos (``run_demo_inprocess``, one per
+plate per seed) cut to their active window as ``segment_demos`` does, instead of the synthetic ones.
 """
 import argparse
 import os
@@ -30,7 +35,8 @@ def score_segmentation(model, demos):
     for d in demos:
         segs = hmm.segments(model.predict(d), d.t)
         starts = np.array([s["t_start"] for s in segs[1:]])
-        t_contact, t_change = d.meta["t_switch"]
+        ch = np.flatnonzero(np.diff(np.asarray(d.phase)) != 0) + 1
+        t_contact, t_change = (float(d.t[ch[0]]), float(d.t[ch[-1]]))
         true = np.array([t_contact, t_change])
         err = float(np.min(np.abs(starts - t_change))) if len(starts) else np.inf
         spurious = int(sum(np.min(np.abs(true - b)) > TOL for b in starts))
@@ -71,32 +77,48 @@ def main(argv=None):
     ap.add_argument("--k-max", type=int, default=4)
     ap.add_argument("--noise", type=float, default=1.0,
                     help="scale of teacher, velocity, sensor and position noise (1 = the defaults)")
+    ap.add_argument("--input-gain", choices=("phase", "shared"), default="phase")
+    ap.add_argument("--ridge", type=float, default=1e-3)
+    ap.add_argument("--sim", action="store_true", help="simulator demos instead of synthetic ones")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore", hmm.HMMConvergenceWarning)
-    d = dict(force_noise_n=0.2, teacher_noise_n=0.5, velocity_noise=1e-3, position_noise=2e-5)
-    noise = {key: val * args.noise for key, val in d.items()}
-    data = {seed: valley_slide_demos(2, seed=seed, **noise) for seed in range(args.seeds)}
+    kw = {"input_gain": args.input_gain, "ridge": args.ridge}
+    if args.sim:
+        from lmc_learning.multiphase import _active_window, slice_demo
+        from lmc_sim_bridge.teacher import run_demo_inprocess
+
+        def active(dm):
+            return slice_demo(dm, *_active_window(dm, 0.005, 50.0, 0.5), t_zero=False)
+
+        data = {seed: [active(run_demo_inprocess("valley_slide", i, seed)) for i in (0, 1)]
+                for seed in range(args.seeds)}
+    else:
+        d = dict(force_noise_n=0.2, teacher_noise_n=0.5, velocity_noise=1e-3, position_noise=2e-5)
+        noise = {key: val * args.noise for key, val in d.items()}
+        data = {seed: valley_slide_demos(2, seed=seed, **noise) for seed in range(args.seeds)}
     results = {}
     crit = {"bic (full count)": [], "bic (thesis count)": [], "aic": []}
     for mode in ("input", "state", "fixed"):
         auto, k3 = [], []
         for seed, demos in data.items():
-            m = hmm.select_n_phases(demos, k_max=args.k_max, random_state=seed, transitions=mode)
+            m = hmm.select_n_phases(demos, k_max=args.k_max, random_state=seed, transitions=mode, **kw)
             auto.append((score_segmentation(m, demos), m.n_phases_))
             if mode == "input":
                 n_obs = m.n_samples_
                 lls = {}
                 for k in range(1, args.k_max + 1):
-                    mk = hmm.InputDrivenARHMM(n_phases=k, random_state=seed, transitions=mode).fit(demos)
+                    mk = hmm.InputDrivenARHMM(n_phases=k, random_state=seed, transitions=mode, **kw).fit(demos)
                     lls[k] = (mk.log_likelihood_, mk.n_parameters("full"), mk.n_parameters("thesis"))
                 crit["bic (full count)"].append(min(lls, key=lambda k: -2 * lls[k][0] + lls[k][1] * np.log(n_obs)))
                 crit["bic (thesis count)"].append(min(lls, key=lambda k: -2 * lls[k][0] + lls[k][2] * np.log(n_obs)))
                 crit["aic"].append(min(lls, key=lambda k: -2 * lls[k][0] + 2 * lls[k][1]))
-            m3 = hmm.InputDrivenARHMM(n_phases=3, random_state=seed, transitions=mode).fit(demos)
+            m3 = hmm.InputDrivenARHMM(n_phases=3, random_state=seed, transitions=mode, **kw).fit(demos)
             k3.append((score_segmentation(m3, demos), 3))
         results[mode] = (summarise(auto), summarise(k3))
 
-    print(f"{args.seeds} seeds x 2 demos (left, right), noise x{args.noise:g}; boundary = plate -> bottom "
+    src = "simulator" if args.sim else f"synthetic, noise x{args.noise:g}"
+    print(f"{args.seeds} seeds x 2 demos (left, right), {src}, input_gain={args.input_gain}, ridge={args.ridge:g}; "
+          f"boundary = plate -> bottom "
           f"(the intention change); tolerance {TOL} s\n")
     for title, idx in (("Auto (BIC K=1..%d + merging)" % args.k_max, 0), ("K = 3, no selection, no merging", 1)):
         print(f"**{title}**\n")

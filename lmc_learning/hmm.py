@@ -1200,7 +1200,24 @@ def _merge_cost(model, data, stats, i, j):
     return float(cost / n)
 
 
-def merge_phases(model, demos, tol=1.0, max_merges=MAX_PHASES):
+def contact_fractions(model, data, contact_force):
+    """Per phase, the γ-weighted fraction of transitions whose force input exceeds ``contact_force`` (N).
+
+    Needs ``"force"`` among the model's inputs (the first three input columns then); returns None otherwise.
+    """
+    if "force" not in tuple(model.inputs):
+        return None
+    start = 0
+    for name in model.inputs:
+        if name == "force":
+            break
+        start += _INPUT_FEATURES[name]
+    in_contact = np.linalg.norm(data.a[:, start:start + 3], axis=1) > contact_force
+    g = model._train_gamma
+    return (g * in_contact[:, None]).sum(0) / np.maximum(g.sum(0), 1e-12)
+
+
+def merge_phases(model, demos, tol=1.0, max_merges=MAX_PHASES, contact_force=None):
     """Merge phases whose dynamics are indistinguishable, refitting after each merge.
 
     Two phases i, j are merged when fitting one mean law ``A, B`` to their pooled samples (weighted by
@@ -1219,6 +1236,11 @@ def merge_phases(model, demos, tol=1.0, max_merges=MAX_PHASES):
         The training demos.
     tol : float
         Nats per sample.
+    contact_force : float or None
+        N. If given, a phase mostly in contact (more than half of its transitions with ``|F| >
+        contact_force``) is never merged with one mostly in free space: the same push gives the same law in
+        free space and sliding on a plate (``v = g (f_teacher + f_contact)``), but they are different
+        contact formations and get different LMCs (stiff in free space, compliant along the contact).
 
     Returns
     -------
@@ -1235,7 +1257,11 @@ def merge_phases(model, demos, tol=1.0, max_merges=MAX_PHASES):
         if k < 2:
             break
         stats = model._stats(data)
-        costs = {(i, j): _merge_cost(model, data, stats, i, j) for i in range(k) for j in range(i + 1, k)}
+        frac = None if contact_force is None else contact_fractions(model, data, contact_force)
+        costs = {(i, j): _merge_cost(model, data, stats, i, j) for i in range(k) for j in range(i + 1, k)
+                 if frac is None or (frac[i] > 0.5) == (frac[j] > 0.5)}
+        if not costs:
+            break
         (i, j), c = min(costs.items(), key=lambda kv: kv[1])
         if c >= tol:
             break
@@ -1255,7 +1281,7 @@ def merge_phases(model, demos, tol=1.0, max_merges=MAX_PHASES):
 
 
 def select_n_phases(demos, k_max=6, criterion="bic", k_min=1, merge=True, merge_tol=1.0,
-                    convention="full", **kwargs):
+                    convention="full", merge_contact_force=None, **kwargs):
     """Fit K = k_min..k_max, keep the lowest BIC (or AIC), then merge indistinguishable phases.
 
     Parameters
@@ -1268,6 +1294,8 @@ def select_n_phases(demos, k_max=6, criterion="bic", k_min=1, merge=True, merge_
         Apply :func:`merge_phases` to the winner.
     merge_tol : float
         Nats per sample, see :func:`merge_phases`.
+    merge_contact_force : float or None
+        N; keep contact and free-space phases apart when merging (``contact_force`` of :func:`merge_phases`).
     convention : {'full', 'thesis'}
         Parameter count for the criterion (see :func:`n_parameters`).
     **kwargs
@@ -1309,7 +1337,7 @@ def select_n_phases(demos, k_max=6, criterion="bic", k_min=1, merge=True, merge_
     k_best = min(scores, key=scores.get)
     model = models[k_best]
     if merge:
-        model = merge_phases(model, demos, tol=merge_tol)
+        model = merge_phases(model, demos, tol=merge_tol, contact_force=merge_contact_force)
     elif not model.converged_:
         warnings.warn(f"EM did not converge for K={k_best}", HMMConvergenceWarning, stacklevel=2)
     model.selection_ = {"criterion": criterion, "convention": convention, "scores": scores,

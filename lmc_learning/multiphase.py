@@ -49,6 +49,7 @@ DEFAULTS = {
     "lmc_merge_refit": False,  # False: keep the HMM, map its phases to LMC phases; True: rerun EM merged
     "n_restarts": 3,
     "lmc_lead_in_s": 0.4,    # s of each later segment's entry also given to its policy LMC (learn_multiphase)
+    "contact_force": None,   # N: phases mostly in contact and mostly free are never merged; None: off (docs)
     "input_gain": "shared",  # one force -> motion gain for all phases: the arm's, not the task's (see docs)
     "ridge": 0.1,            # on the force gain; with a shared gain 0.01..10 all give 30/30 sim boundaries
 }
@@ -297,8 +298,27 @@ def _direction(learner):
     return None if d is None else np.asarray(d, float)
 
 
-def _lmc_groups(learners, max_deg):
-    """Union of phases whose translational desired directions agree within ``max_deg`` (or both lack one)."""
+def _policy_contact(model, active, phase_map, k, contact_force):
+    """Per policy phase (0..k-1): mostly in contact? (None if ``contact_force`` is None or no force input.)"""
+    if contact_force is None:
+        return None
+    feats = [model.features(d) for d in active]
+    frac = _hmm.contact_fractions(model, _hmm._Data([f[0] for f in feats], [f[1] for f in feats]),
+                                  float(contact_force))
+    if frac is None:
+        return None
+    g = model._train_gamma
+    pm = np.asarray(phase_map if phase_map is not None else range(model.n_phases_))
+    mass = np.array([g[:, pm == p].sum() for p in range(k)])
+    hit = np.array([(g[:, pm == p].sum(0) * frac[pm == p]).sum() for p in range(k)])
+    return list(hit / np.maximum(mass, 1e-12) > 0.5)
+
+
+def _lmc_groups(learners, max_deg, contact=None):
+    """Union of phases whose translational desired directions agree within ``max_deg`` (or both lack one).
+
+    ``contact`` (per phase, bool): phases with different contact states are never joined.
+    """
     k = len(learners)
     parent = list(range(k))
 
@@ -311,7 +331,9 @@ def _lmc_groups(learners, max_deg):
     for i in range(k):
         for j in range(i + 1, k):
             di, dj = _direction(learners[i]), _direction(learners[j])
-            if learners[i] is None or learners[j] is None:
+            if contact is not None and contact[i] != contact[j]:
+                same = False
+            elif learners[i] is None or learners[j] is None:
                 same = True  # a phase with no usable LMC serves nothing on its own
             elif di is None and dj is None:
                 same = True
@@ -376,6 +398,7 @@ def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_par
     opts_refit = opts.pop("lmc_merge_refit")
     lead_in = float(opts.pop("lmc_lead_in_s"))
     idle_frac = float(opts.pop("idle_fraction"))
+    contact_force = opts.pop("contact_force")
     hmm_kw = {"transitions": transitions, "random_state": seed, **opts}
     rate = hmm_kw.get("rate_hz", 50.0)
     learner_params = dict(learner_params or {})
@@ -395,7 +418,7 @@ def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_par
             per = _hmm.InputDrivenARHMM(n_phases=1)._per_phase_min_samples()
             n_tr = sum(_counts(active, rate)[0])
             k_hi = max(1, min(k_max, _hmm.MAX_PHASES, n_tr // per))
-            model = _hmm.select_n_phases(active, k_max=k_hi, **hmm_kw)
+            model = _hmm.select_n_phases(active, k_max=k_hi, merge_contact_force=contact_force, **hmm_kw)
             sel = model.selection_
             criterion = {"name": sel["criterion"], "convention": sel["convention"], "k_range": [1, k_hi],
                          "scores": {str(k): v for k, v in sel["scores"].items()}, "k_best": sel["k_best"],
@@ -437,7 +460,9 @@ def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_par
                 if merge_deg is None:
                     groups = [[p] for p in alive]
                 else:
-                    groups = _lmc_groups([learners[p] for p in alive], merge_deg)
+                    contact = _policy_contact(model, active, phase_map, k, contact_force)
+                    groups = _lmc_groups([learners[p] for p in alive], merge_deg,
+                                         None if contact is None else [contact[p] for p in alive])
                     groups = [[alive[i] for i in g] for g in groups]
                 dead = [p for p in range(k) if learners[p] is None]
                 for p in dead:  # no usable (moving, >= min_segment_s) segment: join its most frequent neighbour

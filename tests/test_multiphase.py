@@ -139,3 +139,16 @@ def test_active_window_cuts_the_coast_after_the_teacher_lets_go():
              force_world=np.zeros((len(t), 3)), torque_world=np.zeros((len(t), 3)), name="coast")
     assert _active_window(d, 0.005, 50.0)[1] > 2.5           # an absolute 5 mm/s keeps the 8 mm/s coast
     assert 2.0 < _active_window(d, 0.005, 50.0, 0.5)[1] < 2.2  # where it slows below 20 mm/s, ~0.07 s after
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_contact_rule_gives_three_segments_on_synthetic_demos(seed):
+    """contact_force: the free descent is not merged with the plate slide (same law, other contact state)."""
+    demos = valley_slide_demos(2, seed=seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = segment_demos(demos, "auto", seed=0, contact_force=1.5)
+    assert [[s["phase"] for s in sg] for sg in res["segments"]] == [[0, 1, 2], [0, 1, 2]]
+    for d, sg in zip(demos, res["segments"]):
+        for s, t_true in zip(sg[1:], d.meta["t_switch"]):  # first contact, then the intention change
+            assert abs(s["t_start"] - t_true) < TOL_S

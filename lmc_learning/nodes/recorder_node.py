@@ -8,7 +8,9 @@ node clock's receive time (use ``use_sim_time:=true`` with the simulator).
 
 Parameters: ``topics`` (relative names resolve in the node's namespace), ``output_dir``, ``bag_name`` (""
 gives ``demo_<date>_<time>``; both read at every ``~/start``, so they can be changed between bags),
-``queue_depth``, ``flush_interval`` (s; bounds what a SIGKILL loses, see ``lmc bag-info --repair``).
+``queue_depth``, ``flush_interval`` (s; bounds what a SIGKILL loses, see ``lmc bag-info --repair``, and sets
+the MCAP chunk length), ``compression`` ("none", or "zstd": zstd-compressed MCAP chunks; use a
+``flush_interval`` of ~1 s with it, short chunks compress poorly).
 
 Run: ``python -m lmc_learning.nodes.recorder_node --ros-args -p output_dir:=bags``
 """
@@ -21,6 +23,7 @@ import sys
 from pathlib import Path
 
 import rclpy
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -28,7 +31,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from std_srvs.srv import Trigger
 
 from lmc_msgs_py import names
-from lmc_msgs_py.bag_writer import ThreadedBagWriter, cdr_header_stamp_ns, has_header, known_type
+from lmc_msgs_py.bag_writer import (COMPRESSIONS, ThreadedBagWriter, cdr_header_stamp_ns, check_compression,
+                                    has_header, known_type)
 
 
 def _msg_class(msgtype: str):
@@ -48,11 +52,17 @@ class RecorderNode(Node):
         self.declare_parameter("bag_name", "", _desc("name of the next bag; '' gives demo_<date>_<time>"))
         self.declare_parameter("queue_depth", 10000, _desc("subscription queue depth (reliable, keep last)"))
         self.declare_parameter("flush_interval", 0.01, _desc("s between MCAP chunk flushes to disk"))
+        self.declare_parameter("compression", "none",
+                               _desc(f"MCAP chunk compression, one of {', '.join(COMPRESSIONS)}"))
         topics = list(self.get_parameter("topics").value)
         depth = int(self.get_parameter("queue_depth").value)
         self._flush_interval = float(self.get_parameter("flush_interval").value)
         if not topics or depth < 1 or self._flush_interval <= 0:
             raise ValueError("recorder: need topics, queue_depth >= 1 and flush_interval > 0")
+        try:
+            self._compression = check_compression(self.get_parameter("compression").value)
+        except ValueError as exc:
+            raise ValueError(f"recorder: {exc}") from None
         self._qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                                reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
         self._writer: ThreadedBagWriter | None = None
@@ -68,7 +78,8 @@ class RecorderNode(Node):
         self._graph_timer = self.create_timer(0.5, self._discover) if self._pending else None
         self.create_service(Trigger, names.SRV_START, self._on_start)
         self.create_service(Trigger, names.SRV_STOP, self._on_stop)
-        self.get_logger().info(f"recording {sorted(self._subs)}"
+        self.get_logger().info(f"recording {sorted(self._subs)} (compression {self._compression}, "
+                               f"flush every {self._flush_interval:g} s)"
                                + (f"; waiting for types of {self._pending}" if self._pending else ""))
 
     # ------------------------------------------------------------------------------ subscriptions
@@ -118,7 +129,8 @@ class RecorderNode(Node):
         path = self._next_bag_path()
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            self._writer = ThreadedBagWriter(path, flush_interval=self._flush_interval)
+            self._writer = ThreadedBagWriter(path, flush_interval=self._flush_interval,
+                                             compression=self._compression)
         except (OSError, ValueError) as exc:  # FileExistsError: refuse to overwrite
             response.success, response.message = False, f"cannot start: {exc}"
             return response
@@ -162,7 +174,7 @@ def main(args=None):
     rclpy.init(args=args)
     try:
         node = RecorderNode()
-    except ValueError as exc:  # a bad parameter: say so, no traceback
+    except (ValueError, ParameterException) as exc:  # a bad parameter (value or type): say so, no traceback
         print(f"lmc-recorder: {exc}", file=sys.stderr)
         rclpy.try_shutdown()
         return 2
