@@ -7,6 +7,12 @@ Crash safety: the ``rosbags`` MCAP writer keeps up to 1 MiB of messages in an in
 chunk fills. We close the chunk and flush the file at least every ``flush_interval`` seconds (and whenever
 the queue runs dry), so after a SIGKILL the file holds everything received up to ~``flush_interval`` before
 the kill; ``lmc_msgs_py.bags.repair_bag`` then rebuilds the summary and metadata.yaml.
+
+Compression: ``compression="zstd"`` compresses every MCAP chunk with zstd (MCAP's own chunk compression,
+the kind the MCAP storage plugin's ``zstd_fast``/``zstd_small`` presets write; metadata.yaml says no
+rosbag2 file/message compression). Each flush closes a chunk, so short flushes give small chunks that
+compress worse: use a ``flush_interval`` of ~1 s with zstd. A SIGKILL then loses up to that much (a
+compressed chunk cut short cannot be recovered); complete compressed chunks are recovered by repair.
 """
 from __future__ import annotations
 
@@ -19,6 +25,17 @@ from pathlib import Path
 _STAMP = struct.Struct("<iI")
 _STAMP_BE = struct.Struct(">iI")
 _STOP = object()
+
+COMPRESSIONS = ("none", "zstd")
+"""Valid ``compression`` values of :class:`ThreadedBagWriter` (and of the recorder's parameter)."""
+
+
+def check_compression(compression) -> str:
+    """``compression`` if it is one of :data:`COMPRESSIONS`, else ValueError naming it and the valid ones."""
+    if not isinstance(compression, str) or compression not in COMPRESSIONS:
+        raise ValueError(f"compression: expected one of {', '.join(repr(c) for c in COMPRESSIONS)}, "
+                         f"got {compression!r}")
+    return compression
 
 
 def typestore():
@@ -63,18 +80,25 @@ class ThreadedBagWriter:
     bag_dir : str or Path
         The bag directory to create; must not exist (raises ``FileExistsError``).
     flush_interval : float
-        s; upper bound on the time a written message stays only in memory.
+        s; upper bound on the time a written message stays only in memory (and so the length of an MCAP
+        chunk, unless 1 MiB of messages fills it first).
+    compression : {"none", "zstd"}
+        "zstd": zstd-compressed MCAP chunks (rosbags and mcap read them); anything else raises
+        ``ValueError``.
 
     Use ``put(topic, msgtype, data, stamp_ns)`` from any thread, then ``close()``.
     """
 
-    def __init__(self, bag_dir, flush_interval: float = 0.01):
-        from rosbags.rosbag2 import StoragePlugin, Writer
+    def __init__(self, bag_dir, flush_interval: float = 0.01, compression: str = "none"):
+        from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+        self.compression = check_compression(compression)
         self.path = Path(bag_dir)
         if self.path.exists():
             raise FileExistsError(f"{self.path} exists already, not overwriting")
         self.flush_interval = float(flush_interval)
         self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        if self.compression == "zstd":
+            self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._writer.open()
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._connections: dict[str, object] = {}

@@ -499,6 +499,7 @@ class _Scan:
         self.complete = False  # a footer was found
         self.lost_bytes = 0
         self.lost_chunks = 0
+        self.compressions = set()  # chunk compressions seen ("" is none)
 
     def records(self, buf, off, end, top):
         """Parse records in buf[off:end]; returns the offset after the last complete record."""
@@ -553,6 +554,7 @@ class _Scan:
 
     def chunk_records(self, buf, off, end):
         compression, o, rlen = self._chunk_head(buf, off)
+        self.compressions.add(compression)
         raw = buf[o:o + rlen]
         if compression == "":
             return raw
@@ -575,8 +577,9 @@ class _Scan:
         """A chunk cut short by a kill: keep its complete records if it is uncompressed."""
         try:
             compression, o, _ = self._chunk_head(buf, off)
-        except struct.error:
+        except (struct.error, UnicodeDecodeError):
             return
+        self.compressions.add(compression)
         if compression != "" or o > end:
             self.lost_chunks += 1
             return
@@ -630,8 +633,9 @@ def repair_bag(bag_path, *, force: bool = False) -> dict:
     missing or stale.
 
     Every complete message record in the bag's MCAP file(s) is kept (also those in a chunk cut short, if it
-    is uncompressed), sorted by log time, and written to a fresh rosbag2 v9 MCAP bag in the same directory;
-    the original files move to ``BAG/repair-backup[-N]/``.
+    is uncompressed; a compressed chunk cut short is lost and counted in ``lost_chunks``), sorted by log
+    time, and written to a fresh rosbag2 v9 MCAP bag in the same directory, zstd-compressed if the
+    original had zstd chunks; the original files move to ``BAG/repair-backup[-N]/``.
 
     Parameters
     ----------
@@ -645,9 +649,10 @@ def repair_bag(bag_path, *, force: bool = False) -> dict:
     dict
         ``bag``, ``repaired`` (False when the bag was healthy and ``force`` is False), ``messages``,
         ``counts`` {topic: n}, ``backup`` (path or None), ``lost_bytes`` (trailing bytes that held no
-        complete message), ``lost_chunks`` (compressed chunks that could not be read), ``sources``.
+        complete message), ``lost_chunks`` (compressed chunks that could not be read), ``sources``,
+        ``compression`` ("zstd" or "none": that of the rebuilt bag).
     """
-    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
     from rosbags.rosbag2.metadata import parse_qos
     path = Path(bag_path)
     if not path.is_dir():
@@ -657,16 +662,17 @@ def repair_bag(bag_path, *, force: bool = False) -> dict:
         raise BagError(f"{path}: nothing to repair (no .mcap file)")
     if not force and _bag_healthy(path):
         return {"bag": str(path), "repaired": False, "messages": None, "counts": {}, "backup": None,
-                "lost_bytes": 0, "lost_chunks": 0, "sources": [str(m) for m in mcaps]}
+                "lost_bytes": 0, "lost_chunks": 0, "sources": [str(m) for m in mcaps], "compression": None}
 
     from rosbags.typesys import Stores, get_typestore
     store = get_typestore(Stores.ROS2_JAZZY)
-    messages, lost_bytes, lost_chunks = [], 0, 0
+    messages, lost_bytes, lost_chunks, compressions = [], 0, 0, set()
     connections = {}  # (topic, type) -> (msgdef, qos text)
     for seq, m in enumerate(mcaps):
         scan = scan_mcap(m)
         lost_bytes += scan.lost_bytes
         lost_chunks += scan.lost_chunks
+        compressions |= scan.compressions
         for cid, log_time, data in scan.messages:
             ch = scan.channels.get(cid)
             if ch is None or ch[0] not in scan.schemas:
@@ -682,7 +688,10 @@ def repair_bag(bag_path, *, force: bool = False) -> dict:
         shutil.rmtree(tmp_root)
     tmp_root.mkdir()
     new_bag = tmp_root / path.name
+    compression = "zstd" if "zstd" in compressions else "none"
     writer = Writer(new_bag, version=9, storage_plugin=StoragePlugin.MCAP)
+    if compression == "zstd":
+        writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
     writer.open()
     counts = {}
     try:
@@ -724,7 +733,7 @@ def repair_bag(bag_path, *, force: bool = False) -> dict:
     shutil.rmtree(tmp_root, ignore_errors=True)
     return {"bag": str(path), "repaired": True, "messages": len(messages), "counts": counts,
             "backup": str(backup), "lost_bytes": lost_bytes, "lost_chunks": lost_chunks,
-            "sources": [str(m) for m in mcaps]}
+            "sources": [str(m) for m in mcaps], "compression": compression}
 
 
 def format_repair(result: dict) -> str:

@@ -1,5 +1,5 @@
-"""zstd-compressed bags: the threaded writer's ``compression`` option, read back identically by rosbags and mcap
-(and by our readers, bag-info and repair), bad values refused, and `lmc record-demos --compress` end to end."""
+"""zstd-compressed bags: the threaded writer's ``compression`` option, read back identically by rosbags and
+mcap (and by our readers, bag-info and repair), bad values refused, `lmc record-demos --compress`."""
 import os
 import subprocess
 import sys
@@ -43,7 +43,7 @@ def demo_messages(demo, stamp0_ns=1000 * bags.NS):
 
 
 def last_chunk(data):
-    """(offset, length) of the last top-level Chunk record (opcode 0x06) before the data end of an MCAP file."""
+    """(offset, length) of the last top-level Chunk record (opcode 0x06) before an MCAP file's data end."""
     off, end, found = 8, _data_end(data), None
     while off < end:
         length = int.from_bytes(data[off + 1:off + 9], "little")
@@ -75,7 +75,7 @@ def written(tmp_path_factory):
 
 def test_zstd_bag_decodes_identically_with_both_readers(written):
     demo, want, plain, packed = written
-    assert chunk_compressions(plain) == {"": chunk_compressions(plain)[""]}  # the default stays uncompressed
+    assert set(chunk_compressions(plain)) == {""}  # the default stays uncompressed
     got = chunk_compressions(packed)
     assert set(got) == {"zstd"} and got["zstd"] >= 1
     a, b = read_all_rosbags(packed), read_all_mcap(packed)
@@ -154,7 +154,8 @@ def test_recorder_refuses_a_bad_compression(tmp_path):
 def test_record_demos_compress(tmp_path):
     pytest.importorskip("rclpy")
     cmd = [sys.executable, "-m", "lmc_sim_bridge.cli", "record-demos", "--world", "valley", "--count", "1",
-           "--out", str(tmp_path), "--seed", "3", "--compress", "--topics", "tcp_pose,ft_wrench,teacher/phase"]
+           "--out", str(tmp_path), "--seed", "3", "--compress",
+           "--topics", "tcp_pose,ft_wrench,teacher/phase"]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
     bag = tmp_path / "valley_0"

@@ -24,6 +24,9 @@ def _add_record(sub):
     p.add_argument("--topics", default=None,
                    help="comma-separated topics to record (default: pose, twist, wrench, joint states, "
                         "teacher wrench and ground truth)")
+    p.add_argument("--compress", action="store_true",
+                   help="zstd-compress the bags' MCAP chunks (1 s chunks; about 2.5x smaller, still read by "
+                        "rosbags, mcap and lmc; a killed recorder loses up to the last second)")
     p.set_defaults(func=_cmd_record)
 
 
@@ -31,7 +34,8 @@ def _cmd_record(a):
     from lmc_sim_bridge.cli.record import record_demos
 
     topics = [t for t in a.topics.split(",") if t] if a.topics else None
-    record_demos(a.world, a.count, a.out, seed=a.seed, gui=a.gui, timeout=a.timeout, topics=topics)
+    record_demos(a.world, a.count, a.out, seed=a.seed, gui=a.gui, timeout=a.timeout, topics=topics,
+                 compress=a.compress)
     return 0
 
 

@@ -167,12 +167,12 @@ intention) rather than by the friction it causes (see docs/SEGMENTATION.md). No 
 not learn the push before it as a translation of its own (with 0.4 s it did, and the lock failed)."""
 
 
-def learn_coupler_policy(demos, seed=0):
-    """The benchmark's learning step for ``coupler``: ``learn_multiphase(demos, 2)`` with
+def learn_coupler_policy(demos, seed=0, phases="auto"):
+    """The benchmark's learning step for ``coupler``: ``learn_multiphase(demos, phases)`` with
     :data:`COUPLER_SEGMENTATION` (push down, then twist; both phases end by stall). Returns (policy, summary)."""
     from lmc_learning.multiphase import learn_multiphase
 
-    policy, summary, _ = learn_multiphase(demos, 2, seed=seed, seg_params=dict(COUPLER_SEGMENTATION))
+    policy, summary, _ = learn_multiphase(demos, phases, seed=seed, seg_params=dict(COUPLER_SEGMENTATION))
     return policy, summary
 
 

@@ -8,14 +8,20 @@ from pathlib import Path
 from lmc_msgs_py import names
 
 
-def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=True, log_dir=None, topics=None):
+COMPRESSED_FLUSH_INTERVAL = 1.0
+"""s; MCAP chunk length of a ``compress`` recording (zstd on 10 ms chunks saves much less)."""
+
+
+def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=True, log_dir=None, topics=None,
+                 compress=False):
     """Record ``count`` demonstrations of ``world`` into ``out/<world>_<i>/``; returns the bag paths.
 
     Every node runs in its own process; the CLI drives them through services and parameters:
     per demonstration it puts the robot at the teacher's start pose (sim ``~/reset``), opens a bag
     (recorder ``~/start``), lets the teacher push (teacher ``~/start``) until it latches ``teacher/done``,
     then closes the bag (recorder ``~/stop``). ``topics`` (default: ``names.DEFAULT_RECORD_TOPICS``) are
-    the recorded topics.
+    the recorded topics. ``compress``: the recorder writes zstd-compressed MCAP chunks of
+    ``COMPRESSED_FLUSH_INTERVAL`` s (default: uncompressed, 10 ms flushes).
     """
     from std_msgs.msg import Bool
 
@@ -46,6 +52,8 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
         rec = {"output_dir": str(out.resolve()), "use_sim_time": True}
         if topics:
             rec["topics"] = list(topics)
+        if compress:
+            rec.update(compression="zstd", flush_interval=COMPRESSED_FLUSH_INTERVAL)
         group.start("recorder", "recorder", rec,
                     name="lmc_recorder")  # sim time for messages without a header (teacher/phase)
         client = RosClient()
