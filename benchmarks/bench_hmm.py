@@ -2,6 +2,7 @@
 the online phase filter's step time (goal < 50 µs).
 
     /work/venv/bin/python benchmarks/bench_hmm.py [--k-max 6] [--demos 10] [--steps 20000]
+        [--input-gain shared|phase] [--ridge 0.1]      (defaults: the segmentation's, multiphase.DEFAULTS)
 
 Prints wall and CPU (process) times: on a shared machine the wall time includes other people's load.
 """
@@ -27,6 +28,9 @@ def main(argv=None):
     ap.add_argument("--demos", type=int, default=10)
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--steps", type=int, default=20000)
+    ap.add_argument("--input-gain", choices=("phase", "shared"), default="shared",
+                    help="force gain per phase (the core's default) or shared (the segmentation's default)")
+    ap.add_argument("--ridge", type=float, default=0.1)
     args = ap.parse_args(argv)
 
     demos = valley_slide_demos(args.demos, seed=0, duration=args.duration)
@@ -34,7 +38,8 @@ def main(argv=None):
     wall, cpu = time.perf_counter(), time.process_time()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", hmm.HMMConvergenceWarning)
-        model = hmm.select_n_phases(demos, k_max=args.k_max, random_state=0)
+        model = hmm.select_n_phases(demos, k_max=args.k_max, random_state=0, input_gain=args.input_gain,
+                                    ridge=args.ridge)
     wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
     sel = model.selection_
     print(f"EM + BIC sweep K=1..{args.k_max}: {args.demos} demos x {args.duration:g} s at 500 Hz "
