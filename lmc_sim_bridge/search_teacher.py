@@ -32,7 +32,7 @@ import math
 
 import numpy as np
 
-from lmc_sim_bridge.teacher import TeacherOutput, _cross, _quat_to_R
+from lmc_sim_bridge.teacher import TeacherOutput, _cross, _quat_to_R, step_inputs
 from lmc_sim_bridge.worlds import (TOOL_DOWN, WorldSpec, draw_plug_offset, draw_search_offset, get_world,
                                    search_offset_cov)
 
@@ -172,13 +172,7 @@ class SearchTeacher:
     # ------------------------------------------------------------------------------------------ step
     def step(self, t, state) -> TeacherOutput:
         """Hand wrench for the robot state at sim time ``t`` (s); see ``Teacher.step``."""
-        dt = 0.0 if self._t_prev is None else max(0.0, t - self._t_prev)
-        self._t_prev = t
-        p = np.asarray(state.position_world, float)
-        v = np.asarray(state.linear_velocity_world, float)
-        w = np.asarray(state.angular_velocity_world, float)
-        F = np.asarray(state.force_world, float)
-        R = _quat_to_R(np.asarray(state.quat_xyzw, float))
+        dt, p, v, w, F, R = step_inputs(self, t, state)
         z_tool = R[:, 2]
         if dt > 0:
             a = dt / self.noise_tau

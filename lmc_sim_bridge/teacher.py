@@ -68,6 +68,19 @@ def _perp_basis(d):
     return e1, _cross(d, e1)
 
 
+def step_inputs(teacher, t, state):
+    """What a teacher's ``step`` reads: ``(dt, p, v, w, F, R)``; advances ``teacher._t_prev`` to ``t``.
+
+    ``dt`` (s) since the previous step (0 on the first), position (m), linear and angular velocity (m/s,
+    rad/s), force on the tool (N), all world frame, and the TCP rotation matrix (3, 3).
+    """
+    dt = 0.0 if teacher._t_prev is None else max(0.0, t - teacher._t_prev)
+    teacher._t_prev = t
+    return (dt, np.asarray(state.position_world, float), np.asarray(state.linear_velocity_world, float),
+            np.asarray(state.angular_velocity_world, float), np.asarray(state.force_world, float),
+            _quat_to_R(np.asarray(state.quat_xyzw, float)))
+
+
 def _quat_to_R(q):
     x, y, z, w = q
     return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
@@ -310,13 +323,7 @@ class Teacher:
         ``state`` needs position_world (3,), quat_xyzw (4,), linear_velocity_world (3,),
         angular_velocity_world (3,) and force_world (3,) (environment -> tool, world frame, at the TCP).
         """
-        dt = 0.0 if self._t_prev is None else max(0.0, t - self._t_prev)
-        self._t_prev = t
-        p = np.asarray(state.position_world, float)
-        v = np.asarray(state.linear_velocity_world, float)
-        w = np.asarray(state.angular_velocity_world, float)
-        F = np.asarray(state.force_world, float)
-        R = _quat_to_R(np.asarray(state.quat_xyzw, float))
+        dt, p, v, w, F, R = step_inputs(self, t, state)
         z_tool = R[:, 2]
         scale = self._update_phase(p, v, F, dt)
         # slowly varying noise (Ornstein-Uhlenbeck), direction and magnitude

@@ -27,6 +27,9 @@ def _add_record(sub):
     p.add_argument("--compress", action="store_true",
                    help="zstd-compress the bags' MCAP chunks (1 s chunks; about 2.5x smaller, still read by "
                         "rosbags, mcap and lmc; a killed recorder loses up to the last second)")
+    p.add_argument("--max-rate", type=float, default=0.0, metavar="HZ",
+                   help="per topic, record at most one message per 1/HZ s of stamps (default 0: every "
+                        "message; the sim still runs at 500 Hz)")
     p.set_defaults(func=_cmd_record)
 
 
@@ -35,7 +38,7 @@ def _cmd_record(a):
 
     topics = [t for t in a.topics.split(",") if t] if a.topics else None
     record_demos(a.world, a.count, a.out, seed=a.seed, gui=a.gui, timeout=a.timeout, topics=topics,
-                 compress=a.compress)
+                 compress=a.compress, max_rate=a.max_rate)
     return 0
 
 

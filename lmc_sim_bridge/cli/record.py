@@ -13,7 +13,7 @@ COMPRESSED_FLUSH_INTERVAL = 1.0
 
 
 def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=True, log_dir=None, topics=None,
-                 compress=False):
+                 compress=False, max_rate=0.0):
     """Record ``count`` demonstrations of ``world`` into ``out/<world>_<i>/``; returns the bag paths.
 
     Every node runs in its own process; the CLI drives them through services and parameters:
@@ -21,10 +21,13 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
     (recorder ``~/start``), lets the teacher push (teacher ``~/start``) until it latches ``teacher/done``,
     then closes the bag (recorder ``~/stop``). ``topics`` (default: ``names.DEFAULT_RECORD_TOPICS``) are
     the recorded topics. ``compress``: the recorder writes zstd-compressed MCAP chunks of
-    ``COMPRESSED_FLUSH_INTERVAL`` s (default: uncompressed, 10 ms flushes).
+    ``COMPRESSED_FLUSH_INTERVAL`` s (default: uncompressed, 10 ms flushes). ``max_rate`` (Hz, 0 = every
+    message): the recorder's ``max_rate_hz``, per topic at most one message per 1/``max_rate`` s of stamps
+    (the sim, teacher and lockstep still run at 500 Hz; only the bag is thinner).
     """
     from std_msgs.msg import Bool
 
+    from lmc_msgs_py.bag_writer import check_max_rate
     from lmc_msgs_py.bags import bag_info, summary_line
     from lmc_sim_bridge.cli.procs import NodeGroup
     from lmc_sim_bridge.cli.ros_client import RosClient
@@ -34,6 +37,10 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
     get_world(world)  # unknown world: the error lists the worlds, before anything starts
     if count < 1:
         raise ValueError(f"--count: expected at least 1, got {count}")
+    try:
+        max_rate = check_max_rate(max_rate)
+    except ValueError as exc:
+        raise ValueError(f"--max-rate: {exc}") from None
     out = Path(out)
     targets = [out / f"{world}_{i}" for i in range(count)]
     existing = [str(p) for p in targets if p.exists()]
@@ -54,6 +61,8 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
             rec["topics"] = list(topics)
         if compress:
             rec.update(compression="zstd", flush_interval=COMPRESSED_FLUSH_INTERVAL)
+        if max_rate:
+            rec["max_rate_hz"] = max_rate
         group.start("recorder", "recorder", rec,
                     name="lmc_recorder")  # sim time for messages without a header (teacher/phase)
         client = RosClient()
