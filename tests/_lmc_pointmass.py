@@ -79,3 +79,16 @@ def valley_phase(**execution):
 
 def valley_policy(**execution):
     return {"schema": "lmc-policy/1", "frame": "world", "source": {"bags": []}, "phases": [valley_phase(**execution)]}
+
+
+def descend_then_sideways_policy():
+    """Two phases: descend 1 cm (goal_distance), then slide along +x compliant in z (a valid lmc-policy/1)."""
+    first = valley_phase(goal_distance=0.01)
+    second = valley_phase()
+    second["name"] = "sideways"
+    second["translation"]["desired_direction"] = [1.0, 0.0, 0.0]
+    second["translation"]["compliant_axes"] = [[0.0, 0.0, 1.0]]
+    second["translation"]["stiffness"] = np.diag([500.0, 500.0, 0.0]).tolist()
+    pol = valley_policy()
+    pol["phases"] = [first, second]
+    return pol

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from _lmc_pointmass import floor_force, free_force, simulate, valley_phase, valley_policy
+from _lmc_pointmass import descend_then_sideways_policy, floor_force, free_force, simulate, valley_phase, valley_policy
 from lmc_control import lmc_controller as lc
 from lmc_control.impedance import orientation_error, quat_from_rotvec
 from lmc_msgs_py.policy import validate_policy
@@ -179,14 +179,7 @@ def test_late_tick_is_clipped():
 
 
 def test_policy_runner_sequences_phases():
-    first = valley_phase(goal_distance=0.01)
-    second = valley_phase()
-    second["name"] = "sideways"
-    second["translation"]["desired_direction"] = [1.0, 0.0, 0.0]
-    second["translation"]["compliant_axes"] = [[0.0, 0.0, 1.0]]
-    second["translation"]["stiffness"] = np.diag([500.0, 500.0, 0.0]).tolist()
-    pol = valley_policy()
-    pol["phases"] = [first, second]
+    pol = descend_then_sideways_policy()
     validate_policy(pol)
     runner = lc.PolicyRunner(pol, goal_distance=None)  # an override applies to every phase ...
     assert runner.controllers[0].params["goal_distance"] == 0.01  # ... but None means "not set"

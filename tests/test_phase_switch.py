@@ -6,7 +6,7 @@ import warnings
 import numpy as np
 import pytest
 
-from _lmc_pointmass import free_force, simulate, valley_phase, valley_policy
+from _lmc_pointmass import descend_then_sideways_policy, free_force, simulate, valley_phase, valley_policy
 from lmc_control import lmc_controller as lc
 from lmc_control.executor_core import ExecutorCore
 from lmc_control.phase_switch import PhaseSwitcher
@@ -289,14 +289,7 @@ def _reference_sequential(pol, position, env, duration=5.0, dt=0.002, **override
 
 
 def test_policy_without_hmm_runs_sequentially_as_before():
-    first = valley_phase(goal_distance=0.01)
-    second = valley_phase()
-    second["name"] = "sideways"
-    second["translation"]["desired_direction"] = [1.0, 0.0, 0.0]
-    second["translation"]["compliant_axes"] = [[0.0, 0.0, 1.0]]
-    second["translation"]["stiffness"] = np.diag([500.0, 500.0, 0.0]).tolist()
-    pol = valley_policy()
-    pol["phases"] = [first, second]
+    pol = descend_then_sideways_policy()
     validate_policy(pol)
     ref = _reference_sequential(pol, [0.0, 0.0, 0.2], free_force, timeout=2.0)
     runner = lc.PolicyRunner(pol, timeout=2.0)
