@@ -186,6 +186,23 @@ def _quat_from_axes(x, y, z):
 TASK_X = 0.60  # task objects sit 0.6 m in front of the robot base
 
 
+def _records_params(builder):
+    """Decorator: the built spec's ``params`` are the builder's arguments (defaults applied)."""
+    import functools
+    import inspect
+
+    sig = inspect.signature(builder)
+
+    @functools.wraps(builder)
+    def build(*args, **kwargs):
+        bound = sig.bind(*args, **kwargs)
+        bound.apply_defaults()
+        return dataclasses.replace(builder(*args, **kwargs), params=dict(bound.arguments))
+
+    return build
+
+
+@_records_params
 def make_free(goal=(TASK_X, 0.08, 0.30), mu=0.2):
     """No bodies at all: gravity-compensated motion from the start region toward a goal point."""
     return WorldSpec(
@@ -193,10 +210,10 @@ def make_free(goal=(TASK_X, 0.08, 0.30), mu=0.2):
         geometry={"kind": "free", "goal_point": tuple(goal), "pivot": tuple(goal)},
         start=StartRegion((TASK_X, -0.05, 0.35), (0.03, 0.03, 0.02)),
         success="TCP within 10 mm of goal_point, settled",
-        params={"goal": tuple(goal), "mu": mu},
         description="empty space (no contact): free-space motion and F/T zero checks")
 
 
+@_records_params
 def make_table(mu=0.2, top_z=0.10, slide=0.06):
     """A table top at ``top_z``; the scenario touches down and slides ``slide`` m along +x."""
     tool = ToolSpec()
@@ -209,10 +226,10 @@ def make_table(mu=0.2, top_z=0.10, slide=0.06):
                   "slide_dir": (1.0, 0.0, 0.0)},
         start=StartRegion((TASK_X - 0.04, 0.0, rest + 0.03), (0.01, 0.03, 0.005)),
         success="TCP (ball centre) resting on the table, at or past goal_point along slide_dir (-5 mm), settled",
-        params={"mu": mu, "top_z": top_z, "slide": slide},
         description="flat table: pressing and sliding on a plane")
 
 
+@_records_params
 def make_valley(mu=0.2, bottom_z=0.10, width=0.12, length=0.30, thickness=0.01, name="valley",
                 slide=0.0):
     """Two plates at +-45 deg forming a V whose bottom line runs along world y at x = TASK_X, z = bottom_z.
@@ -248,18 +265,18 @@ def make_valley(mu=0.2, bottom_z=0.10, width=0.12, length=0.30, thickness=0.01, 
         success = "TCP at the valley bottom (|across| < 3 mm, height < rest + 3 mm), speed < 5 mm/s"
     return WorldSpec(
         name=name, bodies=tuple(bodies), mu=mu, tool=tool, geometry=geom, start=start, success=success,
-        params={"mu": mu, "bottom_z": bottom_z, "width": width, "length": length, "thickness": thickness,
-                **({"slide": slide} if slide > 0 else {})},
         description="V valley of two 45 deg plates, bottom along y" + (", long, for sliding along the bottom"
                                                                       if slide > 0 else ""))
 
 
+@_records_params
 def make_valley_slide(mu=0.2, bottom_z=0.10, width=0.12, length=0.50, thickness=0.01, slide=0.12):
     """The valley, long enough (``length`` along y) to slide ``slide`` m along the bottom."""
     return make_valley(mu=mu, bottom_z=bottom_z, width=width, length=length, thickness=thickness,
                        name="valley_slide", slide=slide)
 
 
+@_records_params
 def make_funnel(mu=0.2, bottom_z=0.10, hole_half=0.018, width=0.10, slope_deg=45.0, tube_depth=0.04,
                 thickness=0.01):
     """Four plates sloping at ``slope_deg`` toward a square hole (half size ``hole_half``) at ``bottom_z``,
@@ -296,8 +313,6 @@ def make_funnel(mu=0.2, bottom_z=0.10, hole_half=0.018, width=0.10, slope_deg=45
                   "goal_depth": 0.015, "plate_width": width, "pivot": c},
         start=StartRegion((TASK_X + 0.05, 0.0, bottom_z + 0.09), (0.0, 0.005, 0.005)),
         success="TCP inside the hole (|dx|, |dy| < hole_half) more than goal_depth below the rim, settled",
-        params={"mu": mu, "bottom_z": bottom_z, "hole_half": hole_half, "width": width, "slope_deg": slope_deg,
-                "tube_depth": tube_depth, "thickness": thickness},
         description="four-sided funnel (45 deg sides) with a square hole and a tube below")
 
 
@@ -316,6 +331,7 @@ def _bore_wall(center, r_in, wall, n_segments, ang, z0, z1, rgba):
                 _quat_axis_angle((0, 0, 1), ang), rgba=rgba)
 
 
+@_records_params
 def make_peg_hole(mu=0.2, top_z=0.10, peg_radius=0.0165, peg_length=0.080, clearance=0.00025,
                   depth=0.035, chamfer=0.002, n_segments=32, wall=0.015, goal_depth=0.030):
     """A round hole (radius peg_radius + clearance, ``depth`` deep, with a 45 deg chamfer of ``chamfer``)
@@ -360,9 +376,6 @@ def make_peg_hole(mu=0.2, top_z=0.10, peg_radius=0.0165, peg_length=0.080, clear
                   "goal_depth": goal_depth, "pivot": c, "n_segments": n_segments},
         start=StartRegion((TASK_X, 0.0, top_z + 0.015), (0.003, 0.003, 0.003)),
         success="peg tip on the hole axis (< 2 mm) more than goal_depth below the top face, settled",
-        params={"mu": mu, "top_z": top_z, "peg_radius": peg_radius, "peg_length": peg_length,
-                "clearance": clearance, "depth": depth, "chamfer": chamfer, "n_segments": n_segments,
-                "wall": wall, "goal_depth": goal_depth},
         description="peg-in-hole: 16.5 mm capsule peg, 0.25 mm clearance, 45 deg chamfer, primitives only")
 
 
@@ -487,6 +500,7 @@ def draw_search_offset(rng, max_sigma=SEARCH_OFFSET_MAX_SIGMA):
             return float(d[0]), float(d[1])
 
 
+@_records_params
 def make_peg_hole_search(mu=0.2, top_z=0.10, peg_radius=0.0165, peg_length=0.080, clearance=0.00025,
                          depth=0.035, n_segments=32, wall=0.015, plate_half=0.09, goal_depth=0.005):
     """A plate with a round hole and **no chamfer** (radius peg_radius + clearance, ``depth`` deep), for the
@@ -522,9 +536,6 @@ def make_peg_hole_search(mu=0.2, top_z=0.10, peg_radius=0.0165, peg_length=0.080
                   "offset_std": SEARCH_OFFSET_STD, "offset_corr": SEARCH_OFFSET_CORR},
         start=StartRegion((TASK_X, 0.0, top_z + 0.01), (0.0, 0.0, 0.0)),
         success="peg end face inside the hole, more than goal_depth below the plate's top face",
-        params={"mu": mu, "top_z": top_z, "peg_radius": peg_radius, "peg_length": peg_length,
-                "clearance": clearance, "depth": depth, "n_segments": n_segments, "wall": wall,
-                "plate_half": plate_half, "goal_depth": goal_depth},
         description="search: flat plate with a 16.75 mm hole, no chamfer, flat 16.5 mm peg (0.25 mm clearance); "
                     "hole position unknown (object_offset per trial)")
 
@@ -593,6 +604,7 @@ def goal_test(spec, position_world, speed=0.0, quat_xyzw=None, angular_speed=0.0
     return spec.goal_reached(position_world, speed)
 
 
+@_records_params
 def make_coupler(mu=0.2, top_z=0.10, peg_radius=0.012, peg_length=0.080, clearance=0.0005, depth=0.034,
                  chamfer=0.0045, n_segments=36, wall=0.012, slot_half_deg=30.0, stop_deg=90.0,
                  groove_gap=0.001, lock_tol_deg=6.0, slot_yaw_deg=180.0):
@@ -681,10 +693,6 @@ def make_coupler(mu=0.2, top_z=0.10, peg_radius=0.012, peg_length=0.080, clearan
                           _quat_mul(_quat_axis_angle((0, 0, 1), slot_yaw), TOOL_DOWN)),
         success=("locked: peg tip on the bore axis (< 2 mm) more than depth - 3 mm deep, tool yaw (lug) "
                  "within lock_tol of the stop (lock_yaw, relative to the socket's slot), settled"),
-        params={"mu": mu, "top_z": top_z, "peg_radius": peg_radius, "peg_length": peg_length,
-                "clearance": clearance, "depth": depth, "chamfer": chamfer, "n_segments": n_segments,
-                "wall": wall, "slot_half_deg": slot_half_deg, "stop_deg": stop_deg, "groove_gap": groove_gap,
-                "lock_tol_deg": lock_tol_deg, "slot_yaw_deg": slot_yaw_deg},
         description="bayonet coupler: lugged 24 mm capsule peg, 0.5 mm clearance bore with a slot, a groove "
                     "and a stop; push down, then turn ~69 deg about +z to lock")
 
@@ -738,6 +746,7 @@ class _PlugSocketWorldSpec(WorldSpec):
         return math.hypot(rel[0], rel[1]) < g["hole_radius"] and -rel[2] > g["goal_depth"]
 
 
+@_records_params
 def make_plug_socket(mu=0.2, top_z=0.10, peg_radius=0.0165, peg_length=0.080, clearance=0.00025,
                      depth=0.035, n_segments=32, wall=0.015, plate_half=0.09, goal_depth=0.005,
                      key_low=0.003, key_length=0.004, key_half_width=0.001, key_half_height=0.002,
@@ -797,12 +806,6 @@ def make_plug_socket(mu=0.2, top_z=0.10, peg_radius=0.0165, peg_length=0.080, cl
         start=StartRegion((TASK_X, 0.0, top_z + 0.01), (0.0, 0.0, 0.0),
                           _quat_mul(_quat_axis_angle((0, 0, 1), slot_yaw), TOOL_DOWN)),
         success="plug end face inside the bore, more than goal_depth below the top face (key in the keyway)",
-        params={"mu": mu, "top_z": top_z, "peg_radius": peg_radius, "peg_length": peg_length,
-                "clearance": clearance, "depth": depth, "n_segments": n_segments, "wall": wall,
-                "plate_half": plate_half, "goal_depth": goal_depth, "key_low": key_low,
-                "key_length": key_length, "key_half_width": key_half_width,
-                "key_half_height": key_half_height, "slot_segments": slot_segments,
-                "slot_yaw_deg": slot_yaw_deg},
         description="3-D search: keyed flat 16.5 mm plug (4 mm x 2 mm key 3 mm above the end face), bore with a "
                     "keyway, no chamfer; socket pose (x, y, yaw) unknown (object_offset per trial)")
 
