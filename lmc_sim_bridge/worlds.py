@@ -500,6 +500,22 @@ def draw_search_offset(rng, max_sigma=SEARCH_OFFSET_MAX_SIGMA):
             return float(d[0]), float(d[1])
 
 
+def _plate_frame(c, r_in, wall, plate_half, depth, rgba):
+    """The search plates' top face around a bore (4 boxes, 1 cm thick, their inner corners under the bore
+    walls, out to ``plate_half``) and the floor disc ``depth`` below the top (``c``: bore centre on the top)."""
+    a = (r_in + wall) / math.sqrt(2.0) - 0.001  # inner half size of the square frame
+    assert a > r_in + 0.002
+    th = 0.01
+    w = 0.5 * (plate_half - a)
+    out = []
+    for sx, sy, hx, hy in ((1, 0, w, plate_half), (-1, 0, w, plate_half), (0, 1, a, w), (0, -1, a, w)):
+        off = a + w
+        out.append(Body("box", (hx, hy, 0.5 * th), (c[0] + sx * off, c[1] + sy * off, c[2] - 0.5 * th),
+                        rgba=rgba))
+    out.append(Body("cylinder", (r_in + 0.005, 0.01), (c[0], c[1], c[2] - depth - 0.005), rgba=rgba))
+    return out
+
+
 @_records_params
 def make_peg_hole_search(mu=0.2, top_z=0.10, peg_radius=0.0165, peg_length=0.080, clearance=0.00025,
                          depth=0.035, n_segments=32, wall=0.015, plate_half=0.09, goal_depth=0.005):
@@ -518,15 +534,7 @@ def make_peg_hole_search(mu=0.2, top_z=0.10, peg_radius=0.0165, peg_length=0.080
     bodies = []
     for k in range(n_segments):
         bodies.append(_bore_wall(c, r_in, wall, n_segments, 2 * math.pi * k / n_segments, -depth, 0.0, rgba))
-    a = (r_in + wall) / math.sqrt(2.0) - 0.001  # inner half size of the square frame: its corners under the walls
-    assert a > r_in + 0.002
-    th = 0.01
-    w = 0.5 * (plate_half - a)
-    for sx, sy, hx, hy in ((1, 0, w, plate_half), (-1, 0, w, plate_half), (0, 1, a, w), (0, -1, a, w)):
-        off = a + w
-        bodies.append(Body("box", (hx, hy, 0.5 * th), (c[0] + sx * off, c[1] + sy * off, c[2] - 0.5 * th),
-                           rgba=rgba))
-    bodies.append(Body("cylinder", (r_in + 0.005, 0.01), (c[0], c[1], c[2] - depth - 0.005), rgba=rgba))
+    bodies += _plate_frame(c, r_in, wall, plate_half, depth, rgba)
     return _SearchWorldSpec(
         name="peg_hole_search", bodies=tuple(bodies), mu=mu, tool=tool,
         geometry={"kind": "peg_hole_search", "hole_center": c, "hole_axis": (0.0, 0.0, -1.0),
@@ -780,14 +788,7 @@ def make_plug_socket(mu=0.2, top_z=0.10, peg_radius=0.0165, peg_length=0.080, cl
         in_slot = abs(_wrap(rel)) < (half_slot * 2 * half_ang) - 1e-9
         z_top = -keyway_depth if in_slot else 0.0
         bodies.append(_bore_wall(c, r_in, wall, n_segments, ang, -depth, z_top, key_rgba if in_slot else rgba))
-    a = (r_in + wall) / math.sqrt(2.0) - 0.001
-    th = 0.01
-    w = 0.5 * (plate_half - a)
-    for sx, sy, hx, hy in ((1, 0, w, plate_half), (-1, 0, w, plate_half), (0, 1, a, w), (0, -1, a, w)):
-        off = a + w
-        bodies.append(Body("box", (hx, hy, 0.5 * th), (c[0] + sx * off, c[1] + sy * off, c[2] - 0.5 * th),
-                           rgba=rgba))
-    bodies.append(Body("cylinder", (r_in + 0.005, 0.01), (c[0], c[1], c[2] - depth - 0.005), rgba=rgba))
+    bodies += _plate_frame(c, r_in, wall, plate_half, depth, rgba)
     # yaw tolerance: the key (half width key_half_width at radius ~r_in) between the slot's neighbours,
     # whose inner corners sit at (half_slot + 0.5) * 2 half_ang - atan(half_w / r_in) from the slot centre
     half_w_in = (r_in + wall) * math.tan(half_ang) + 0.0005
