@@ -25,6 +25,13 @@ height the equilibrium stops (it takes the TCP's x, y) so the spring does not dr
 in 3-D (x, y, yaw) the path clock and the planned yaw go on meanwhile: the bore is found but a key/pin may
 still stand on the top face (``plug_socket``), so the rotation search continues with x, y held.
 
+**Staged 3-D search** (``plan.staged: true``, d = 3; "translation first, rotation after a pin touches", as
+the thesis saw people do): the path is planned by the method over the x-y marginal of the distribution at
+the start yaw; once the TCP sinks (the bore is found, a key stands on the top face) x, y are held and the yaw
+follows :func:`lmc_learning.search.yaw_sweep` about the rotation components' yaw
+(:func:`~lmc_learning.search.rotation_prior`) at ``yaw_speed``, back and forth between the outermost
+amplitudes once the sweep is over. Without it (default) the planned 3-D path's yaw goes on while x, y are held.
+
 Termination: ``goal`` -- the TCP is ``goal_depth`` below the contact height; ``timeout`` -- ``timeout`` s in
 the phase, or the path is over (plus ``end_grace`` s) without a drop: a reported failure, never a hang.
 After ``done`` the controller holds x, y and keeps pressing.
@@ -140,6 +147,7 @@ class SearchController:
         if method not in METHODS:
             raise ValueError(f"search phase: plan.method {method!r} unknown; expected one of {METHODS}")
         self.method = method
+        self.staged = bool(self.plan_params.get("staged", False)) and self.dim == 3
         p = self.params
         self.K = check_gain(np.diag([p["stiffness"], p["stiffness"], 0.0]), "stiffness")
         self.D = np.diag([p["damping"], p["damping"], p["damping_z"]])
@@ -162,7 +170,7 @@ class SearchController:
             if rel.ndim != 2 or rel.shape[1] != self.dim or len(rel) < 1:
                 raise ValueError(f"search phase: path must have shape (m, {self.dim}), got {rel.shape}")
             return rel + start_state
-        kw = {k: v for k, v in self.plan_params.items() if k not in ("method", "seed", "n_samples")}
+        kw = {k: v for k, v in self.plan_params.items() if k not in ("method", "seed", "n_samples", "staged")}
         rng = np.random.default_rng(self.plan_params.get("seed", 0))
         n = int(self.plan_params.get("n_samples", 300))
         if self.method in ("tshix", "ergodic", "random"):
@@ -171,6 +179,13 @@ class SearchController:
             kw.setdefault("speed", self.params["speed"] if self.params["speed"] else DEFAULT_SPEED)
         if self.method == "tshix" and "duration" in kw:
             kw.setdefault("speed", self.params["speed"])
+        if self.staged:  # translation first: the method over the x-y marginal, at the start yaw
+            from lmc_learning.search import plan
+
+            if self.method == "tshix":
+                kw["n_samples"] = n
+            xy = plan(self.method, self.learner.distribution_.marginal([0, 1]), start_state[:2], rng, **kw)
+            return np.column_stack([xy, np.full(len(xy), start_state[2])])
         return self.learner.plan(self.method, n_samples=n, rng=rng, start_xy=start_state, **kw)
 
     def reset(self, position, quat_xyzw, t):
@@ -202,6 +217,8 @@ class SearchController:
         self.search_time = 0.0  # path clock (advances in contact only, from the first contact on)
         self.contact_z = self.found_time = None
         self.sinking = False
+        self.sweep = None  # staged 3-D: (t_knots, yaw_knots) of the yaw sweep, from the first sinking on
+        self.sweep_time = 0.0
         self.done, self.reason, self.saturated = False, None, False
         self._k = 0
 
@@ -217,6 +234,27 @@ class SearchController:
         a = (s - t[i]) / (t[i + 1] - t[i])
         st = (1 - a) * self.states[i] + a * self.states[i + 1]
         return st, self.force_ff[i], self.torque_ff[i]
+
+    def _plan_sweep(self, quat_xyzw):
+        """Knots (t from the first sinking, s; world yaw, rad) of the staged yaw sweep."""
+        from lmc_learning.search import rotation_prior, yaw_sweep
+
+        mean, std = rotation_prior(self.learner.distribution_)
+        rel = _tool_yaw(quat_xyzw) - self.yaw0
+        now = self.yaw0 + (rel + np.pi) % (2 * np.pi) - np.pi  # unwrapped next to the start yaw
+        yaws = yaw_sweep(now, self.yaw0 + mean, max(std, 1e-3))
+        t = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(yaws)) / self.params["yaw_speed"])])
+        return t, yaws
+
+    def _sweep_at(self, s):
+        """Yaw target at sweep time ``s``; after the last knot, back and forth between the last two."""
+        t, y = self.sweep
+        if s > t[-1]:
+            period = t[-1] - t[-2]
+            k, r = divmod(s - t[-1], period)
+            a, b = (y[-1], y[-2]) if int(k) % 2 == 0 else (y[-2], y[-1])
+            return float(a + (b - a) * r / period)
+        return float(np.interp(s, t, y))
 
     def update(self, t, position, quat_xyzw, linear_velocity, angular_velocity, force, torque,
                force_ff=None, torque_ff=None):
@@ -236,8 +274,12 @@ class SearchController:
         depth = 0.0 if self.contact_z is None else self.contact_z - float(x[2])
         if not self.done:
             self.sinking = depth > p["drop_depth"]
-            if self.contact_z is not None and (not self.sinking or self.dim == 3):
+            if self.contact_z is not None and (not self.sinking or (self.dim == 3 and not self.staged)):
                 self.search_time += dt  # 3-D: the path's yaw goes on while x, y are held (see below)
+            if self.staged and self.sinking:
+                if self.sweep is None:
+                    self.sweep = self._plan_sweep(quat_xyzw)
+                self.sweep_time += dt
             if depth > p["goal_depth"]:
                 self.done, self.reason, self.found_time = True, "goal", self.phase_time
             elif self.phase_time >= p["timeout"] or self.search_time >= self.path_duration + p["end_grace"]:
@@ -252,7 +294,8 @@ class SearchController:
             self.position_d[:2] = state[:2]
         self.position_d[2] = x[2]
         if self.dim == 3 and not self.done:  # sinking: x, y held, the yaw search goes on (a pin touches)
-            self.quat_d_xyzw = quat_multiply(_yaw_quat(state[2] - self.yaw0), self.quat0)
+            yaw = self._sweep_at(self.sweep_time) if self.staged and self.sweep is not None else state[2]
+            self.quat_d_xyzw = quat_multiply(_yaw_quat(yaw - self.yaw0), self.quat0)
         force_cmd = self.K @ (self.position_d - x) - self.D @ v
         force_cmd[:2] += F_f[:2]
         force_cmd[2] += min(F_f[2], -p["min_press"]) - p["press"]

@@ -71,14 +71,18 @@ TSHIX_SHELLS = 4  # density-ordered tour: 4 equal-mass blocks of N/4 samples, th
 
 
 def search_policy(learner, method="tshix", n_samples=TSHIX_SAMPLES, seed=0, budget=30.0, one_tour=False,
-                  n_shells=TSHIX_SHELLS, **execution):
+                  n_shells=TSHIX_SHELLS, staged=False, **execution):
     """A one-phase lmc-policy/1 dict with a ``kind: search`` phase planning ``method``.
 
     TSHIX plans ``n_samples`` per tour in ``n_shells`` density-ordered blocks
-    (:func:`lmc_learning.search.plan_tshix`), tours repeated until the budget unless ``one_tour``."""
+    (:func:`lmc_learning.search.plan_tshix`), tours repeated until the budget unless ``one_tour``. ``staged``
+    (3-D): translation first over the x-y marginal, the yaw sweep once the bore is found
+    (:mod:`lmc_control.search_controller`)."""
     from lmc_msgs_py.policy import new_policy, validate_policy
 
     plan = {"method": method, "n_samples": int(n_samples), "seed": int(seed)}
+    if staged and learner.dim == 3:
+        plan["staged"] = True
     if method == "spiral":
         plan["pitch"] = execution.pop("pitch", 2e-3)
     else:
@@ -194,7 +198,7 @@ def _summary(rs, note=None):
 
 
 def bench_search(world="peg_hole_search", trials=30, samples=TSHIX_SAMPLES, methods=METHODS, seed=0, workers=None,
-                 bags=None, n_demos=12, budget=30.0, sweep_samples=(), holes=None, progress=True):
+                 bags=None, n_demos=12, budget=30.0, sweep_samples=(), holes=None, progress=True, staged=False):
     """Run the benchmark; returns the JSON-ready dict ``{"world", "methods": {NAME: {...}}, ...}``.
 
     ``holes`` (list of (dx, dy), m) replaces the seeded draw (tests, bad input). Raises ValueError for an
@@ -238,14 +242,14 @@ def bench_search(world="peg_hole_search", trials=30, samples=TSHIX_SAMPLES, meth
             say(f"[bench search] {m}: n/a in the 3-D world {world} (a 2-D search), skipped")
             continue
         for i, h in enumerate(holes):
-            pol = search_policy(learner, m, samples, seed=seed * 1000 + i, budget=budget)
+            pol = search_policy(learner, m, samples, seed=seed * 1000 + i, budget=budget, staged=staged)
             jobs.append((world, pol, h, m))
     for n in sweep_samples:
         for i, h in enumerate(holes):
             pol = search_policy(learner, "tshix", n, seed=seed * 1000 + i, budget=budget, one_tour=True)
             jobs.append((world, pol, h, f"sweep{int(n)}"))
     results = _run_jobs(jobs, workers, say)
-    out = {"world": world, "seed": seed, "samples": int(samples), "budget_s": budget,
+    out = {"world": world, "seed": seed, "samples": int(samples), "budget_s": budget, "staged": bool(staged),
            "speed_m_s": 0.01, "n_demos": int(learner.n_demos_),
            "demos_found": int(found), "distribution": learner.distribution_.to_dict(),
            "start": nominal.tolist(), "methods": {}}
@@ -333,6 +337,8 @@ def add_parser(bench_subparsers):
         description="Learn the search from blindfolded demonstrations, then search for holes placed per trial "
                     "(seeded, the same for every method) with each method under the same impedance law.")
     c.add_argument("--world", default="peg_hole_search", help="peg_hole_search or plug_socket (3-D)")
+    c.add_argument("--staged", action="store_true",
+                   help="3-D: translation first (x-y marginal), then a yaw sweep once the bore is found")
     c.add_argument("--trials", type=int, default=30, help="hole positions (default 30)")
     c.add_argument("--samples", type=int, default=TSHIX_SAMPLES,
                    help=f"TSHIX samples N per tour (default {TSHIX_SAMPLES})")
@@ -352,7 +358,8 @@ def add_parser(bench_subparsers):
 def _cmd(a):
     res = bench_search(a.world, trials=a.trials, samples=a.samples,
                        methods=[m for m in a.methods.split(",") if m], seed=a.seed, workers=a.workers,
-                       bags=a.bags, n_demos=a.demos, budget=a.budget, sweep_samples=_parse_list(a.sweep_samples))
+                       bags=a.bags, n_demos=a.demos, budget=a.budget, sweep_samples=_parse_list(a.sweep_samples),
+                       staged=a.staged)
     print(format_table(res))
     if a.json:
         write_json(res, a.json)
