@@ -89,9 +89,14 @@ def test_reset_moves_to_start_pose_and_rejects_bad_pose(client, tmp_path):
         client.set_params("/lmc_sim", {"start_pose": target}, 30)
         ok, msg = client.trigger("/lmc_sim/reset", 30)
         assert ok, msg
-        time.sleep(0.3)
-        p = latest["p"].pose.position
-        assert math.dist((p.x, p.y, p.z), target[:3]) < 1e-3
+        deadline = time.monotonic() + 10.0  # a loaded machine may take a while to deliver the next pose
+
+        def dist():
+            p = latest["p"].pose.position if "p" in latest else None
+            return math.inf if p is None else math.dist((p.x, p.y, p.z), target[:3])
+        while dist() >= 1e-3 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert dist() < 1e-3
         client.set_params("/lmc_sim", {"start_pose": [0.6, 0.0, 0.2, 0.0, 0.0, 0.0, 0.0]})
         ok, msg = client.trigger("/lmc_sim/reset", 30)
         assert not ok and "quaternion" in msg
