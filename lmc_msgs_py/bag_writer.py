@@ -16,6 +16,7 @@ compressed chunk cut short cannot be recovered); complete compressed chunks are 
 """
 from __future__ import annotations
 
+import math
 import queue
 import struct
 import threading
@@ -36,6 +37,47 @@ def check_compression(compression) -> str:
         raise ValueError(f"compression: expected one of {', '.join(repr(c) for c in COMPRESSIONS)}, "
                          f"got {compression!r}")
     return compression
+
+
+def check_max_rate(rate) -> float:
+    """``rate`` (Hz) as a float if it is a finite number >= 0 (0: no limit), else ValueError naming it."""
+    ok = isinstance(rate, (int, float)) and not isinstance(rate, bool) and math.isfinite(rate) and rate >= 0
+    if not ok:
+        raise ValueError(f"max_rate_hz: expected a finite number >= 0 (Hz; 0 records every message), "
+                         f"got {rate!r}")
+    return float(rate)
+
+
+class RateLimiter:
+    """Per-topic decimation to at most ``max_rate_hz``: a message is kept if its stamp is at least one period
+    (1/``max_rate_hz``) after the last one kept on its topic.
+
+    The first message of a topic is always kept; so is one stamped earlier than the last kept one (the clock
+    jumped back, e.g. a simulator reset). A gap short of the period by less than 1e-3 of it still counts as a
+    period (rounding of the stamps). ``max_rate_hz`` 0 keeps everything. ``dropped``: {topic: messages
+    dropped}. Not thread-safe (the recorder calls it from its single executor thread).
+    """
+
+    TOLERANCE = 1e-3
+
+    def __init__(self, max_rate_hz=0.0):
+        rate = check_max_rate(max_rate_hz)
+        self.max_rate_hz = rate
+        self.period_ns = round(1e9 / rate) if rate > 0 else 0
+        self._min_gap = self.period_ns - int(self.period_ns * self.TOLERANCE)
+        self._last = {}
+        self.dropped = {}
+
+    def keep(self, topic, stamp_ns) -> bool:
+        """True if the message of ``topic`` stamped ``stamp_ns`` (ns) is to be written (and remember it)."""
+        if not self.period_ns:
+            return True
+        last = self._last.get(topic)
+        if last is None or stamp_ns - last >= self._min_gap or stamp_ns < last:
+            self._last[topic] = stamp_ns
+            return True
+        self.dropped[topic] = self.dropped.get(topic, 0) + 1
+        return False
 
 
 def typestore():

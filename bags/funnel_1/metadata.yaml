@@ -3,39 +3,23 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data: null
   duration:
-    nanoseconds: 3408000000
+    nanoseconds: 3320000000
   files:
   - duration:
-      nanoseconds: 3408000000
-    message_count: 9713
+      nanoseconds: 3320000000
+    message_count: 9536
     path: funnel_1.mcap
     starting_time:
-      nanoseconds_since_epoch: 4020000000
-  message_count: 9713
+      nanoseconds_since_epoch: 5768000000
+  message_count: 9536
   relative_file_paths:
   - funnel_1.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 4020000000
+    nanoseconds_since_epoch: 5768000000
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 1705
-    topic_metadata:
-      name: /teacher_wrench
-      offered_qos_profiles: []
-      serialization_format: cdr
-      type: geometry_msgs/msg/WrenchStamped
-      type_description_hash: 
-        RIHS01_8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77
-  - message_count: 1704
-    topic_metadata:
-      name: /tcp_pose
-      offered_qos_profiles: []
-      serialization_format: cdr
-      type: geometry_msgs/msg/PoseStamped
-      type_description_hash: 
-        RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-  - message_count: 1704
+  - message_count: 1660
     topic_metadata:
       name: /tcp_twist
       offered_qos_profiles: []
@@ -43,7 +27,15 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/TwistStamped
       type_description_hash: 
         RIHS01_5f0fcd4f81d5d06ad9b4c4c63e3ea51b82d6ae4d0558f1d475229b1121db6f64
-  - message_count: 1704
+  - message_count: 1660
+    topic_metadata:
+      name: /teacher_wrench
+      offered_qos_profiles: []
+      serialization_format: cdr
+      type: geometry_msgs/msg/WrenchStamped
+      type_description_hash: 
+        RIHS01_8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77
+  - message_count: 1660
     topic_metadata:
       name: /ft_wrench
       offered_qos_profiles: []
@@ -51,6 +43,14 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/WrenchStamped
       type_description_hash: 
         RIHS01_8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77
+  - message_count: 1660
+    topic_metadata:
+      name: /tcp_pose
+      offered_qos_profiles: []
+      serialization_format: cdr
+      type: geometry_msgs/msg/PoseStamped
+      type_description_hash: 
+        RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
   - message_count: 1448
     topic_metadata:
       name: /teacher/intent

@@ -3,23 +3,31 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data: null
   duration:
-    nanoseconds: 3534000000
+    nanoseconds: 3320000000
   files:
   - duration:
-      nanoseconds: 3534000000
-    message_count: 9839
+      nanoseconds: 3320000000
+    message_count: 9411
     path: table_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 241000000
-  message_count: 9839
+      nanoseconds_since_epoch: 2537000000
+  message_count: 9411
   relative_file_paths:
   - table_0.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 241000000
+    nanoseconds_since_epoch: 2537000000
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 1768
+  - message_count: 1661
+    topic_metadata:
+      name: /teacher_wrench
+      offered_qos_profiles: []
+      serialization_format: cdr
+      type: geometry_msgs/msg/WrenchStamped
+      type_description_hash: 
+        RIHS01_8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77
+  - message_count: 1660
     topic_metadata:
       name: /tcp_pose
       offered_qos_profiles: []
@@ -27,7 +35,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/PoseStamped
       type_description_hash: 
         RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-  - message_count: 1767
+  - message_count: 1660
     topic_metadata:
       name: /tcp_twist
       offered_qos_profiles: []
@@ -35,17 +43,9 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/TwistStamped
       type_description_hash: 
         RIHS01_5f0fcd4f81d5d06ad9b4c4c63e3ea51b82d6ae4d0558f1d475229b1121db6f64
-  - message_count: 1767
+  - message_count: 1660
     topic_metadata:
       name: /ft_wrench
-      offered_qos_profiles: []
-      serialization_format: cdr
-      type: geometry_msgs/msg/WrenchStamped
-      type_description_hash: 
-        RIHS01_8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77
-  - message_count: 1767
-    topic_metadata:
-      name: /teacher_wrench
       offered_qos_profiles: []
       serialization_format: cdr
       type: geometry_msgs/msg/WrenchStamped

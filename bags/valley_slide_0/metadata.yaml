@@ -3,31 +3,23 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data: null
   duration:
-    nanoseconds: 6752000000
+    nanoseconds: 5784000000
   files:
   - duration:
-      nanoseconds: 6752000000
-    message_count: 18922
+      nanoseconds: 5784000000
+    message_count: 16990
     path: valley_slide_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 3031000000
-  message_count: 18922
+      nanoseconds_since_epoch: 2365000000
+  message_count: 16990
   relative_file_paths:
   - valley_slide_0.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 3031000000
+    nanoseconds_since_epoch: 2365000000
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 3377
-    topic_metadata:
-      name: /teacher_wrench
-      offered_qos_profiles: []
-      serialization_format: cdr
-      type: geometry_msgs/msg/WrenchStamped
-      type_description_hash: 
-        RIHS01_8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77
-  - message_count: 3377
+  - message_count: 2894
     topic_metadata:
       name: /tcp_pose
       offered_qos_profiles: []
@@ -35,7 +27,7 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/PoseStamped
       type_description_hash: 
         RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
-  - message_count: 3377
+  - message_count: 2894
     topic_metadata:
       name: /tcp_twist
       offered_qos_profiles: []
@@ -43,9 +35,17 @@ rosbag2_bagfile_information:
       type: geometry_msgs/msg/TwistStamped
       type_description_hash: 
         RIHS01_5f0fcd4f81d5d06ad9b4c4c63e3ea51b82d6ae4d0558f1d475229b1121db6f64
-  - message_count: 3377
+  - message_count: 2894
     topic_metadata:
       name: /ft_wrench
+      offered_qos_profiles: []
+      serialization_format: cdr
+      type: geometry_msgs/msg/WrenchStamped
+      type_description_hash: 
+        RIHS01_8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77
+  - message_count: 2894
+    topic_metadata:
+      name: /teacher_wrench
       offered_qos_profiles: []
       serialization_format: cdr
       type: geometry_msgs/msg/WrenchStamped

@@ -10,7 +10,10 @@ Parameters: ``topics`` (relative names resolve in the node's namespace), ``outpu
 gives ``demo_<date>_<time>``; both read at every ``~/start``, so they can be changed between bags),
 ``queue_depth``, ``flush_interval`` (s; bounds what a SIGKILL loses, see ``lmc bag-info --repair``, and sets
 the MCAP chunk length), ``compression`` ("none", or "zstd": zstd-compressed MCAP chunks; use a
-``flush_interval`` of ~1 s with it, short chunks compress poorly).
+``flush_interval`` of ~1 s with it, short chunks compress poorly), ``max_rate_hz`` (0.0 = every message;
+else, per topic, a message is written only if its header stamp, or receive time without a header, is at
+least 1/``max_rate_hz`` after the last one written on that topic: :class:`lmc_msgs_py.bag_writer.RateLimiter`;
+read at every ``~/start``).
 
 Run: ``python -m lmc_learning.nodes.recorder_node --ros-args -p output_dir:=bags``
 """
@@ -31,8 +34,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from std_srvs.srv import Trigger
 
 from lmc_msgs_py import names
-from lmc_msgs_py.bag_writer import (COMPRESSIONS, ThreadedBagWriter, cdr_header_stamp_ns, check_compression,
-                                    has_header, known_type)
+from lmc_msgs_py.bag_writer import (COMPRESSIONS, RateLimiter, ThreadedBagWriter, cdr_header_stamp_ns,
+                                    check_compression, check_max_rate, has_header, known_type)
 
 
 def _msg_class(msgtype: str):
@@ -54,6 +57,10 @@ class RecorderNode(Node):
         self.declare_parameter("flush_interval", 0.01, _desc("s between MCAP chunk flushes to disk"))
         self.declare_parameter("compression", "none",
                                _desc(f"MCAP chunk compression, one of {', '.join(COMPRESSIONS)}"))
+        # dynamic typing: `-p max_rate_hz:=100` (an integer) is accepted too; check_max_rate checks the value
+        self.declare_parameter("max_rate_hz", 0.0,
+                               _desc("per topic, write a message only if stamped >= 1/max_rate_hz after the "
+                                     "last written one (Hz; 0 = every message)", dynamic_typing=True))
         topics = list(self.get_parameter("topics").value)
         depth = int(self.get_parameter("queue_depth").value)
         self._flush_interval = float(self.get_parameter("flush_interval").value)
@@ -63,6 +70,7 @@ class RecorderNode(Node):
             self._compression = check_compression(self.get_parameter("compression").value)
         except ValueError as exc:
             raise ValueError(f"recorder: {exc}") from None
+        self._limiter = self._make_limiter()
         self._qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                                reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
         self._writer: ThreadedBagWriter | None = None
@@ -79,7 +87,7 @@ class RecorderNode(Node):
         self.create_service(Trigger, names.SRV_START, self._on_start)
         self.create_service(Trigger, names.SRV_STOP, self._on_stop)
         self.get_logger().info(f"recording {sorted(self._subs)} (compression {self._compression}, "
-                               f"flush every {self._flush_interval:g} s)"
+                               f"flush every {self._flush_interval:g} s, {self._rate_text()})"
                                + (f"; waiting for types of {self._pending}" if self._pending else ""))
 
     # ------------------------------------------------------------------------------ subscriptions
@@ -96,7 +104,8 @@ class RecorderNode(Node):
             writer = self._writer
             if writer is not None:
                 stamp = cdr_header_stamp_ns(data) if stamped else clock.now().nanoseconds
-                writer.put(topic, msgtype, data, stamp)
+                if self._limiter.keep(topic, stamp):
+                    writer.put(topic, msgtype, data, stamp)
 
         self._subs[topic] = self.create_subscription(cls, topic, callback, self._qos, raw=True)
 
@@ -128,13 +137,15 @@ class RecorderNode(Node):
             return response
         path = self._next_bag_path()
         try:
+            limiter = self._make_limiter()
             path.parent.mkdir(parents=True, exist_ok=True)
             self._writer = ThreadedBagWriter(path, flush_interval=self._flush_interval,
                                              compression=self._compression)
         except (OSError, ValueError) as exc:  # FileExistsError: refuse to overwrite
             response.success, response.message = False, f"cannot start: {exc}"
             return response
-        self.get_logger().info(f"recording to {path}")
+        self._limiter = limiter
+        self.get_logger().info(f"recording to {path} ({self._rate_text()})")
         response.success, response.message = True, str(path.resolve())
         return response
 
@@ -153,8 +164,22 @@ class RecorderNode(Node):
     def _close(self) -> dict:
         writer, self._writer = self._writer, None
         result = writer.close()
-        self.get_logger().info(f"closed {result['bag']}: {result['total']} messages {result['counts']}")
+        if self._limiter.period_ns:
+            result["decimated"] = dict(self._limiter.dropped)
+        self.get_logger().info(f"closed {result['bag']}: {result['total']} messages {result['counts']}"
+                               + (f", dropped by max_rate_hz {result['decimated']}" if "decimated" in result
+                                  else ""))
         return result
+
+    def _make_limiter(self) -> RateLimiter:
+        try:
+            return RateLimiter(check_max_rate(self.get_parameter("max_rate_hz").value))
+        except ValueError as exc:
+            raise ValueError(f"recorder: {exc}") from None
+
+    def _rate_text(self) -> str:
+        rate = self._limiter.max_rate_hz
+        return f"at most {rate:g} Hz per topic" if rate else "every message"
 
     def destroy_node(self):
         if self._writer is not None:
@@ -165,9 +190,9 @@ class RecorderNode(Node):
         return super().destroy_node()
 
 
-def _desc(text: str):
+def _desc(text: str, dynamic_typing=False):
     from rcl_interfaces.msg import ParameterDescriptor
-    return ParameterDescriptor(description=text)
+    return ParameterDescriptor(description=text, dynamic_typing=dynamic_typing)
 
 
 def main(args=None):

@@ -52,7 +52,9 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
     bags = []
     with NodeGroup(log_dir=log_dir) as group:
         # lockstep on the teacher: every teacher_wrench advances 2 ms, so the teacher's 500 Hz loop sees no
-        # DDS delay and a (world, seed) gives the same demonstrations on any machine load
+        # DDS delay and a (world, seed) gives nearly the same demonstrations on any machine load: re-recorded
+        # bags of the non-search worlds agreed within 3e-6 m (1.5e-4 m for peg_hole_1); a blind search, whose
+        # contacts amplify such differences, can diverge (one plug_socket demo searched 9.5 s vs 27.5 s)
         group.start("sim", "sim", {"world": world, "gui": gui, "lockstep": True,
                                    "lockstep_topic": names.TEACHER_WRENCH, "steps_per_command": 2})
         group.start("teacher", "teacher", {"world": world, "seed": int(seed)})

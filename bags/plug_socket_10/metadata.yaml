@@ -1,0 +1,38 @@
+rosbag2_bagfile_information:
+  compression_format: ''
+  compression_mode: ''
+  custom_data: null
+  duration:
+    nanoseconds: 30570000000
+  files:
+  - duration:
+      nanoseconds: 30570000000
+    message_count: 6115
+    path: plug_socket_10.mcap
+    starting_time:
+      nanoseconds_since_epoch: 204183000000
+  message_count: 6115
+  relative_file_paths:
+  - plug_socket_10.mcap
+  ros_distro: rosbags
+  starting_time:
+    nanoseconds_since_epoch: 204183000000
+  storage_identifier: mcap
+  topics_with_message_count:
+  - message_count: 3058
+    topic_metadata:
+      name: /tcp_pose
+      offered_qos_profiles: []
+      serialization_format: cdr
+      type: geometry_msgs/msg/PoseStamped
+      type_description_hash: 
+        RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8
+  - message_count: 3057
+    topic_metadata:
+      name: /ft_wrench
+      offered_qos_profiles: []
+      serialization_format: cdr
+      type: geometry_msgs/msg/WrenchStamped
+      type_description_hash: 
+        RIHS01_8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77
+  version: 9
