@@ -532,7 +532,7 @@ class InputDrivenARHMM:
         return ll, gamma_flat, zeta_flat
 
     # ------------------------------------------------------------------ M-step
-    def _shared_cols(self, q):
+    def _shared_cols(self):
         """Columns of the regressors ``X`` whose coefficients all phases share (the force columns)."""
         if self.input_gain != "shared":
             return np.zeros(0, dtype=int)
@@ -545,7 +545,7 @@ class InputDrivenARHMM:
         X = stats["X"]
         Y = stats["Y"]
         lam = stats["lam"]
-        sh = self._shared_cols(X.shape[1])
+        sh = self._shared_cols()
         if len(sh) and k > 1:
             theta = self._solve_shared(X, Y, gamma, lam, sh, np.ones((k, ds)))
             var = np.stack([((Y - X @ theta[j]) ** 2 * gamma[:, [j]]).sum(0) / max(gamma[:, j].sum(), 1e-12)
@@ -577,7 +577,7 @@ class InputDrivenARHMM:
         """Weighted ridge least squares with the columns ``sh`` of ``X`` shared by all phases.
 
         Minimises, for every output axis d separately, ``Σ_t Σ_k γ_tk w_kd (Y_td - X_t θ_k[:, d])²`` plus
-        the ridge, with ``θ_k[sh] `` equal for all k and ``w_kd = 1 / σ²_kd`` (the diagonal of the phase's
+        the ridge, with ``θ_k[sh]`` equal for all k and ``w_kd = 1 / σ²_kd`` (the diagonal of the phase's
         noise; a full ``Σ_k`` is represented by its diagonal here). Returns ``θ``, shape (K, q, ds).
         """
         n, q = X.shape

@@ -51,7 +51,7 @@ DEFAULTS = {
     "lmc_lead_in_s": 0.4,    # s of each later segment's entry also given to its policy LMC (learn_multiphase)
     "contact_force": None,   # N: phases mostly in contact and mostly free are never merged; None: off (docs)
     "input_gain": "shared",  # one force -> motion gain for all phases: the arm's, not the task's (see docs)
-    "ridge": 0.1,            # on the force gain; with a shared gain 0.01..10 all give 30/30 sim boundaries
+    "ridge": 0.1,            # on the force gain; 0.03..0.1 are perfect on the sim and synthetic demos (docs)
 }
 
 
@@ -558,9 +558,15 @@ def segment_bags(bags, phases="auto", transitions="input", seed=0, pose_topic=No
 
 
 # -------------------------------------------------------------------------------------- learning
-def learn_multiphase(demos, phases, bags=(), transitions="input", seed=0, seg_params=None, lead_in_s=None,
-                     **learner_params):
+def learn_multiphase(demos, phases, bags=(), transitions="input", seed=0, seg_params=None, **learner_params):
     """Segment, then learn one LMC per phase; build a multi-phase ``lmc-policy/1`` dict.
+
+    Each phase's LMC learns from its segments inside the active window (not from the idle ends or the coast
+    after the teacher let go) and, for every segment that does not start the demo, also from the
+    ``lmc_lead_in_s`` seconds before it (``DEFAULTS``, 0.4 s): how the tool entered the phase. In
+    valley_slide the demos reach the bottom from the left and from the right plate; only those entries
+    show that the bottom slide must stay compliant across the V and keep pressing into it. The reported
+    segment boundaries are not moved; ``diagnostics.segments[*].lead_in_from`` records the lead-in.
 
     Parameters
     ----------
@@ -588,11 +594,10 @@ def learn_multiphase(demos, phases, bags=(), transitions="input", seed=0, seg_pa
     res = segment_demos(demos, phases=phases, transitions=transitions, seed=seed,
                         learner_params=learner_params, **(seg_params or {}))
     model = res["model"]
-    lead = res["criterion"]["lmc_lead_in_s"] if lead_in_s is None else float(lead_in_s)
     clipped = [_clip_segments(sg, w) for sg, w in zip(res["segments"], res["windows"])]
     learners, used, skipped = _learn_phase_lmcs(list(demos), clipped, res["n_phases"],
                                                 res["criterion"]["min_segment_s"], learner_params, strict=True,
-                                                lead_in_s=lead)
+                                                lead_in_s=res["criterion"]["lmc_lead_in_s"])
     phase_dicts = []
     for i, (ln, u, sk) in enumerate(zip(learners, used, skipped)):
         ph = ln.to_phase_dict(f"phase{i}")
