@@ -331,6 +331,28 @@ def _bore_wall(center, r_in, wall, n_segments, ang, z0, z1, rgba):
                 _quat_axis_angle((0, 0, 1), ang), rgba=rgba)
 
 
+def _chamfer_face(c, r_in, chamfer, ang, half_ang, rgba):
+    """One segment of a 45 deg bore chamfer at azimuth ``ang``: the face from (r_in, top - chamfer) to
+    (r_in + chamfer, top), a 5 mm box behind it, ``2 half_ang`` wide (``c``: bore centre on the top face)."""
+    ox, oy = math.cos(ang), math.sin(ang)
+    th = 0.005
+    slope = (ox * SQRT1_2, oy * SQRT1_2, SQRT1_2)
+    normal = (-ox * SQRT1_2, -oy * SQRT1_2, SQRT1_2)
+    mid = (c[0] + ox * (r_in + 0.5 * chamfer), c[1] + oy * (r_in + 0.5 * chamfer), c[2] - 0.5 * chamfer)
+    cen = tuple(mid[i] - 0.5 * th * normal[i] for i in range(3))
+    q = _quat_from_axes(slope, _cross(normal, slope), normal)
+    half_wc = (r_in + chamfer) * math.tan(half_ang) + 0.0005
+    return Body("box", (0.5 * chamfer * math.sqrt(2.0), half_wc, 0.5 * th), cen, q, rgba=rgba)
+
+
+def _top_ring(c, r0, ang, half_ang, rgba):
+    """One segment of the 5 mm thick top face around a chamfered bore, from radius ``r0`` 4 cm outward."""
+    r1 = r0 + 0.04
+    return Body("box", (0.5 * (r1 - r0), r1 * math.tan(half_ang) + 0.0005, 0.005),
+                (c[0] + math.cos(ang) * 0.5 * (r0 + r1), c[1] + math.sin(ang) * 0.5 * (r0 + r1), c[2] - 0.005),
+                _quat_axis_angle((0, 0, 1), ang), rgba=rgba)
+
+
 @_records_params
 def make_peg_hole(mu=0.2, top_z=0.10, peg_radius=0.0165, peg_length=0.080, clearance=0.00025,
                   depth=0.035, chamfer=0.002, n_segments=32, wall=0.015, goal_depth=0.030):
@@ -348,26 +370,9 @@ def make_peg_hole(mu=0.2, top_z=0.10, peg_radius=0.0165, peg_length=0.080, clear
     wall_z = depth - chamfer  # straight wall from the floor up to the chamfer's lower edge
     for k in range(n_segments):
         ang = 2 * math.pi * k / n_segments
-        ox, oy = math.cos(ang), math.sin(ang)
-        qz = _quat_axis_angle((0, 0, 1), ang)
-        # straight wall
-        bodies.append(_bore_wall(c, r_in, wall, n_segments, ang, -depth, -depth + wall_z, rgba))
-        # chamfer: face from (r_in, top - chamfer) to (r_in + chamfer, top), box 5 mm thick behind it
-        th = 0.005
-        s_len = chamfer * math.sqrt(2.0)
-        slope = (ox * SQRT1_2, oy * SQRT1_2, SQRT1_2)
-        normal = (-ox * SQRT1_2, -oy * SQRT1_2, SQRT1_2)
-        mid = (c[0] + ox * (r_in + 0.5 * chamfer), c[1] + oy * (r_in + 0.5 * chamfer), c[2] - 0.5 * chamfer)
-        cen = tuple(mid[i] - 0.5 * th * normal[i] for i in range(3))
-        along = _cross(normal, slope)
-        q = _quat_from_axes(slope, along, normal)
-        half_wc = (r_in + chamfer) * math.tan(half_ang) + 0.0005
-        bodies.append(Body("box", (0.5 * s_len, half_wc, 0.5 * th), cen, q, rgba=rgba))
-        # top ring from r_in + chamfer outward
-        r0, r1 = r_in + chamfer, r_in + chamfer + 0.04
-        bodies.append(Body("box", (0.5 * (r1 - r0), r1 * math.tan(half_ang) + 0.0005, 0.005),
-                           (c[0] + ox * 0.5 * (r0 + r1), c[1] + oy * 0.5 * (r0 + r1), c[2] - 0.005), qz,
-                           rgba=rgba))
+        bodies.append(_bore_wall(c, r_in, wall, n_segments, ang, -depth, -depth + wall_z, rgba))  # straight wall
+        bodies.append(_chamfer_face(c, r_in, chamfer, ang, half_ang, rgba))
+        bodies.append(_top_ring(c, r_in + chamfer, ang, half_ang, rgba))
     bodies.append(Body("cylinder", (r_in + 0.005, 0.01), (c[0], c[1], c[2] - depth - 0.005), rgba=rgba))
     return WorldSpec(
         name="peg_hole", bodies=tuple(bodies), mu=mu, tool=tool,
@@ -652,7 +657,6 @@ def make_coupler(mu=0.2, top_z=0.10, peg_radius=0.012, peg_length=0.080, clearan
         rel = 2 * math.pi * k / n_segments
         ang = slot_yaw + rel
         deg = math.degrees(_wrap(rel))
-        ox, oy = math.cos(ang), math.sin(ang)
         slot = abs(deg) <= slot_half_deg + 1e-9
         groove = slot_half_deg + 1e-9 < deg < stop_deg - 1e-9
         if slot:
@@ -662,20 +666,9 @@ def make_coupler(mu=0.2, top_z=0.10, peg_radius=0.012, peg_length=0.080, clearan
             bodies.append(wall_box(ang, z_ceil_g, -chamfer, groove_rgba))
         else:
             bodies.append(wall_box(ang, -depth, -chamfer))
-        if not slot:  # chamfer face from (r_in, top - chamfer) to (r_in + chamfer, top), 5 mm box behind it
-            th = 0.005
-            s_len = chamfer * math.sqrt(2.0)
-            slope = (ox * SQRT1_2, oy * SQRT1_2, SQRT1_2)
-            normal = (-ox * SQRT1_2, -oy * SQRT1_2, SQRT1_2)
-            mid = (c[0] + ox * (r_in + 0.5 * chamfer), c[1] + oy * (r_in + 0.5 * chamfer), c[2] - 0.5 * chamfer)
-            cen = tuple(mid[i] - 0.5 * th * normal[i] for i in range(3))
-            q = _quat_from_axes(slope, _cross(normal, slope), normal)
-            half_wc = (r_in + chamfer) * math.tan(half_ang) + 0.0005
-            bodies.append(Body("box", (0.5 * s_len, half_wc, 0.5 * th), cen, q, rgba=rgba))
-        r0, r1 = r_in + chamfer, r_in + chamfer + 0.04  # top ring (the lug passes inside its inner edge)
-        bodies.append(Body("box", (0.5 * (r1 - r0), r1 * math.tan(half_ang) + 0.0005, 0.005),
-                           (c[0] + ox * 0.5 * (r0 + r1), c[1] + oy * 0.5 * (r0 + r1), c[2] - 0.005),
-                           _quat_axis_angle((0, 0, 1), ang), rgba=rgba))
+        if not slot:
+            bodies.append(_chamfer_face(c, r_in, chamfer, ang, half_ang, rgba))
+        bodies.append(_top_ring(c, r_in + chamfer, ang, half_ang, rgba))  # the lug passes inside its inner edge
     bodies.append(Body("cylinder", (r_in + 0.005, 0.01), (c[0], c[1], c[2] - depth - 0.005), rgba=rgba))
     # yaw at which the lug's leading face meets the stop segment (its inner corner, or its side face at the
     # lug's outer corner, whichever comes first)
