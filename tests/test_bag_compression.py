@@ -1,11 +1,11 @@
 """zstd-compressed bags: the threaded writer's ``compression`` option, read back identically by rosbags and
 mcap (and by our readers, bag-info and repair), bad values refused, `lmc record-demos --compress`."""
-import os
 import subprocess
 import sys
 
 import numpy as np
 import pytest
+from test_recorder import run_recorder
 from test_bags import _data_end, assert_demo_equal, read_all_mcap, read_all_rosbags, synthetic_demo
 
 from lmc_msgs_py import bags
@@ -141,9 +141,7 @@ def test_bad_compression_value(tmp_path, bad):
 @pytest.mark.ros
 def test_recorder_refuses_a_bad_compression(tmp_path):
     pytest.importorskip("rclpy")
-    cmd = [sys.executable, "-m", "lmc_learning.nodes.recorder_node", "--ros-args",
-           "-p", f"output_dir:={tmp_path}", "-p", "compression:=lz5"]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=dict(os.environ))
+    res = run_recorder(tmp_path, "compression:=lz5")
     assert res.returncode == 2, res.stderr
     assert "compression" in res.stderr and "'lz5'" in res.stderr and "'zstd'" in res.stderr
     assert "Traceback" not in res.stderr

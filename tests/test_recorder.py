@@ -103,14 +103,27 @@ class Harness:
         rclpy.try_shutdown(context=self.context)
 
 
-def start_recorder(namespace, output_dir, *params):
-    args = [sys.executable, "-m", "lmc_learning.nodes.recorder_node", "--ros-args",
-            "-r", f"__ns:={namespace}",
-            "-p", f"output_dir:={output_dir}"]
+def recorder_command(output_dir, *params, namespace=None):
+    """The recorder node's command line with ``output_dir`` and ``-p`` for each of ``params``."""
+    args = [sys.executable, "-m", "lmc_learning.nodes.recorder_node", "--ros-args"]
+    if namespace is not None:
+        args += ["-r", f"__ns:={namespace}"]
+    args += ["-p", f"output_dir:={output_dir}"]
     for p in params:
         args += ["-p", p]
+    return args
+
+
+def start_recorder(namespace, output_dir, *params):
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    return subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen(recorder_command(output_dir, *params, namespace=namespace), env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def run_recorder(output_dir, *params, timeout=60):
+    """Run the recorder node to its exit (a bad parameter ends it at start-up); the CompletedProcess."""
+    return subprocess.run(recorder_command(output_dir, *params), capture_output=True, text=True, timeout=timeout,
+                          env=dict(os.environ))
 
 
 def stop_process(proc, sig=signal.SIGTERM, timeout=15.0):

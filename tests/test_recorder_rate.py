@@ -2,12 +2,12 @@
 stamped at least 1/max_rate_hz after the last written one; bad values refused with one line; search learning
 from decimated bags."""
 import math
-import os
 import subprocess
 import sys
 
 import numpy as np
 import pytest
+from test_recorder import run_recorder
 
 from lmc_msgs_py import bags
 from lmc_msgs_py.bag_writer import RateLimiter, ThreadedBagWriter, check_max_rate
@@ -105,9 +105,7 @@ def test_search_learning_from_decimated_bags(tmp_path):
 @pytest.mark.ros
 def test_recorder_refuses_a_bad_max_rate(tmp_path):
     pytest.importorskip("rclpy")
-    cmd = [sys.executable, "-m", "lmc_learning.nodes.recorder_node", "--ros-args",
-           "-p", f"output_dir:={tmp_path}", "-p", "max_rate_hz:=fast"]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=dict(os.environ))
+    res = run_recorder(tmp_path, "max_rate_hz:=fast")
     assert res.returncode == 2, res.stderr
     assert "max_rate_hz" in res.stderr and "'fast'" in res.stderr
     assert "Traceback" not in res.stderr and len(res.stderr.strip().splitlines()) == 1
