@@ -151,7 +151,7 @@ def test_recorder_refuses_a_bad_compression(tmp_path):
 @pytest.mark.slow
 def test_record_demos_compress(tmp_path):
     pytest.importorskip("rclpy")
-    cmd = [sys.executable, "-m", "lmc_sim_bridge.cli", "record-demos", "--world", "valley", "--count", "1",
+    cmd = [sys.executable, "-m", "lmc", "record-demos", "--world", "valley", "--count", "1",
            "--out", str(tmp_path), "--seed", "3", "--compress",
            "--topics", "tcp_pose,ft_wrench,teacher/phase"]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)

@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from lmc_sim_bridge.worlds import get_world, goal_test, tool_yaw
 
-from lmc_sim_bridge.cli.convergence import COUPLER_SEGMENTATION as SEG  # noqa: E402
+from lmc.bench.convergence import COUPLER_SEGMENTATION as SEG  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -76,7 +76,7 @@ def test_segmentation_two_phases_one_rotational(demos, learned):
 
 
 def test_execution_locks_from_unseen_start(learned):
-    from lmc_sim_bridge.cli.trials import run_trial
+    from lmc.bench.trials import run_trial
 
     policy = learned[0]
     spec = get_world("coupler")

@@ -20,8 +20,8 @@ def valley_policy(tmp_path_factory):
 
 
 def test_in_process_trial_matches_the_nodes(valley_policy, tmp_path):
-    from lmc_sim_bridge.cli.execute import execute_over_dds
-    from lmc_sim_bridge.cli.trials import run_trial
+    from lmc.execute import execute_over_dds
+    from lmc.bench.trials import run_trial
 
     policy, path = valley_policy
     spec = get_world("valley")

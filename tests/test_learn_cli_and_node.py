@@ -18,7 +18,7 @@ def valley_bags(tmp_path_factory):
 
 
 def _lmc(*args, timeout=180):
-    return subprocess.run([sys.executable, "-m", "lmc_sim_bridge.cli", *map(str, args)], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "lmc", *map(str, args)], capture_output=True,
                           text=True, timeout=timeout)
 
 
@@ -71,8 +71,8 @@ def test_single_demonstration_reports_undetermined_axes(valley_bags, tmp_path):
 def test_learner_node_learns_on_request_and_latches_the_path(valley_bags, tmp_path):
     from std_msgs.msg import String
 
-    from lmc_sim_bridge.cli.procs import NodeGroup
-    from lmc_sim_bridge.cli.ros_client import RosClient
+    from lmc.procs import NodeGroup
+    from lmc.ros_client import RosClient
 
     bags, _ = valley_bags
     out = tmp_path / "node_policy.yaml"

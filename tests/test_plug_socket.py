@@ -8,7 +8,7 @@ import pytest
 
 from lmc_learning.search import SearchLearner, tool_yaw
 from lmc_learning.synthetic_search import make_search_demos
-from lmc_sim_bridge.cli import bench_search as bs
+from lmc.bench import search as bs
 from lmc_sim_bridge.physics import tool_urdf_xml
 from lmc_sim_bridge.search_teacher import SearchTeacher, is_search_world
 from lmc_sim_bridge.teacher import Teacher, run_demo_inprocess

@@ -14,7 +14,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     out = tmp_path_factory.mktemp("demos")
-    cmd = [sys.executable, "-m", "lmc_sim_bridge.cli", "record-demos", "--world", "valley", "--count", "2",
+    cmd = [sys.executable, "-m", "lmc", "record-demos", "--world", "valley", "--count", "2",
            "--out", str(out), "--seed", "3"]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
@@ -84,7 +84,7 @@ def _values(msg):
 def test_demonstrations_are_repeatable(recorded, tmp_path):
     """Lockstep on the teacher makes (world, seed) fix the demonstration, whatever the machine load."""
     out, _ = recorded
-    cmd = [sys.executable, "-m", "lmc_sim_bridge.cli", "record-demos", "--world", "valley", "--count", "1",
+    cmd = [sys.executable, "-m", "lmc", "record-demos", "--world", "valley", "--count", "1",
            "--out", str(tmp_path), "--seed", "3"]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
@@ -100,7 +100,7 @@ def test_demonstrations_are_repeatable(recorded, tmp_path):
 
 def test_refuses_to_overwrite(recorded):
     out, _ = recorded
-    cmd = [sys.executable, "-m", "lmc_sim_bridge.cli", "record-demos", "--world", "valley", "--count", "1",
+    cmd = [sys.executable, "-m", "lmc", "record-demos", "--world", "valley", "--count", "1",
            "--out", str(out)]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert res.returncode == 2
@@ -108,7 +108,7 @@ def test_refuses_to_overwrite(recorded):
 
 
 def test_unknown_world_lists_the_worlds(tmp_path):
-    cmd = [sys.executable, "-m", "lmc_sim_bridge.cli", "record-demos", "--world", "moon", "--out", str(tmp_path)]
+    cmd = [sys.executable, "-m", "lmc", "record-demos", "--world", "moon", "--out", str(tmp_path)]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and "valley" in res.stderr and "Traceback" not in res.stderr
 
@@ -119,7 +119,7 @@ def test_ctrl_c_stops_every_node(tmp_path):
     import signal
     import time
 
-    cmd = [sys.executable, "-m", "lmc_sim_bridge.cli", "record-demos", "--world", "valley", "--count", "3",
+    cmd = [sys.executable, "-m", "lmc", "record-demos", "--world", "valley", "--count", "3",
            "--out", str(tmp_path)]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120

@@ -61,7 +61,7 @@ def test_bad_max_rate(bad):
 @pytest.mark.parametrize("bad", ["-5", "nan"])
 def test_record_demos_refuses_a_bad_max_rate(tmp_path, bad):
     """Before any node starts: one line, exit 2, nothing written."""
-    cmd = [sys.executable, "-m", "lmc_sim_bridge.cli", "record-demos", "--out", str(tmp_path / "o"),
+    cmd = [sys.executable, "-m", "lmc", "record-demos", "--out", str(tmp_path / "o"),
            "--count", "1", f"--max-rate={bad}"]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     assert res.returncode == 2, res.stderr
@@ -75,7 +75,7 @@ def test_search_learning_from_decimated_bags(tmp_path):
     """Search demos at 500 Hz and the same bags put through RateLimiter(100) + the threaded writer (what the
     recorder does): `lmc bench search --bags` reads either folder and learns the same distribution."""
     from lmc_learning.synthetic_search import make_search_demos
-    from lmc_sim_bridge.cli.bench_search import learn_search, search_demos
+    from lmc.bench.search import learn_search, search_demos
 
     full, thin = tmp_path / "full", tmp_path / "thin"
     for i, demo in enumerate(make_search_demos(6, np.random.default_rng(14))):
@@ -116,7 +116,7 @@ def test_recorder_refuses_a_bad_max_rate(tmp_path):
 def test_record_demos_max_rate(tmp_path):
     """A compressed 100 Hz recording of one valley demo: ~100 Hz per topic, read back by read_demo."""
     pytest.importorskip("rclpy")
-    cmd = [sys.executable, "-m", "lmc_sim_bridge.cli", "record-demos", "--world", "valley", "--count", "1",
+    cmd = [sys.executable, "-m", "lmc", "record-demos", "--world", "valley", "--count", "1",
            "--out", str(tmp_path), "--seed", "3", "--compress", "--max-rate", "100",
            "--topics", "tcp_pose,ft_wrench"]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)

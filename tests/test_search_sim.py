@@ -7,7 +7,7 @@ import pytest
 from lmc_control.search_controller import SearchController, search_controller_factory
 from lmc_learning.search import SearchLearner
 from lmc_learning.synthetic_search import make_search_demos
-from lmc_sim_bridge.cli import bench_search as bs
+from lmc.bench import search as bs
 from lmc_sim_bridge.search_teacher import SearchTeacher, run_search_demo
 from lmc_sim_bridge.teacher import Teacher
 from lmc_sim_bridge.worlds import get_world

@@ -4,12 +4,12 @@ import json
 import numpy as np
 import pytest
 
-import lmc_sim_bridge.cli as cli
+import lmc.cli as cli
 from lmc_learning.hmm import InputDrivenARHMM
 from lmc_learning.synthetic_phases import valley_slide_demos
 from lmc_msgs_py.bags import write_demo_bag
 from lmc_msgs_py.policy import load_policy
-from lmc_sim_bridge.cli import segment as segment_cli
+from lmc import segment as segment_cli
 
 TOL_S = 0.1
 

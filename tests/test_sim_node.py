@@ -7,14 +7,14 @@ import time
 
 import pytest
 
-from lmc_sim_bridge.cli.procs import NodeGroup
+from lmc.procs import NodeGroup
 
 pytestmark = pytest.mark.ros
 
 
 @pytest.fixture
 def client():
-    from lmc_sim_bridge.cli.ros_client import RosClient
+    from lmc.ros_client import RosClient
 
     c = RosClient("test_client")
     yield c

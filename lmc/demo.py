@@ -16,7 +16,7 @@ def _angle_deg(q1, q2):
 def unseen_starts(world, n, demo_starts):
     """``n`` start poses from the convergence grid, none of them a demonstration's: each is at least 10 mm or
     3 deg away from every demonstration start pose (position (3,), quat_xyzw (4,))."""
-    from lmc_sim_bridge.cli.convergence import start_grid
+    from lmc.bench.convergence import start_grid
 
     grid = start_grid(world, 36)
     demo_starts = [(np.asarray(p, float), np.asarray(q, float)) for p, q in demo_starts]
@@ -53,9 +53,9 @@ def run_demo(world="valley", out="lmc-demo-out", seed=0, n_demos=2, n_starts=5, 
     """The whole pipeline on one world; returns the per-start results."""
     from lmc_learning.pipeline import learn_from_bags
     from lmc_msgs_py.bags import read_demo
-    from lmc_sim_bridge.cli.execute import execute_over_dds
-    from lmc_sim_bridge.cli.plots import plot_demo
-    from lmc_sim_bridge.cli.record import record_demos
+    from lmc.execute import execute_over_dds
+    from lmc.plots import plot_demo
+    from lmc.record import record_demos
     from lmc_sim_bridge.nodes.teacher_node import make_teacher
     from lmc_sim_bridge.worlds import get_world
 

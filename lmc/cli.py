@@ -34,7 +34,7 @@ def _add_record(sub):
 
 
 def _cmd_record(a):
-    from lmc_sim_bridge.cli.record import record_demos
+    from lmc.record import record_demos
 
     topics = [t for t in a.topics.split(",") if t] if a.topics else None
     record_demos(a.world, a.count, a.out, seed=a.seed, gui=a.gui, timeout=a.timeout, topics=topics,
@@ -60,7 +60,7 @@ def _add_plot_demo(sub):
 
 def _cmd_plot_demo(a):
     from lmc_msgs_py.bags import read_demo
-    from lmc_sim_bridge.cli.plots import plot_demo
+    from lmc.plots import plot_demo
 
     demo = read_demo(a.bag, pose_topic=a.pose_topic, wrench_topic=a.wrench_topic)
     plot_demo(demo, a.output)
@@ -128,14 +128,14 @@ def _add_bench(sub):
     c.add_argument("--json", default=None, metavar="OUT")
     c.add_argument("--plot", default=None, metavar="FILE.png")
     c.set_defaults(func=_cmd_bench_convergence)
-    from lmc_sim_bridge.cli.bench_search import add_parser as add_bench_search
+    from lmc.bench.search import add_parser as add_bench_search
 
     add_bench_search(bsub)
     p.set_defaults(func=lambda a: p.print_help() or 2)
 
 
 def _cmd_bench_convergence(a):
-    from lmc_sim_bridge.cli import convergence as cv
+    from lmc.bench import convergence as cv
 
     if a.starts < 1:
         raise ValueError(f"--starts: expected at least 1, got {a.starts}")
@@ -166,14 +166,14 @@ def _add_demo(sub):
 
 
 def _cmd_demo(a):
-    from lmc_sim_bridge.cli.demo import run_demo
+    from lmc.demo import run_demo
 
     results = run_demo(a.world, a.out, seed=a.seed, n_demos=a.demos, n_starts=a.starts)
     return 0 if all(r["success"] for r in results) else 1
 
 
 def _add_segment(sub):
-    from lmc_sim_bridge.cli.segment import add_parser
+    from lmc.segment import add_parser
 
     add_parser(sub)
 

@@ -1,6 +1,6 @@
 """``lmc bench convergence``: one learned policy from many start poses, with the task object moved, against
 record-and-replay, a DMP, and the same LMC made stiff on every axis. All run through the executor's core
-under the same impedance law and limits (see :mod:`lmc_sim_bridge.cli.trials`)."""
+under the same impedance law and limits (see :mod:`lmc.bench.trials`)."""
 from __future__ import annotations
 
 import json
@@ -94,7 +94,7 @@ def object_offsets(world, n, seed, scale=1.0):
 
 
 def _one(args):
-    from lmc_sim_bridge.cli.trials import run_trial
+    from lmc.bench.trials import run_trial
 
     world, policy, pos, quat, method, demos, offset, max_time = args
     r = run_trial(world, policy, pos, quat, method=method, demos=demos, object_offset=offset, max_time=max_time)
@@ -204,7 +204,7 @@ def bench_convergence(world, n_starts=36, methods=METHODS, object_offset_scale=1
     jobs = [(world, policy, p.tolist(), list(q), m, demos, off, max_time)
             for m in methods for (p, q), off in zip(starts, offsets)]
     workers = workers or os.cpu_count() or 1
-    from lmc_sim_bridge.cli.trials import run_jobs
+    from lmc.bench.trials import run_jobs
 
     results = run_jobs(_one, jobs, workers, say, "bench")
     out = {"world": world, "seed": seed, "object_offset_scale": object_offset_scale,

@@ -1,6 +1,6 @@
 """``lmc segment BAG...``: segment demonstrations into phases (input-driven AR-HMM, issue 5).
 
-Registered by ``lmc_sim_bridge.cli`` through :func:`add_parser`; heavy imports happen only when it runs.
+Registered by ``lmc.cli`` through :func:`add_parser`; heavy imports happen only when it runs.
 """
 from __future__ import annotations
 

@@ -29,8 +29,8 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
 
     from lmc_msgs_py.bag_writer import check_max_rate
     from lmc_msgs_py.bags import bag_info, summary_line
-    from lmc_sim_bridge.cli.procs import NodeGroup
-    from lmc_sim_bridge.cli.ros_client import RosClient
+    from lmc.procs import NodeGroup
+    from lmc.ros_client import RosClient
     from lmc_sim_bridge.nodes.teacher_node import make_teacher
     from lmc_sim_bridge.worlds import get_world
 

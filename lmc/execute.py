@@ -46,8 +46,8 @@ def execute_over_dds(policy_path, world, starts, *, object_offset=(0.0, 0.0, 0.0
     """
     from std_msgs.msg import String
 
-    from lmc_sim_bridge.cli.procs import NodeGroup
-    from lmc_sim_bridge.cli.ros_client import RosClient
+    from lmc.procs import NodeGroup
+    from lmc.ros_client import RosClient
     from lmc_sim_bridge.worlds import get_world, goal_test
 
     spec = get_world(world, object_offset=tuple(object_offset))

@@ -2,14 +2,14 @@
 walk, in the physics (issue 6).
 
 Every method runs through the executor's core (:class:`~lmc_control.executor_core.ExecutorCore`, lockstep,
-as :mod:`lmc_sim_bridge.cli.trials`) with the same :class:`~lmc_control.search_controller.SearchController`:
+as :mod:`lmc.bench.trials`) with the same :class:`~lmc_control.search_controller.SearchController`:
 the same impedance law, press, feed-forward of eq. 5.3, speed (10 mm/s), limits and time budget; only the
 planned path differs. The hole's true position is drawn per trial (seeded, the same for every method) from
 the world's offset distribution around the nominal one; every search starts above the nominal hole.
 
-Register in ``lmc_sim_bridge/cli/__init__.py`` (inside ``_add_bench``, after the convergence parser)::
+Register in ``lmc/__init__.py`` (inside ``_add_bench``, after the convergence parser)::
 
-    from lmc_sim_bridge.cli.bench_search import add_parser as _add_bench_search; _add_bench_search(bsub)
+    from lmc.bench.search import add_parser as _add_bench_search; _add_bench_search(bsub)
 """
 from __future__ import annotations
 
@@ -129,7 +129,7 @@ def run_search_trial(world, policy, hole_offset, *, max_time=None, steps_per_com
     from lmc_control.executor_core import ExecutorCore
     from lmc_control.search_controller import search_controller_factory
     from lmc_learning.search import check_in_workspace
-    from lmc_sim_bridge.cli.trials import run_lockstep
+    from lmc.bench.trials import run_lockstep
     from lmc_sim_bridge.physics import World
     from lmc_sim_bridge.worlds import get_world
 
@@ -183,7 +183,7 @@ def _trial_job(args):
 
 
 def _run_jobs(jobs, workers, say):
-    from lmc_sim_bridge.cli.trials import run_jobs
+    from lmc.bench.trials import run_jobs
 
     return run_jobs(_trial_job, jobs, workers, say, "bench search")
 
@@ -371,7 +371,7 @@ def _cmd(a):
 
 
 def main(argv=None):
-    """Standalone entry (``python -m lmc_sim_bridge.cli.bench_search ...``) until it is registered."""
+    """Standalone entry (``python -m lmc.bench.search ...``) until it is registered."""
     import argparse
 
     parser = argparse.ArgumentParser(prog="lmc bench")

@@ -1,0 +1,4 @@
+"""``python -m lmc`` = ``lmc``."""
+from lmc.cli import main
+
+raise SystemExit(main())
