@@ -6,7 +6,10 @@ registers topics, writes and flushes. No rclpy here.
 Crash safety: the ``rosbags`` MCAP writer keeps up to 1 MiB of messages in an in-memory chunk until the
 chunk fills. We close the chunk and flush the file at least every ``flush_interval`` seconds (and whenever
 the queue runs dry), so after a SIGKILL the file holds everything received up to ~``flush_interval`` before
-the kill; ``lmc_msgs_py.bags.repair_bag`` then rebuilds the summary and metadata.yaml.
+the kill; ``lmc_msgs_py.bag_repair.repair_bag`` then rebuilds the summary and metadata.yaml.
+
+Checksums: once the bag is closed, every chunk, the data section and the summary get their CRC32
+(:func:`lmc_msgs_py.mcap_crc.add_crcs`), so a reader can tell a damaged file from a good one.
 
 Compression: ``compression="zstd"`` compresses every MCAP chunk with zstd (MCAP's own chunk compression,
 the kind the MCAP storage plugin's ``zstd_fast``/``zstd_small`` presets write; metadata.yaml says no
@@ -22,6 +25,8 @@ import struct
 import threading
 import time
 from pathlib import Path
+
+from .mcap_crc import add_crcs
 
 _STAMP = struct.Struct("<iI")
 _STAMP_BE = struct.Struct(">iI")
@@ -228,6 +233,7 @@ class ThreadedBagWriter:
                 self._thread.join(timeout)
                 if self.error is None:
                     self._writer.close()
+                    add_crcs(self.mcap_path)
                 else:
                     try:
                         self._writer.close()

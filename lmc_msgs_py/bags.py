@@ -10,20 +10,24 @@ The messages we read most (PoseStamped, WrenchStamped, TwistStamped, Vector3Stam
 small CDR reader of our own (~1 µs a message; ``rosbags``' generic deserializer is the fallback), and
 written the same way. Nothing here imports rclpy.
 
-``python -m lmc_msgs_py.bags BAG [--repair]`` prints what a bag holds (``lmc bag-info`` does the same).
+Before a bag is read, its MCAP file is checked against its CRC32s (:mod:`.mcap_crc`; bags written here carry
+them); the samples must then pass the time rule and the plausibility bounds of :mod:`.bag_checks`. Every
+failure is a :class:`BagError` naming the bag, the byte offset or the sample, and what was expected.
+``lmc bag-info BAG [--repair]`` (:mod:`.bag_cli`) prints what a bag holds; :mod:`.bag_repair` rebuilds one.
 """
 from __future__ import annotations
 
 import math
 import os
-import shutil
 import struct
 from pathlib import Path
 
 import numpy as np
 
 from . import names
+from .bag_checks import SampleError, check_pose_samples, check_time_order, check_wrench_samples
 from .demo import Demo
+from .mcap_crc import add_crcs, check_mcap
 
 NS = 1_000_000_000
 CONTACT_FORCE_N = 1.0
@@ -132,12 +136,18 @@ def _open_reader(bag_path):
         with path.open("rb") as f:
             if f.read(8) != MCAP_MAGIC:
                 raise BagError(f"{path}: not an MCAP file (bad magic)")
+    hint = f"; `lmc bag-info --repair {path}` rebuilds it from the intact parts" if path.is_dir() else ""
+    for mcap in (sorted(path.glob("*.mcap")) if path.is_dir() else [path]):
+        problems = check_mcap(mcap)
+        if problems:
+            more = f" (and {len(problems) - 1} more damaged place(s))" if len(problems) > 1 else ""
+            raise BagError(f"{path}: {mcap.name} is damaged at {problems[0]}{more}{hint}")
     try:
         reader = Reader(path)
         reader.open()
-    except Exception as exc:
-        hint = f"; try `lmc bag-info --repair {path}`" if path.is_dir() else ""
-        raise BagError(f"{path}: cannot read bag: {exc}{hint}") from exc
+    except Exception as exc:  # noqa: BLE001 -- rosbags raises many types for a bad file; all mean the same
+        raise BagError(f"{path}: cannot read bag: {' '.join(str(exc).split()) or type(exc).__name__}{hint}") \
+            from exc
     return reader
 
 
@@ -171,28 +181,44 @@ def _find_topic(reader, given, suffix, required, what, path):
     return found
 
 
-def _read_raw(reader, conn_lists):
+def _read_raw(reader, conn_lists, path):
     """One pass over the bag: {topic: [(log_time, data), ...]} for the connections in ``conn_lists``."""
     wanted = [c for conns in conn_lists if conns for c in conns]
     raw = {c.topic: [] for c in wanted}
-    for conn, ts, data in reader.messages(wanted):
-        raw[conn.topic].append((ts, data))
+    try:
+        for conn, ts, data in reader.messages(wanted):
+            raw[conn.topic].append((ts, data))
+    except Exception as exc:  # noqa: BLE001 -- an index or record that does not parse, whatever the type
+        n = sum(len(v) for v in raw.values())
+        raise _unreadable(path, n, exc) from exc
     return raw
 
 
+def _unreadable(path, n, exc):
+    return BagError(f"{path}: cannot read past message {n} ({type(exc).__name__}: "
+                    f"{' '.join(str(exc).split())[:160]}); `lmc bag-info --repair {path}` keeps what is intact")
+
+
 def _read_stamped(raw, conns, path, frame=names.WORLD_FRAME):
-    """Stamps (ns, int64, sorted, unique) and values (m, k) of a Header+float64 topic; NaN rows dropped."""
+    """Stamps (ns, int64, strictly increasing) and values (m, k) of a Header+float64 topic.
+
+    Rows with NaN/inf are dropped (counted in the third return value), then the time rule of
+    :func:`~lmc_msgs_py.bag_checks.check_time_order` applies (repeats dropped and counted in the fourth).
+    """
     msgtype = conns[0].msgtype
+    topic = conns[0].topic
     if msgtype not in N_DOUBLES:
-        raise BagError(f"{path}: topic {conns[0].topic} has type {msgtype}, expected one of "
-                       f"{sorted(N_DOUBLES)}")
+        raise BagError(f"{path}: topic {topic} has type {msgtype}, expected one of {sorted(N_DOUBLES)}")
     stamps, rows, frames = [], [], set()
-    for _, data in raw[conns[0].topic]:
-        st, fr, vals = _decode(data, msgtype)
+    for i, (_, data) in enumerate(raw[topic]):
+        try:
+            st, fr, vals = _decode(data, msgtype)
+        except Exception as exc:  # noqa: BLE001 -- CDR that does not parse, whichever decoder noticed it
+            raise BagError(f"{path}: {topic} message {i} does not decode as {msgtype} ({type(exc).__name__}: "
+                           f"{' '.join(str(exc).split())[:120]})") from exc
         stamps.append(st)
         rows.append(vals)
         frames.add(fr)
-    topic = conns[0].topic
     bad = {f for f in frames if f.lstrip("/") != frame}
     if bad:
         raise BagError(f"{path}: topic {topic} is in frame(s) {sorted(bad)}, expected {frame!r}")
@@ -201,13 +227,11 @@ def _read_stamped(raw, conns, path, frame=names.WORLD_FRAME):
     vals = np.asarray(rows, dtype=float).reshape(-1, n_doubles)
     ok = np.isfinite(vals).all(axis=1)
     dropped = int((~ok).sum())
-    st, vals = st[ok], vals[ok]
-    order = np.argsort(st, kind="stable")
-    st, vals = st[order], vals[order]
-    if len(st):
-        keep = np.concatenate([[True], np.diff(st) > 0])
-        st, vals = st[keep], vals[keep]
-    return st, vals, dropped
+    try:
+        st, vals, repeated = check_time_order(st[ok], vals[ok], topic)
+    except SampleError as exc:
+        raise BagError(f"{path}: {exc}") from None
+    return st, vals, dropped, repeated
 
 
 def _hold(t_src_ns, values, t_ns):
@@ -236,13 +260,16 @@ def read_demo(bag_path, pose_topic=None, wrench_topic=None, intent_topic=None, p
         (held constant outside its range); intent and phase held from their last message (zero-order hold).
         All stamps are header stamps, except the phase's (Int32 has no header: bag log time). ``meta`` holds
         ``bag``, ``topics``, ``stamp0_ns`` (absolute stamp of t = 0), ``dropped_nan`` (samples dropped for
-        NaN/inf, all topics), ``dropped_nan_by_topic``, ``n_wrench``, ``rate_hz`` (pose rate).
+        NaN/inf, all topics), ``dropped_nan_by_topic``, ``dropped_repeated`` (messages sent twice, same stamp
+        and values), ``dropped_repeated_by_topic``, ``n_wrench``, ``rate_hz`` (pose rate).
 
     Raises
     ------
     BagError
-        Not a bag; no pose or wrench topic (the message names the topics present); a frame other than
-        ``world``; no finite pose or wrench sample.
+        Not a bag; a damaged MCAP file (byte offset and topics); no pose or wrench topic (the message names
+        the topics present); a frame other than ``world``; no finite pose or wrench sample; a message that
+        does not decode; stamps against the time rule or a sample beyond the plausibility bounds
+        (:mod:`.bag_checks`; the sample is named).
     """
     path = Path(bag_path)
     reader = _open_reader(path)
@@ -251,14 +278,20 @@ def read_demo(bag_path, pose_topic=None, wrench_topic=None, intent_topic=None, p
         wconns = _find_topic(reader, wrench_topic, names.FT_WRENCH, True, "wrench", path)
         iconns = _find_topic(reader, intent_topic, names.TEACHER_INTENT, False, "intent", path)
         phconns = _find_topic(reader, phase_topic, names.TEACHER_PHASE, False, "phase", path)
-        raw = _read_raw(reader, [pconns, wconns, iconns, phconns])
-        dropped = {}
-        tp, pose, dropped[pconns[0].topic] = _read_stamped(raw, pconns, path)
-        tw, wrench, dropped[wconns[0].topic] = _read_stamped(raw, wconns, path)
+        raw = _read_raw(reader, [pconns, wconns, iconns, phconns], path)
+        dropped, repeated = {}, {}
+        ptopic, wtopic = pconns[0].topic, wconns[0].topic
+        tp, pose, dropped[ptopic], repeated[ptopic] = _read_stamped(raw, pconns, path)
+        tw, wrench, dropped[wtopic], repeated[wtopic] = _read_stamped(raw, wconns, path)
         if len(tp) == 0:
-            raise BagError(f"{path}: pose topic {pconns[0].topic} has no finite message")
+            raise BagError(f"{path}: pose topic {ptopic} has no finite message")
         if len(tw) == 0:
-            raise BagError(f"{path}: wrench topic {wconns[0].topic} has no finite message")
+            raise BagError(f"{path}: wrench topic {wtopic} has no finite message")
+        try:
+            check_pose_samples(tp, pose, ptopic)
+            check_wrench_samples(tw, wrench, wtopic)
+        except SampleError as exc:
+            raise BagError(f"{path}: {exc}") from None
         t0 = int(tp[0])
         t = (tp - t0) / NS
         tw_s = (tw - t0) / NS
@@ -266,16 +299,21 @@ def read_demo(bag_path, pose_topic=None, wrench_topic=None, intent_topic=None, p
 
         intent = None
         if iconns:
-            ti, iv, dropped[iconns[0].topic] = _read_stamped(raw, iconns, path)
+            itopic = iconns[0].topic
+            ti, iv, dropped[itopic], repeated[itopic] = _read_stamped(raw, iconns, path)
             if len(ti):
                 intent = _hold(ti, iv, tp)
         phase = None
         if phconns:
             stamps, vals = [], []
-            for ts, data in raw[phconns[0].topic]:
+            for i, (ts, data) in enumerate(raw[phconns[0].topic]):
                 stamps.append(ts)
-                vals.append(decode_int32(data) if data[1] == 1
-                            else int(_typestore().deserialize_cdr(bytes(data), T_INT32).data))
+                try:
+                    vals.append(decode_int32(data) if data[1] == 1
+                                else int(_typestore().deserialize_cdr(bytes(data), T_INT32).data))
+                except Exception as exc:  # noqa: BLE001 -- CDR that does not parse
+                    raise BagError(f"{path}: {phconns[0].topic} message {i} does not decode as {T_INT32} "
+                                   f"({type(exc).__name__})") from exc
             if stamps:
                 st = np.asarray(stamps, dtype=np.int64)
                 order = np.argsort(st, kind="stable")
@@ -287,7 +325,8 @@ def read_demo(bag_path, pose_topic=None, wrench_topic=None, intent_topic=None, p
         reader.close()
     rate = (len(tp) - 1) / t[-1] if len(tp) > 1 and t[-1] > 0 else float("nan")
     meta = {"bag": str(path), "topics": topics, "stamp0_ns": t0, "dropped_nan": sum(dropped.values()),
-            "dropped_nan_by_topic": dropped, "n_wrench": int(len(tw)), "rate_hz": float(rate)}
+            "dropped_nan_by_topic": dropped, "dropped_repeated": sum(repeated.values()),
+            "dropped_repeated_by_topic": repeated, "n_wrench": int(len(tw)), "rate_hz": float(rate)}
     return Demo(t=t, position_world=pose[:, :3], quat_xyzw=pose[:, 3:7], force_world=wrench_on_pose[:, :3],
                 torque_world=wrench_on_pose[:, 3:], intent_world=intent, phase=phase, name=str(path),
                 meta=meta)
@@ -387,10 +426,26 @@ def write_demo_bag(demo: Demo, bag_dir, rate_hz: float | None = None, namespace:
                 writer.write(conn, st, data)
     finally:
         writer.close()
+    add_crcs(bag_dir / f"{bag_dir.name}.mcap")
     return bag_dir
 
 
 # ============================================================================================ info
+
+def _messages(reader, path):
+    """``reader.messages()``, with any error of the reader as a :class:`BagError` naming the bag."""
+    n = 0
+    it = iter(reader.messages())
+    while True:
+        try:
+            item = next(it)
+        except StopIteration:
+            return
+        except Exception as exc:  # noqa: BLE001 -- an index or record that does not parse, whatever the type
+            raise _unreadable(path, n, exc) from exc
+        n += 1
+        yield item
+
 
 def bag_info(bag_path) -> dict:
     """What a bag holds.
@@ -413,7 +468,7 @@ def bag_info(bag_path) -> dict:
     try:
         conns = list(reader.connections)
         first, last, counts, contact = {}, {}, {}, {}
-        for conn, ts, data in reader.messages():
+        for conn, ts, data in _messages(reader, path):
             key = conn.topic
             counts[key] = counts.get(key, 0) + 1
             if key not in first or ts < first[key]:
@@ -421,7 +476,11 @@ def bag_info(bag_path) -> dict:
             if key not in last or ts > last[key]:
                 last[key] = ts
             if conn.msgtype == T_WRENCH:
-                _, _, v = _decode(data, T_WRENCH)
+                try:
+                    _, _, v = _decode(data, T_WRENCH)
+                except Exception as exc:  # noqa: BLE001 -- CDR that does not parse
+                    raise BagError(f"{path}: {key} message {counts[key] - 1} does not decode as {T_WRENCH} "
+                                   f"({type(exc).__name__})") from exc
                 c = contact.setdefault(key, [0, 0])
                 c[1] += 1
                 if math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) > CONTACT_FORCE_N:
@@ -469,309 +528,3 @@ def summary_line(info: dict) -> str:
     cf = "-" if info["contact_fraction"] is None else f"{100 * info['contact_fraction']:.0f} %"
     return (f"{info['path']}: {info['message_count']} messages, {rate}, {info['duration_s']:.2f} s, "
             f"contact {cf}")
-
-
-# ============================================================================================ repair
-
-_U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
-_MSG_HEAD = struct.Struct("<HIQQ")
-
-
-def _str(buf, off):
-    (n,) = _U32.unpack_from(buf, off)
-    off += 4
-    return bytes(buf[off:off + n]).decode(), off + n
-
-
-def _bytes(buf, off, width=_U32):
-    (n,) = width.unpack_from(buf, off)
-    off += width.size
-    return bytes(buf[off:off + n]), off + n
-
-
-class _Scan:
-    """Everything recoverable from an MCAP byte string, summary or not."""
-
-    def __init__(self):
-        self.schemas = {}  # id -> (name, encoding, data)
-        self.channels = {}  # id -> (schema_id, topic, encoding, metadata dict)
-        self.messages = []  # (channel_id, log_time, data)
-        self.complete = False  # a footer was found
-        self.lost_bytes = 0
-        self.lost_chunks = 0
-        self.compressions = set()  # chunk compressions seen ("" is none)
-
-    def records(self, buf, off, end, top):
-        """Parse records in buf[off:end]; returns the offset after the last complete record."""
-        while off + 9 <= end:
-            op = buf[off]
-            (length,) = _U64.unpack_from(buf, off + 1)
-            body = off + 9
-            if body + length > end:
-                if top and op == 0x06:
-                    self.partial_chunk(buf, body, end)
-                break
-            self.record(op, buf, body, body + length)
-            off = body + length
-            if op == 0x02:
-                self.complete = True
-                break
-        return off
-
-    def record(self, op, buf, off, end):
-        if op == 0x03:  # schema
-            (sid,) = _U16.unpack_from(buf, off)
-            name, o = _str(buf, off + 2)
-            enc, o = _str(buf, o)
-            data, _ = _bytes(buf, o)
-            self.schemas[sid] = (name, enc, data)
-        elif op == 0x04:  # channel
-            cid, sid = struct.unpack_from("<HH", buf, off)
-            topic, o = _str(buf, off + 4)
-            enc, o = _str(buf, o)
-            (mlen,) = _U32.unpack_from(buf, o)
-            o += 4
-            meta, mend = {}, o + mlen
-            while o < mend:
-                k, o = _str(buf, o)
-                v, o = _str(buf, o)
-                meta[k] = v
-            self.channels[cid] = (sid, topic, enc, meta)
-        elif op == 0x05:  # message
-            cid, _, log_time, _ = _MSG_HEAD.unpack_from(buf, off)
-            self.messages.append((cid, log_time, bytes(buf[off + 22:end])))
-        elif op == 0x06:  # chunk
-            inner = self.chunk_records(buf, off, end)
-            if inner is not None:
-                self.records(inner, 0, len(inner), False)
-
-    @staticmethod
-    def _chunk_head(buf, off):
-        o = off + 8 + 8 + 8 + 4
-        compression, o = _str(buf, o)
-        (rlen,) = _U64.unpack_from(buf, o)
-        return compression, o + 8, rlen
-
-    def chunk_records(self, buf, off, end):
-        compression, o, rlen = self._chunk_head(buf, off)
-        self.compressions.add(compression)
-        raw = buf[o:o + rlen]
-        if compression == "":
-            return raw
-        try:
-            if compression == "zstd":
-                try:
-                    from compression import zstd
-                except ImportError:
-                    from backports import zstd
-                return zstd.decompress(bytes(raw))
-            if compression == "lz4":
-                from lz4.frame import decompress
-                return decompress(bytes(raw))
-        except Exception:
-            pass
-        self.lost_chunks += 1
-        return None
-
-    def partial_chunk(self, buf, off, end):
-        """A chunk cut short by a kill: keep its complete records if it is uncompressed."""
-        try:
-            compression, o, _ = self._chunk_head(buf, off)
-        except (struct.error, UnicodeDecodeError):
-            return
-        self.compressions.add(compression)
-        if compression != "" or o > end:
-            self.lost_chunks += 1
-            return
-        self.records(buf[o:end], 0, end - o, False)
-
-
-def scan_mcap(path) -> _Scan:
-    """Read every complete schema, channel and message record of an MCAP file, even one cut short."""
-    buf = memoryview(Path(path).read_bytes())
-    if bytes(buf[:8]) != MCAP_MAGIC:
-        raise BagError(f"{path}: not an MCAP file (bad magic)")
-    scan = _Scan()
-    off = scan.records(buf, 8, len(buf), True)
-    scan.lost_bytes = 0 if scan.complete else len(buf) - off
-    return scan
-
-
-def _msgdef_types(msgdef: str, name: str) -> dict:
-    """rosbags type dict from a ros2msg schema text (the type and its dependencies)."""
-    from rosbags.typesys import get_types_from_msg
-    types = {}
-    sep = "=" * 80
-    parts = msgdef.split(sep)
-    types.update(get_types_from_msg(parts[0].strip() + "\n", name))
-    for part in parts[1:]:
-        lines = part.strip().splitlines()
-        if lines and lines[0].startswith("MSG: "):
-            sub = lines[0][5:].strip()
-            if "/msg/" not in sub:
-                sub = sub.replace("/", "/msg/", 1)
-            types.update(get_types_from_msg("\n".join(lines[1:]) + "\n", sub))
-    return types
-
-
-def _bag_healthy(path: Path) -> bool:
-    try:
-        reader = _open_reader(path)
-    except BagError:
-        return False
-    try:
-        n = sum(1 for _ in reader.messages())
-        return n == reader.message_count
-    except Exception:
-        return False
-    finally:
-        reader.close()
-
-
-def repair_bag(bag_path, *, force: bool = False) -> dict:
-    """Rebuild a bag whose recorder died (SIGKILL, power loss): MCAP without summary/index, metadata.yaml
-    missing or stale.
-
-    Every complete message record in the bag's MCAP file(s) is kept (also those in a chunk cut short, if it
-    is uncompressed; a compressed chunk cut short is lost and counted in ``lost_chunks``), sorted by log
-    time, and written to a fresh rosbag2 v9 MCAP bag in the same directory, zstd-compressed if the
-    original had zstd chunks; the original files move to ``BAG/repair-backup[-N]/``.
-
-    Parameters
-    ----------
-    bag_path : str or Path
-        The bag directory.
-    force : bool
-        Rebuild even a bag that reads back fine.
-
-    Returns
-    -------
-    dict
-        ``bag``, ``repaired`` (False when the bag was healthy and ``force`` is False), ``messages``,
-        ``counts`` {topic: n}, ``backup`` (path or None), ``lost_bytes`` (trailing bytes that held no
-        complete message), ``lost_chunks`` (compressed chunks that could not be read), ``sources``,
-        ``compression`` ("zstd" or "none": that of the rebuilt bag).
-    """
-    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
-    from rosbags.rosbag2.metadata import parse_qos
-    path = Path(bag_path)
-    if not path.is_dir():
-        raise BagError(f"{path}: a bag to repair must be a rosbag2 directory")
-    mcaps = sorted(path.glob("*.mcap"))
-    if not mcaps:
-        raise BagError(f"{path}: nothing to repair (no .mcap file)")
-    if not force and _bag_healthy(path):
-        return {"bag": str(path), "repaired": False, "messages": None, "counts": {}, "backup": None,
-                "lost_bytes": 0, "lost_chunks": 0, "sources": [str(m) for m in mcaps], "compression": None}
-
-    from rosbags.typesys import Stores, get_typestore
-    store = get_typestore(Stores.ROS2_JAZZY)
-    messages, lost_bytes, lost_chunks, compressions = [], 0, 0, set()
-    connections = {}  # (topic, type) -> (msgdef, qos text)
-    for seq, m in enumerate(mcaps):
-        scan = scan_mcap(m)
-        lost_bytes += scan.lost_bytes
-        lost_chunks += scan.lost_chunks
-        compressions |= scan.compressions
-        for cid, log_time, data in scan.messages:
-            ch = scan.channels.get(cid)
-            if ch is None or ch[0] not in scan.schemas:
-                continue
-            sname, _, sdata = scan.schemas[ch[0]]
-            key = (ch[1], sname)
-            connections.setdefault(key, (sdata.decode(), ch[3].get("offered_qos_profiles", "")))
-            messages.append((log_time, seq, key, data))
-    messages.sort(key=lambda x: (x[0], x[1]))
-
-    tmp_root = path.parent / f".{path.name}.repair-{os.getpid()}"
-    if tmp_root.exists():
-        shutil.rmtree(tmp_root)
-    tmp_root.mkdir()
-    new_bag = tmp_root / path.name
-    compression = "zstd" if "zstd" in compressions else "none"
-    writer = Writer(new_bag, version=9, storage_plugin=StoragePlugin.MCAP)
-    if compression == "zstd":
-        writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
-    writer.open()
-    counts = {}
-    try:
-        conns = {}
-        for (topic, msgtype), (msgdef, qos_text) in connections.items():
-            if msgtype not in store.fielddefs:
-                try:
-                    store.register(_msgdef_types(msgdef, msgtype))
-                except Exception as exc:
-                    raise BagError(f"{path}: cannot rebuild type {msgtype} of {topic}: {exc}") from exc
-            try:
-                qos = parse_qos(qos_text) if qos_text else []
-            except Exception:
-                qos = []
-            conns[(topic, msgtype)] = writer.add_connection(topic, msgtype, msgdef=msgdef,
-                                                            rihs01=store.hash_rihs01(msgtype),
-                                                            offered_qos_profiles=qos)
-            counts[topic] = 0
-        for log_time, _, key, data in messages:
-            writer.write(conns[key], log_time, data)
-            counts[key[0]] += 1
-    except BaseException:
-        writer.close()
-        shutil.rmtree(tmp_root, ignore_errors=True)
-        raise
-    writer.close()
-
-    backup = path / "repair-backup"
-    k = 2
-    while backup.exists():
-        backup = path / f"repair-backup-{k}"
-        k += 1
-    backup.mkdir()
-    for f in list(path.iterdir()):
-        if f.is_file() and (f.suffix == ".mcap" or f.name == "metadata.yaml"):
-            shutil.move(str(f), str(backup / f.name))
-    for f in new_bag.iterdir():
-        shutil.move(str(f), str(path / f.name))
-    shutil.rmtree(tmp_root, ignore_errors=True)
-    return {"bag": str(path), "repaired": True, "messages": len(messages), "counts": counts,
-            "backup": str(backup), "lost_bytes": lost_bytes, "lost_chunks": lost_chunks,
-            "sources": [str(m) for m in mcaps], "compression": compression}
-
-
-def format_repair(result: dict) -> str:
-    """One or two lines for people about :func:`repair_bag`'s result."""
-    if not result["repaired"]:
-        return f"{result['bag']}: healthy, nothing to repair"
-    return (f"{result['bag']}: rebuilt with {result['messages']} messages "
-            f"({', '.join(f'{t} {n}' for t, n in sorted(result['counts'].items()))}); "
-            f"original kept in {result['backup']}; {result['lost_bytes']} trailing bytes held no complete "
-            f"message" + (f"; {result['lost_chunks']} compressed chunk(s) unreadable"
-                          if result["lost_chunks"] else ""))
-
-
-def main(argv=None) -> int:
-    """``python -m lmc_msgs_py.bags BAG... [--repair] [--json]``: describe (or repair, then describe) bags."""
-    import argparse
-    import json
-    import sys
-    ap = argparse.ArgumentParser(prog="lmc bag-info", description="Describe rosbag2 bags: topics, counts, "
-                                 "rates, duration, contact fraction. --repair rebuilds a bag whose recorder "
-                                 "was killed.")
-    ap.add_argument("bags", nargs="+", help="bag directories")
-    ap.add_argument("--repair", action="store_true", help="rebuild MCAP index and metadata.yaml first")
-    ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    args = ap.parse_args(argv)
-    status = 0
-    for bag in args.bags:
-        try:
-            if args.repair:
-                res = repair_bag(bag)
-                print(json.dumps(res) if args.json else format_repair(res))
-            info = bag_info(bag)
-            print(json.dumps(info) if args.json else format_bag_info(info))
-        except BagError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            status = 1
-    return status
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -47,6 +47,33 @@ import yaml
 SCHEMA = "lmc-policy/1"
 PHASE_KINDS = ("lmc", "search")
 
+MAX_FILE_BYTES = 8 * 1024 * 1024
+"""A policy file larger than this is refused before it is parsed (learned policies are a few kB; a search
+phase with a precomputed path some 100 kB)."""
+
+MAX_ABS = 1e9
+"""No number outside ``diagnostics``, ``source`` and ``hmm.selection`` may exceed this in magnitude: the
+policy's numbers are metres, radians, seconds, newtons and their products, none of which comes near it."""
+
+MOTION_BOUNDS = {
+    "translation": {"speed": 1.0, "stiffness": 1e5, "damping": 1e4},
+    "rotation": {"speed": 2 * np.pi, "stiffness": 1e4, "damping": 1e3},
+}
+"""Upper bounds of a motion block: speed (m/s, rad/s), the largest eigenvalue of the stiffness (N/m,
+N m/rad) and of the damping (N s/m, N m s/rad). They are the limits of a robot arm with a human beside it,
+a factor of ten or more above what demonstrations give; a value beyond them is a corrupted file."""
+
+EXECUTION_BOUNDS = {
+    "leash": (0.0, 0.5), "leash_angle": (0.0, np.pi), "force_limit": (0.0, 200.0),
+    "torque_limit": (0.0, 30.0), "timeout": (0.0, 3600.0), "goal_tolerance": (0.0, 1.0),
+    "goal_distance": (0.0, 10.0), "goal_along": (-10.0, 10.0), "contact_force": (0.0, 200.0),
+    "contact_torque": (0.0, 30.0), "stall_speed": (0.0, 1.0), "stall_angular_speed": (0.0, 2 * np.pi),
+    "stall_time": (0.0, 3600.0), "taut_fraction": (0.0, 1.0), "max_dt": (0.0, 1.0),
+}
+"""The keys a phase's ``execution:`` block may hold (``goal_position`` besides: 3 numbers within 10 m of the
+origin), each with its (low, high) bounds: m, rad, N, N m, s, m/s, rad/s, and fractions. The force and
+torque limits are the saturation of the commanded wrench: a bound keeps a file from switching it off."""
+
 
 class PolicyError(ValueError):
     """A policy file (or dict) that does not follow ``lmc-policy/1``; the message names the field."""
@@ -93,17 +120,28 @@ def _psd3(value, where):
     return arr
 
 
-def _number(value, where, minimum=None, allow_null=False):
+def _number(value, where, minimum=None, allow_null=False, maximum=None):
     if value is None and allow_null:
         return None
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
         raise PolicyError(f"{where}: expected a finite number, got {_describe(value)}")
     if minimum is not None and value < minimum:
         raise PolicyError(f"{where}: expected a number >= {minimum}, got {value}")
+    if maximum is not None and value > maximum:
+        raise PolicyError(f"{where}: expected a number <= {maximum:.6g}, got {value:.6g}")
     return float(value)
 
 
-def _check_motion(block, where):
+def _max_eig_at_most(arr, bound, where, unit):
+    top = float(np.linalg.eigvalsh(arr).max())
+    if top > bound:
+        raise PolicyError(f"{where}: largest eigenvalue {top:.4g} {unit} exceeds the bound {bound:.4g} {unit}")
+
+
+_UNITS = {"translation": ("m/s", "N/m", "N s/m"), "rotation": ("rad/s", "N m/rad", "N m s/rad")}
+
+
+def _check_motion(block, where, part="translation"):
     if not isinstance(block, dict):
         raise PolicyError(f"{where}: expected a mapping, got {_describe(block)}")
     for key in ("desired_direction", "speed", "compliant_axes", "stiffness", "damping"):
@@ -112,13 +150,16 @@ def _check_motion(block, where):
     d = _vec3(block["desired_direction"], f"{where}.desired_direction", allow_null=True)
     if d is not None and abs(np.linalg.norm(d) - 1.0) > 1e-3:
         raise PolicyError(f"{where}.desired_direction: expected a unit vector, got norm {np.linalg.norm(d):.4g}")
-    _number(block["speed"], f"{where}.speed", minimum=0.0)
+    bounds, units = MOTION_BOUNDS[part], _UNITS[part]
+    _number(block["speed"], f"{where}.speed", minimum=0.0, maximum=bounds["speed"])
     axes = block["compliant_axes"]
     if not isinstance(axes, list) or len(axes) > 3:
         raise PolicyError(f"{where}.compliant_axes: expected a list of 0-3 unit vectors, got {_describe(axes)}")
     axes_arr = [_vec3(a, f"{where}.compliant_axes[{i}]") for i, a in enumerate(axes)]
     K = _psd3(block["stiffness"], f"{where}.stiffness")
-    _psd3(block["damping"], f"{where}.damping")
+    _max_eig_at_most(K, bounds["stiffness"], f"{where}.stiffness", units[1])
+    _max_eig_at_most(_psd3(block["damping"], f"{where}.damping"), bounds["damping"], f"{where}.damping",
+                     units[2])
     for i, a in enumerate(axes_arr):
         a = a / np.linalg.norm(a)
         if np.linalg.norm(K @ a) > 1e-6 * max(1.0, np.abs(K).max()):
@@ -357,18 +398,74 @@ def validate_policy(policy) -> dict:
             for part in ("translation", "rotation"):
                 if part not in ph:
                     raise PolicyError(f"{where}.{part}: missing")
-                _check_motion(ph[part], f"{where}.{part}")
-            _number(ph.get("pitch"), f"{where}.pitch", allow_null=True)
+                _check_motion(ph[part], f"{where}.{part}", part)
+            pitch = _number(ph.get("pitch"), f"{where}.pitch", allow_null=True)
+            if pitch is not None and abs(pitch) > 1.0:
+                raise PolicyError(f"{where}.pitch: expected |pitch| <= 1 m/rad, got {pitch:.6g}")
         elif kind == "search":
             if "search" not in ph:
                 raise PolicyError(f"{where}.search: missing (SearchLearner.to_dict())")
             _check_search_block(ph["search"], f"{where}.search")
-        ex = ph.get("execution", {})
-        if not isinstance(ex, dict):
-            raise PolicyError(f"{where}.execution: expected a mapping")
+        _check_execution(ph.get("execution", {}), f"{where}.execution")
     if "hmm" in policy and not isinstance(policy["hmm"], dict):
         raise PolicyError("hmm: expected a mapping")
+    _check_numbers(policy, "")
     return policy
+
+
+def _check_execution(block, where):
+    if block is None:
+        return
+    if not isinstance(block, dict):
+        raise PolicyError(f"{where}: expected a mapping, got {_describe(block)}")
+    for key, value in block.items():
+        at = f"{where}.{key}"
+        if value is None:
+            continue
+        if key == "goal_position":
+            p = _vec3(value, at)
+            if np.abs(p).max() > 10.0:
+                raise PolicyError(f"{at}: expected a point within 10 m of the world origin, got {p.tolist()}")
+            continue
+        if key not in EXECUTION_BOUNDS:
+            raise PolicyError(f"{at}: unknown execution setting; valid: {sorted([*EXECUTION_BOUNDS, 'goal_position'])}")
+        lo, hi = EXECUTION_BOUNDS[key]
+        _number(value, at, minimum=lo, maximum=hi)
+
+
+_FREE_FORM = ("diagnostics", "source", "selection", "warnings")
+"""Blocks of free-form plain types (reports for people): not held to :data:`MAX_ABS` or to finiteness."""
+
+
+def _check_numbers(node, where):
+    """Every number finite and within :data:`MAX_ABS`, outside the free-form blocks; no non-plain types."""
+    if isinstance(node, dict):
+        for key, value in node.items():
+            if key in _FREE_FORM:
+                continue
+            _check_numbers(value, f"{where}.{key}" if where else str(key))
+    elif isinstance(node, (list, tuple)):
+        for i, value in enumerate(node):
+            _check_numbers(value, f"{where}[{i}]")
+    elif isinstance(node, (bool, str)) or node is None:
+        return
+    elif isinstance(node, (int, float, np.integer, np.floating)):
+        if not np.isfinite(node) or abs(node) > MAX_ABS:
+            raise PolicyError(f"{where}: expected a finite number of magnitude <= {MAX_ABS:.0e}, got {node!r}")
+    else:
+        raise PolicyError(f"{where}: expected plain YAML types, got {type(node).__name__}")
+
+
+class _NoAliasLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses anchors' aliases: policies never need them, and nested aliases let a
+    2 kB file expand to gigabytes (a "billion laughs" file)."""
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.events.AliasEvent):
+            event = self.peek_event()
+            raise yaml.composer.ComposerError(None, None, "YAML aliases (*name) are not allowed in a policy file",
+                                              event.start_mark)
+        return super().compose_node(parent, index)
 
 
 def to_plain(obj):
@@ -406,13 +503,25 @@ def new_policy(phases, bags=(), hmm=None, **extra) -> dict:
     return to_plain(pol)
 
 
+class _NoAliasDumper(yaml.SafeDumper):
+    """Writes an object referenced twice out twice: :func:`load_policy` refuses aliases."""
+
+    def ignore_aliases(self, data):
+        return True
+
+
+def dump_policy(policy) -> str:
+    """A policy (or any plain-type dict) as YAML text without anchors or aliases, keys in their order."""
+    return yaml.dump(to_plain(policy), Dumper=_NoAliasDumper, sort_keys=False, default_flow_style=None)
+
+
 def save_policy(policy, path) -> Path:
     """Validate and write a policy as YAML; returns the path."""
     policy = to_plain(policy)
     validate_policy(policy)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(yaml.safe_dump(policy, sort_keys=False, default_flow_style=None))
+    path.write_text(dump_policy(policy))
     return path
 
 
@@ -420,11 +529,20 @@ def load_policy(path) -> dict:
     """Read and validate a policy file; :class:`PolicyError` names what is wrong."""
     path = Path(path)
     if not path.is_file():
-        raise PolicyError(f"{path}: no such policy file")
+        raise PolicyError(f"{path}: no such policy file" + (" (it is a directory)" if path.is_dir() else ""))
     try:
-        data = yaml.safe_load(path.read_text())
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise PolicyError(f"{path}: {size} bytes; a policy file holds at most {MAX_FILE_BYTES} bytes")
+        data = yaml.load(path.read_bytes().decode("utf-8"), Loader=_NoAliasLoader)  # noqa: S506 (safe loader)
+    except UnicodeDecodeError as exc:
+        raise PolicyError(f"{path}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
+    except OSError as exc:
+        raise PolicyError(f"{path}: cannot read ({exc.strerror})") from None
     except yaml.YAMLError as exc:
-        raise PolicyError(f"{path}: not valid YAML ({exc})") from None
+        raise PolicyError(f"{path}: not valid YAML ({' '.join(str(exc).split())})") from None
+    except RecursionError:
+        raise PolicyError(f"{path}: nested too deeply to be a policy") from None
     try:
         return validate_policy(data)
     except PolicyError as exc:

@@ -8,7 +8,7 @@ import pytest
 from test_recorder import run_recorder
 from test_bags import _data_end, assert_demo_equal, read_all_mcap, read_all_rosbags, synthetic_demo
 
-from lmc_msgs_py import bags
+from lmc_msgs_py import bag_cli, bag_repair, bags
 from lmc_msgs_py.bag_writer import COMPRESSIONS, ThreadedBagWriter, check_compression
 
 
@@ -101,8 +101,8 @@ def test_our_readers_on_a_zstd_bag(written):
     assert bags.bag_info(packed)["message_count"] == 12000
     info_plain, info_packed = bags.bag_info(plain), bags.bag_info(packed)
     assert info_packed["topics"] == info_plain["topics"]
-    assert bags.main([str(packed)]) == 0
-    assert not bags.repair_bag(packed)["repaired"]  # healthy
+    assert bag_cli.main([str(packed)]) == 0
+    assert not bag_repair.repair_bag(packed)["repaired"]  # healthy
 
 
 def test_repair_of_a_killed_zstd_bag(tmp_path):
@@ -117,7 +117,7 @@ def test_repair_of_a_killed_zstd_bag(tmp_path):
     (cut / "cut.mcap").write_bytes(data[:start + length // 2])  # no metadata.yaml, last chunk cut in half
     with pytest.raises(bags.BagError, match="repair"):
         bags.bag_info(cut)
-    res = bags.repair_bag(cut)
+    res = bag_repair.repair_bag(cut)
     assert res["repaired"] and res["compression"] == "zstd" and res["lost_chunks"] == 1
     n = res["messages"]
     assert 1000 < n < 2000

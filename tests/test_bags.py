@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
-from lmc_msgs_py import bags
+from lmc_msgs_py import bag_cli, bag_repair, bags
 from lmc_msgs_py.bag_writer import ThreadedBagWriter, cdr_header_stamp_ns, has_header, known_type, typestore
 from lmc_msgs_py.demo import Demo
 
@@ -203,7 +203,10 @@ def _bag_with(tmp_path, name, topics):
             c = w.add_connection(topic, msgtype, typestore=ts)
             for i in range(10):
                 st = 10**9 + i * 2_000_000
-                w.write(c, st, bags.encode_stamped(st, frame, [0.0] * bags.N_DOUBLES[msgtype]))
+                values = [0.0] * bags.N_DOUBLES[msgtype]
+                if msgtype == bags.T_POSE:
+                    values[6] = 1.0  # a unit quaternion: a plausible pose
+                w.write(c, st, bags.encode_stamped(st, frame, values))
     return bag
 
 
@@ -278,9 +281,9 @@ def test_bag_info(tmp_path, capsys):
     assert "500 Hz poses" in bags.summary_line(info)
     json.dumps(info)  # plain types
 
-    assert bags.main([str(bag)]) == 0
+    assert bag_cli.main([str(bag)]) == 0
     assert "/tcp_pose" in capsys.readouterr().out
-    assert bags.main([str(tmp_path / "nope")]) == 1
+    assert bag_cli.main([str(tmp_path / "nope")]) == 1
     assert "error:" in capsys.readouterr().err
 
 
@@ -316,15 +319,15 @@ def test_repair_after_kill_keeps_every_message(tmp_path):
     killed = _killed_copy(bag, tmp_path / "killed")
     with pytest.raises(bags.BagError, match="repair"):
         bags.read_demo(killed)
-    res = bags.repair_bag(killed)
+    res = bag_repair.repair_bag(killed)
     assert res["repaired"] and res["messages"] == 12000 and res["lost_bytes"] == 0
     assert (killed / "repair-backup" / "killed.mcap").exists()
     assert read_all_rosbags(killed) == full
     assert read_all_mcap(killed) == full
     assert_demo_equal(bags.read_demo(killed), bags.read_demo(bag))
     # a healthy bag is left alone
-    assert not bags.repair_bag(killed)["repaired"]
-    assert bags.repair_bag(killed, force=True)["repaired"]
+    assert not bag_repair.repair_bag(killed)["repaired"]
+    assert bag_repair.repair_bag(killed, force=True)["repaired"]
     assert (killed / "repair-backup-2").is_dir() and read_all_rosbags(killed) == full
 
 
@@ -344,7 +347,7 @@ def test_repair_cut_mid_chunk_and_stale_metadata(tmp_path):
     shutil.copy(tmp_path / "live" / "metadata.yaml", cut / "metadata.yaml")
     (cut / "cut.mcap").write_bytes(mcap[:end - 1000])
     (cut / "metadata.yaml").write_text((cut / "metadata.yaml").read_text().replace("live.mcap", "cut.mcap"))
-    res = bags.repair_bag(cut)
+    res = bag_repair.repair_bag(cut)
     assert res["repaired"]
     n = res["messages"]
     assert 1900 < n < 2000 and res["lost_bytes"] > 0
@@ -357,10 +360,10 @@ def test_repair_cut_mid_chunk_and_stale_metadata(tmp_path):
 
 def test_repair_bad_input(tmp_path):
     with pytest.raises(bags.BagError, match="directory"):
-        bags.repair_bag(tmp_path / "nothing")
+        bag_repair.repair_bag(tmp_path / "nothing")
     (tmp_path / "d").mkdir()
     with pytest.raises(bags.BagError, match="nothing to repair"):
-        bags.repair_bag(tmp_path / "d")
+        bag_repair.repair_bag(tmp_path / "d")
 
 
 # ------------------------------------------------------------------------------------------ writer
