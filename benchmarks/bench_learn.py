@@ -12,6 +12,7 @@ import numpy as np
 
 from lmc_learning import synthetic
 from lmc_learning.lmc import LMCLearner
+from lmc_msgs_py.bags import read_demos, write_demo_bag
 
 
 def make_demos():
@@ -36,8 +37,6 @@ def make_demos():
 
 
 def main():
-    from lmc_msgs_py.bags import read_demos, write_demo_bag
-
     t0 = time.perf_counter()
     demos = make_demos()
     t_gen = time.perf_counter() - t0

@@ -15,10 +15,10 @@ import time
 import numpy as np
 import pybullet
 
+from lmc_msgs_py.rotations import quat_to_matrix_tuple
 from lmc_sim_bridge.physics import World
-from lmc_sim_bridge.worlds import get_world
-
-DOWN = (1.0, 0.0, 0.0, 0.0)
+from lmc_sim_bridge.teacher import run_demo_inprocess
+from lmc_sim_bridge.worlds import TOOL_DOWN, get_world
 
 
 def _on_plate(world):
@@ -31,7 +31,7 @@ def _on_plate(world):
 def _sliding_world(control_period=1):
     w = World("valley", control_period=control_period)
     r = w.robots[0]
-    r.reset(_on_plate(w), DOWN)
+    r.reset(_on_plate(w), TOOL_DOWN)
     # push down with damping: the tool slides down the plate at ~0.02 m/s for the whole run
     r.set_wrench_command([0.0, 0.0, -10.0, 0, 0, 0])
     r.spec.lin_damping = 250.0
@@ -70,8 +70,6 @@ def bench_world(steps, control_period):
 
 
 def bench_demo():
-    from lmc_sim_bridge.teacher import run_demo_inprocess
-
     t0, c0 = time.perf_counter(), time.process_time()
     d = run_demo_inprocess("valley", 0, seed=3)
     return d.meta["duration"], time.perf_counter() - t0, time.process_time() - c0
@@ -86,7 +84,7 @@ def measure_clearance(n_dirs=8, depth=0.030, probe=0.025):
     w = World(spec)
     r = w.robots[0]
     c = np.array(g["hole_center"])
-    r.reset(c + np.array([0, 0, -depth]), DOWN)
+    r.reset(c + np.array([0, 0, -depth]), TOOL_DOWN)
     travel = []
     for k in range(n_dirs):
         a = 2 * math.pi * k / n_dirs
@@ -107,8 +105,8 @@ def measure_clearance(n_dirs=8, depth=0.030, probe=0.025):
 
 
 def _tool_z(q):
-    x, y, z, ww = q
-    return np.array([2 * (x * z + y * ww), 2 * (y * z - x * ww), 1 - 2 * (x * x + y * y)])
+    """The tool axis (+z of the tool frame), world frame, of the TCP orientation ``q`` (quat_xyzw)."""
+    return np.array(quat_to_matrix_tuple(q))[:, 2]
 
 
 def main():

@@ -24,6 +24,7 @@ import warnings  # noqa: E402
 import numpy as np  # noqa: E402
 
 from lmc_learning import hmm  # noqa: E402
+from lmc_learning.multiphase import active_window, slice_demo  # noqa: E402
 from lmc_learning.synthetic_phases import valley_slide_demos  # noqa: E402
 
 TOL = 0.1  # s
@@ -84,11 +85,11 @@ def main(argv=None):
     warnings.simplefilter("ignore", hmm.HMMConvergenceWarning)
     kw = {"input_gain": args.input_gain, "ridge": args.ridge}
     if args.sim:
-        from lmc_learning.multiphase import _active_window, slice_demo
+        # the simulator (pybullet) is loaded only when its demos are asked for
         from lmc_sim_bridge.teacher import run_demo_inprocess
 
         def active(dm):
-            return slice_demo(dm, *_active_window(dm, 0.005, 50.0, 0.5), t_zero=False)
+            return slice_demo(dm, *active_window(dm, 0.005, 50.0, 0.5), t_zero=False)
 
         data = {seed: [active(run_demo_inprocess("valley_slide", i, seed)) for i in (0, 1)]
                 for seed in range(args.seeds)}

@@ -1,7 +1,7 @@
 """Kinematic comparison of the search methods (TSHIX, ergodic, spiral, random walk) and the TSHIX sample-count
 sweep (the analogue of the thesis' Table 5.2), on synthetic blindfolded demonstrations.
 
-The model is kinematic (``lmc_learning.synthetic_search.kinematic_trial``): a hole is found when the path
+The model is kinematic (``lmc.bench.search_kinematic.kinematic_trial``): a hole is found when the path
 passes within the capture radius. Every method gets the same holes, the same start, the same speed and the
 same time budget. Not a test: it writes a JSON report, a markdown table and PNGs.
 
@@ -22,9 +22,9 @@ if __package__ in (None, "") and str(Path(__file__).resolve().parents[1]) not in
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
 
 from lmc_learning.search import SearchLearner  # noqa: E402
-from lmc_learning.search_plots import plot_search_paths  # noqa: E402
-from lmc_learning.synthetic_search import (  # noqa: E402
-    NOMINAL_HOLE_XY, compare_methods_kinematic, draw_holes, make_search_demos)
+from lmc_learning.search.plots import plot_search_paths  # noqa: E402
+from lmc_learning.search.synthetic import NOMINAL_HOLE_XY, draw_holes, make_search_demos  # noqa: E402
+from lmc.bench.search_kinematic import compare_methods_kinematic  # noqa: E402
 
 
 def method_table(samples, budget, speed, capture_radius):

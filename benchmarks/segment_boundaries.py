@@ -23,6 +23,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from lmc_learning.multiphase import segment_demos  # noqa: E402
+from lmc_learning.synthetic_phases import valley_slide_demos  # noqa: E402
 
 
 def bottom_time(demo):
@@ -67,12 +68,11 @@ def main(argv=None):
     out = {"params": params}
     t0 = time.perf_counter()
     if not a.skip_sim:
+        # the simulator (pybullet) is loaded only when its demos are asked for
         from lmc_sim_bridge.teacher import run_demo_inprocess
 
         sim = [(f"sim seed {s}", [run_demo_inprocess("valley_slide", i, s) for i in (0, 1)]) for s in range(5)]
         out["sim"] = evaluate(sim, range(3), params)
-    from lmc_learning.synthetic_phases import valley_slide_demos
-
     k = a.synthetic_noise
     kw = {} if k == 1 else dict(force_noise_n=0.2 * k, teacher_noise_n=0.5 * k, velocity_noise=1e-3 * k,
                                 position_noise=2e-5 * k)

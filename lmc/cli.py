@@ -10,6 +10,8 @@ import argparse
 import os
 import sys
 
+from lmc_msgs_py.ros_main import ensure_loopback_env
+
 
 def _add_record(sub):
     p = sub.add_parser("record-demos", help="record demonstrations from the simulator into rosbag2 MCAP bags",
@@ -44,7 +46,7 @@ def _cmd_record(a):
 
 def _add_bag_info(sub):
     p = sub.add_parser("bag-info", help="topics, counts, rates, duration and contact fraction of a bag",
-                       add_help=False)  # its own parser (lmc_msgs_py.bags.main) answers --help
+                       add_help=False)  # its own parser (lmc_msgs_py.bag_cli.main) answers --help
     p.add_argument("args", nargs=argparse.REMAINDER, help="see `lmc bag-info --help`")
 
 
@@ -83,24 +85,13 @@ def _add_learn(sub):
     p.set_defaults(func=_cmd_learn)
 
 
-def _parse_phases(text):
-    if text == "auto":
-        return "auto"
-    try:
-        k = int(text)
-    except ValueError:
-        raise ValueError(f"--phases: expected an integer 1..10 or 'auto', got {text!r}") from None
-    if not 1 <= k <= 10:
-        raise ValueError(f"--phases: expected an integer 1..10 or 'auto', got {k}")
-    return k
-
-
 def _cmd_learn(a):
+    from lmc_learning.phase_count import parse_phase_count
     from lmc_learning.pipeline import learn_from_bags
 
-    res = learn_from_bags(a.bags, a.output, phases=_parse_phases(a.phases), pose_topic=a.pose_topic,
-                          wrench_topic=a.wrench_topic, plot_dir=a.plot, stiffness=a.stiffness,
-                          rot_stiffness=a.rot_stiffness)
+    res = learn_from_bags(a.bags, a.output, phases=parse_phase_count(a.phases, "--phases"),
+                          pose_topic=a.pose_topic, wrench_topic=a.wrench_topic, plot_dir=a.plot,
+                          stiffness=a.stiffness, rot_stiffness=a.rot_stiffness)
     print(res.summary)
     print(f"wrote {res.policy_path}")
     for p in res.plots:
@@ -189,18 +180,24 @@ def build_parser():
     return parser
 
 
+ORCHESTRATION_ERRORS = (TimeoutError, RuntimeError, KeyError)
+"""What running the nodes adds to :data:`lmc_learning.errors.USER_ERRORS`: a node that did not answer in time,
+a node that died or refused, a name that is not there (a world, a topic)."""
+
+
 def known_errors():
-    """Exception types whose message is the whole story for the user."""
-    errors = [ValueError, FileNotFoundError, FileExistsError, TimeoutError, RuntimeError, KeyError]
-    return tuple(errors)
+    """Exception types whose message is the whole story for the user (evaluated only when one was raised)."""
+    from lmc_learning.errors import user_error_types
+
+    return user_error_types() + ORCHESTRATION_ERRORS
 
 
 def main(argv=None):
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    ensure_loopback_env()
     os.environ.setdefault("MPLBACKEND", "Agg")
     argv = sys.argv[1:] if argv is None else list(argv)
-    if argv and argv[0] == "bag-info":  # has its own parser (lmc_msgs_py.bags.main), --help included
-        from lmc_msgs_py.bags import main as bag_info_main
+    if argv and argv[0] == "bag-info":  # has its own parser (lmc_msgs_py.bag_cli.main), --help included
+        from lmc_msgs_py.bag_cli import main as bag_info_main
 
         return bag_info_main(argv[1:])
     parser = build_parser()

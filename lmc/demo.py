@@ -8,6 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
+from lmc_sim_bridge.teacher import make_teacher
+from lmc_sim_bridge.teaching import demo_rng
+from lmc_sim_bridge.worlds import get_world
+
 
 def _angle_deg(q1, q2):
     return float(np.rad2deg(2 * np.arccos(min(1.0, abs(float(np.dot(q1, q2)))))))
@@ -56,8 +60,6 @@ def run_demo(world="valley", out="lmc-demo-out", seed=0, n_demos=2, n_starts=5, 
     from lmc.execute import execute_over_dds
     from lmc.plots import plot_demo
     from lmc.record import record_demos
-    from lmc_sim_bridge.nodes.teacher_node import make_teacher
-    from lmc_sim_bridge.worlds import get_world
 
     get_world(world)
     out = Path(out)
@@ -73,7 +75,8 @@ def run_demo(world="valley", out="lmc-demo-out", seed=0, n_demos=2, n_starts=5, 
     say("[demo] 2/3 learning")
     res = learn_from_bags(bags, out / "policy.yaml", plot_dir=out)
     print(res.summary)
-    starts = unseen_starts(world, n_starts, [make_teacher(world, i, seed).start_pose for i in range(n_demos)])
+    starts = unseen_starts(world, n_starts, [make_teacher(world, i, demo_rng(seed, i)).start_pose
+                                                    for i in range(n_demos)])
     say(f"[demo] 3/3 executing the policy through lmc-executor from {len(starts)} unseen start poses")
     results = execute_over_dds(res.policy_path, world, starts, object_offset=object_offset, log_dir=out / "logs")
     print(f"\n{'start [m]':<26} {'result':<8} {'time s':>7} {'peak N':>7}  reason")

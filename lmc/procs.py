@@ -1,6 +1,12 @@
-"""Start the project's nodes as separate processes and shut every one down cleanly, even on Ctrl-C."""
+"""Start the project's nodes as separate processes and shut every one down cleanly, even on Ctrl-C.
+
+Each node runs in a session of its own (a Ctrl-C in the terminal reaches the CLI only, which stops the nodes
+in order) and is asked by the kernel to terminate if the CLI itself dies, even by SIGKILL (Linux
+``PR_SET_PDEATHSIG``), so no node outlives the command that started it.
+"""
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import subprocess
@@ -47,6 +53,17 @@ def _param_text(v):
     return str(v)
 
 
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent():
+    """In the child before exec: SIGTERM when the parent process dies (a no-op where prctl is missing)."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass
+
+
 class NodeGroup:
     """A set of node processes; a context manager that always stops them (SIGINT, then TERM, then KILL)."""
 
@@ -70,7 +87,8 @@ class NodeGroup:
         else:
             out = subprocess.DEVNULL
         self.procs[key] = subprocess.Popen(cmd, env=ros_env(), stdout=out, stderr=subprocess.STDOUT,
-                                           start_new_session=True)
+                                           start_new_session=True,
+                                           preexec_fn=_die_with_parent if sys.platform == "linux" else None)
         return self.procs[key]
 
     def check_alive(self):

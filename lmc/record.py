@@ -6,6 +6,9 @@ import time
 from pathlib import Path
 
 from lmc_msgs_py import names
+from lmc_sim_bridge.teacher import make_teacher
+from lmc_sim_bridge.teaching import demo_rng
+from lmc_sim_bridge.worlds import get_world
 
 
 COMPRESSED_FLUSH_INTERVAL = 1.0
@@ -31,8 +34,6 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
     from lmc_msgs_py.bags import bag_info, summary_line
     from lmc.procs import NodeGroup
     from lmc.ros_client import RosClient
-    from lmc_sim_bridge.nodes.teacher_node import make_teacher
-    from lmc_sim_bridge.worlds import get_world
 
     get_world(world)  # unknown world: the error lists the worlds, before anything starts
     if count < 1:
@@ -73,7 +74,7 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
             say(f"[record-demos] starting nodes (logs in {log_dir})")
             for i, target in enumerate(targets):
                 group.check_alive()
-                teacher = make_teacher(world, i, seed)
+                teacher = make_teacher(world, i, demo_rng(seed, i))  # as the teacher node will build it
                 position, quat = teacher.start_pose
                 client.set_params("/lmc_sim", {"start_pose": [float(v) for v in (*position, *quat)]}, 30.0)
                 ok, msg = client.trigger("/lmc_sim/reset", 30.0)

@@ -8,6 +8,7 @@ import rclpy
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
 from lmc_msgs_py.ros_main import ensure_loopback_env
@@ -19,7 +20,9 @@ class RosClient:
     def __init__(self, name="lmc_cli"):
         ensure_loopback_env()
         self.context = rclpy.Context()
-        rclpy.init(context=self.context)
+        # no rclpy signal handlers: Ctrl-C must raise KeyboardInterrupt in the CLI's main thread (which
+        # then stops the nodes), not quietly shut this context down while the command goes on
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node(name, context=self.context)
         from rclpy.executors import MultiThreadedExecutor
 

@@ -1,4 +1,4 @@
-"""``lmc segment BAG...``: segment demonstrations into phases (input-driven AR-HMM, issue 5).
+"""``lmc segment BAG...``: segment demonstrations into phases (input-driven AR-HMM).
 
 Registered by ``lmc.cli`` through :func:`add_parser`; heavy imports happen only when it runs.
 """
@@ -45,6 +45,7 @@ def format_table(result):
 
 def run(a):
     """The command: returns the exit code; raises ValueError subclasses for bad input."""
+    # imported here so that `lmc --help` and the other commands do not load the learning stack
     from lmc_learning.hmm import HMMConvergenceWarning
     from lmc_learning.multiphase import segment_bags
 

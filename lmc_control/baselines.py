@@ -19,10 +19,10 @@ import copy
 
 import numpy as np
 
-from lmc_control.impedance import (check_gain, impedance_wrench, nullspace_projector, quat_conjugate,
-                                   quat_multiply, quat_normalize)
-from lmc_control.lmc_controller import (LMCController, execution_params, is_stall_sample, motion_gains,
-                                        saturate_wrench)
+from lmc_control.execution import execution_params
+from lmc_control.impedance import check_gain, impedance_wrench, nullspace_projector
+from lmc_control.lmc_controller import LMCController, is_stall_sample, motion_gains, saturate_wrench
+from lmc_msgs_py.rotations import continuous_quaternions, quat_conjugate, quat_multiply, quat_normalize
 
 DEFAULT_FILL_STIFFNESS = {"translation": 500.0, "rotation": 10.0}
 """N/m and N m/rad put on compliant axes by :func:`stiffen_phase` when the phase has no stiffness at all."""
@@ -64,15 +64,6 @@ class StiffController(LMCController):
         super().__init__(stiffen_phase(policy_phase, stiffness_f, stiffness_o), **overrides)
 
 
-def _continuous_quats(quats_xyzw):
-    """Unit quaternions, signs flipped so neighbours have a positive dot product."""
-    q = np.array([quat_normalize(x) for x in quats_xyzw])
-    for i in range(1, len(q)):
-        if q[i] @ q[i - 1] < 0:
-            q[i] = -q[i]
-    return q
-
-
 def interpolate_pose(t_query, t, position, quat_xyzw):
     """Pose at ``t_query`` on a sampled trajectory (linear in position, normalised lerp in orientation).
 
@@ -84,7 +75,7 @@ def interpolate_pose(t_query, t, position, quat_xyzw):
         Increasing sample times, s.
     position : array, shape (n, 3)
     quat_xyzw : array, shape (n, 4)
-        Sign-continuous (see :func:`_continuous_quats`).
+        Sign-continuous (see :func:`lmc_msgs_py.rotations.continuous_quaternions`).
 
     Returns
     -------
@@ -169,7 +160,7 @@ class ReplayController(TrajectoryController):
     demo_index : int
         Which demonstration to replay.
     **overrides
-        Execution settings (``lmc_controller.DEFAULT_EXECUTION`` keys).
+        Execution settings (``lmc_control.execution.DEFAULT_EXECUTION`` keys).
     """
 
     def __init__(self, demos, policy_phase, demo_index=0, **overrides):
@@ -177,12 +168,12 @@ class ReplayController(TrajectoryController):
         d = demos[demo_index]
         self.demo_t = d.t - d.t[0]
         self.demo_dp = d.position_world - d.position_world[0]
-        q = _continuous_quats(d.quat_xyzw)
+        q = continuous_quaternions(d.quat_xyzw)
         q0_inv = quat_conjugate(q[0])
-        self.demo_dq = _continuous_quats([quat_multiply(x, q0_inv) for x in q])
+        self.demo_dq = continuous_quaternions([quat_multiply(x, q0_inv) for x in q])
 
     def _plan(self, position, quat_xyzw):
-        quats = _continuous_quats([quat_multiply(dq, quat_xyzw) for dq in self.demo_dq])
+        quats = continuous_quaternions([quat_multiply(dq, quat_xyzw) for dq in self.demo_dq])
         return self.demo_t, position + self.demo_dp, quats
 
 
@@ -209,7 +200,7 @@ class DMPController(TrajectoryController):
     goal_position, goal_quat_xyzw : array, optional
         Override the goal (default: mean end position of the demos; end orientation of the first demo).
     **overrides
-        Execution settings (``lmc_controller.DEFAULT_EXECUTION`` keys).
+        Execution settings (``lmc_control.execution.DEFAULT_EXECUTION`` keys).
 
     Attributes
     ----------
@@ -232,7 +223,7 @@ class DMPController(TrajectoryController):
         grid = np.linspace(0.0, self.execution_time_, max(int(round(self.execution_time_ / dt)) + 1, 2))
         for d in demos:  # time-normalised to the mean duration, resampled on the rollout grid
             s = (d.t - d.t[0]) * (self.execution_time_ / max(d.t[-1] - d.t[0], 1e-9))
-            q = _continuous_quats(d.quat_xyzw)
+            q = continuous_quaternions(d.quat_xyzw)
             poses = [interpolate_pose(g, s, d.position_world, q) for g in grid]
             y = np.array([np.hstack([pp, _xyzw_to_wxyz(qq)]) for pp, qq in poses])
             self.dmp.imitate(grid, y)
@@ -247,7 +238,7 @@ class DMPController(TrajectoryController):
         self.dmp.configure(start_y=np.hstack([position, _xyzw_to_wxyz(quat_xyzw)]),
                            goal_y=np.hstack([self.goal_position, _xyzw_to_wxyz(goal_q)]))
         t, y = self.dmp.open_loop()
-        return np.asarray(t, float), y[:, :3], _continuous_quats(_wxyz_to_xyzw(y[:, 3:]))
+        return np.asarray(t, float), y[:, :3], continuous_quaternions(_wxyz_to_xyzw(y[:, 3:]))
 
 
 METHODS = ("lmc", "replay", "dmp", "stiff")

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lmc_control.lmc_controller import PolicyRunner
+from lmc_control.runner import PolicyRunner
 from lmc_control.safety import FAULT, OK, STOP, ZERO, Watchdog
 from lmc_msgs_py.names import FT_WRENCH, TCP_POSE, TCP_TWIST
 
@@ -21,7 +21,7 @@ ZERO_WRENCH = np.zeros(6)
 
 
 class ExecutorCore:
-    """Supervises a :class:`~lmc_control.lmc_controller.PolicyRunner` with a :class:`~lmc_control.safety.Watchdog`.
+    """Supervises a :class:`~lmc_control.runner.PolicyRunner` with a :class:`~lmc_control.safety.Watchdog`.
 
     Parameters
     ----------
@@ -39,9 +39,9 @@ class ExecutorCore:
     lockstep : bool
         Staleness judged by stamps within a feedback set, not by arrival time.
     controller_factory : callable, optional
-        Phase controller class (default LMCController); see PolicyRunner.
+        Phase controller factory (default by phase kind); see PolicyRunner.
     **overrides
-        Execution settings for every phase (``lmc_controller.DEFAULT_EXECUTION`` keys).
+        Execution settings for every phase (``lmc_control.execution.DEFAULT_EXECUTION`` keys).
     """
 
     def __init__(self, policy, *, max_force=50.0, stale_timeout=0.05, startup_timeout=1.0, frame="world",
@@ -152,7 +152,7 @@ class ExecutorCore:
         (str or None, kept after a transient fault), ``holding`` (zero wrench now because of stale feedback),
         ``reason`` (why the phase ended), ``saturated``, ``stale_count``, ``switches`` (phase changes since
         the start, int) and ``last_switch`` (``{"t": s, "from": phase, "to": phase, "source": "filter" |
-        "sequence"}`` or None; see :class:`~lmc_control.lmc_controller.PolicyRunner`).
+        "sequence"}`` or None; see :class:`~lmc_control.runner.PolicyRunner`).
         """
         r = self.runner
         last = r.last_switch

@@ -1,4 +1,4 @@
-"""Cartesian impedance control (METHODS §1, eq. 2.3) and the small rotation helpers it needs.
+"""Cartesian impedance control (METHODS §1, eq. 2.3).
 
     F = K_f (x_d - x) - D_f v + F_f
     T = K_o e_R      - D_o w + T_f,     e_R = rotation vector of R_d R^T
@@ -8,109 +8,20 @@ Everything is in the world frame, at the TCP. Quaternions are (x, y, z, w) -- th
 (gravity-compensated) axis. Damping is subtracted: it always opposes the measured motion (the thesis prints
 ``+D v``; that would pump energy in).
 
-Pure numpy, no state. A wrench is an array of shape (6,): force (N) then torque (N m).
+Pure numpy, no state. A wrench is an array of shape (6,): force (N) then torque (N m). The quaternion helpers
+(``quat_*``, ``orientation_error``, ``rotate_world``) come from :mod:`lmc_msgs_py.rotations`, the one rotations
+module, and are re-exported here for the importers that take them from this module.
 """
 from __future__ import annotations
 
 import numpy as np
 
-_EPS = 1e-12
+from lmc_msgs_py.rotations import (orientation_error, quat_conjugate, quat_from_rotvec, quat_multiply,
+                                  quat_normalize, quat_to_matrix, quat_to_rotvec, rotate_world)
 
-
-# --------------------------------------------------------------------------------------------- rotations
-def quat_normalize(quat_xyzw):
-    """Unit quaternion, (x, y, z, w); raises ValueError on a zero or non-finite quaternion."""
-    q = np.asarray(quat_xyzw, dtype=float)
-    n = np.linalg.norm(q)
-    if not np.isfinite(n) or n < 1e-9:
-        raise ValueError(f"quaternion must be finite and non-zero, got {q.tolist()}")
-    return q / n
-
-
-def quat_multiply(q1_xyzw, q2_xyzw):
-    """Hamilton product ``q1 * q2`` (apply q2, then q1), both (x, y, z, w).
-
-    Returns
-    -------
-    q : array, shape (4,)
-    """
-    x1, y1, z1, w1 = q1_xyzw
-    x2, y2, z2, w2 = q2_xyzw
-    return np.array([w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-                     w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-                     w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2])
-
-
-def quat_conjugate(quat_xyzw):
-    """Inverse of a unit quaternion (x, y, z, w)."""
-    q = np.asarray(quat_xyzw, dtype=float)
-    return np.array([-q[0], -q[1], -q[2], q[3]])
-
-
-def quat_from_rotvec(rotvec):
-    """Unit quaternion (x, y, z, w) of the rotation vector ``rotvec`` (axis * angle, rad)."""
-    rv = np.asarray(rotvec, dtype=float)
-    angle = np.linalg.norm(rv)
-    if angle < 1e-9:
-        # second-order Taylor expansion keeps it accurate and finite near zero
-        q = np.array([0.5 * rv[0], 0.5 * rv[1], 0.5 * rv[2], 1.0 - angle * angle / 8.0])
-        return q / np.linalg.norm(q)
-    s = np.sin(0.5 * angle) / angle
-    return np.array([rv[0] * s, rv[1] * s, rv[2] * s, np.cos(0.5 * angle)])
-
-
-def quat_to_rotvec(quat_xyzw):
-    """Rotation vector (axis * angle, rad, angle in [0, pi]) of a quaternion (x, y, z, w).
-
-    ``q`` and ``-q`` give the same answer (the shorter way round).
-    """
-    q = quat_normalize(quat_xyzw)
-    if q[3] < 0.0:
-        q = -q
-    v = q[:3]
-    s = np.linalg.norm(v)
-    if s < 1e-9:
-        return 2.0 * v  # small-angle limit of 2 atan2(s, w) v / s with w ~ 1
-    return (2.0 * np.arctan2(s, q[3]) / s) * v
-
-
-def quat_to_matrix(quat_xyzw):
-    """Rotation matrix ``R_world_tcp`` (maps tcp to world coordinates) of a quaternion (x, y, z, w).
-
-    Returns
-    -------
-    R : array, shape (3, 3)
-    """
-    x, y, z, w = quat_normalize(quat_xyzw)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
-def orientation_error(quat_d_xyzw, quat_xyzw):
-    """Orientation error ``e_R``: the rotation vector of ``R_d R^T``, world frame, rad.
-
-    It is the world-frame rotation that takes the current orientation to the desired one, so
-    ``K_o e_R`` turns the tool towards ``R_d``.
-
-    Parameters
-    ----------
-    quat_d_xyzw : array, shape (4,)
-        Desired (equilibrium) orientation, world frame.
-    quat_xyzw : array, shape (4,)
-        Current TCP orientation, world frame.
-
-    Returns
-    -------
-    e_R : array, shape (3,)
-    """
-    return quat_to_rotvec(quat_multiply(quat_d_xyzw, quat_conjugate(quat_xyzw)))
-
-
-def rotate_world(quat_xyzw, rotvec_world):
-    """Orientation after turning ``quat_xyzw`` by ``rotvec_world`` about world axes (the ``⊕`` of eq. 4.3)."""
-    return quat_normalize(quat_multiply(quat_from_rotvec(rotvec_world), quat_xyzw))
+__all__ = ["check_gain", "impedance_force", "impedance_torque", "impedance_wrench", "nullspace_projector",
+           "orientation_error", "quat_conjugate", "quat_from_rotvec", "quat_multiply", "quat_normalize",
+           "quat_to_matrix", "quat_to_rotvec", "rotate_world", "saturate"]
 
 
 # ------------------------------------------------------------------------------------------------ gains

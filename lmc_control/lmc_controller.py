@@ -24,80 +24,25 @@ the compliant axes, so the environment steers the tool there). On top of the the
   ``stall_speed`` and ``stall_angular_speed`` continuously for ``stall_time``; ``timeout`` -- ``timeout``
   seconds in the phase. When done, the equilibrium stops advancing and the controller keeps holding it.
 
-Defaults are in :data:`DEFAULT_EXECUTION`; a phase's optional ``execution:`` mapping overrides them, and
-keyword overrides (node parameters) override both.
+The settings and their defaults (:data:`DEFAULT_EXECUTION`, :func:`execution_params`) are in
+:mod:`lmc_control.execution`, re-exported here; a phase's optional ``execution:`` mapping overrides them, and
+keyword overrides (node parameters) override both. Running the phases of a policy one after the other (or
+switched online) is :class:`lmc_control.runner.PolicyRunner`.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from lmc_control.impedance import (check_gain, impedance_wrench, nullspace_projector, orientation_error,
-                                   quat_normalize, rotate_world, saturate)
+from lmc_control.execution import DEFAULT_EXECUTION, REASONS, execution_params
+from lmc_control.impedance import check_gain, impedance_wrench, nullspace_projector, saturate
+from lmc_msgs_py.rotations import orientation_error, quat_normalize, rotate_world
 
-DEFAULT_EXECUTION = {
-    "leash": 0.02,  # m, equilibrium at most this far ahead of the TCP along the desired direction
-    "leash_angle": 0.2,  # rad, the same about the rotational desired direction
-    "force_limit": 30.0,  # N, commanded force norm
-    "torque_limit": 3.0,  # N m, commanded torque norm
-    "timeout": 30.0,  # s in the phase -> reason "timeout"
-    "goal_position": None,  # [x, y, z] world, m; None = off
-    "goal_tolerance": 0.003,  # m
-    "goal_distance": None,  # m of TCP progress along the desired direction; None = off
-    "goal_along": None,  # m, world coordinate d . p along the desired direction d where the phase ends; None = off
-    "contact_force": 2.0,  # N, |F_m| from here on counts as contact
-    "contact_torque": 0.2,  # N m, |T_m| from here on counts as contact
-    "stall_speed": 0.003,  # m/s
-    "stall_angular_speed": 0.03,  # rad/s
-    "stall_time": 0.5,  # s the stall must last
-    "taut_fraction": 0.5,  # of the leash
-    "max_dt": 0.05,  # s, longer steps (late ticks) are clipped so the equilibrium never jumps
-}
-"""Execution settings and their defaults (units in the comments)."""
-
-REASONS = ("goal", "stalled", "timeout")
-"""Why a phase ended; ``goal`` and ``stalled`` end it normally, ``timeout`` is a failure."""
+__all__ = ["DEFAULT_EXECUTION", "REASONS", "LMCController", "admitted_fraction", "advance_orientation",
+           "advance_position", "execution_params", "goal_reached", "is_stall_sample", "motion_gains",
+           "saturate_wrench"]
 
 
 # ------------------------------------------------------------------------------------------- functions
-def execution_params(phase, **overrides):
-    """Execution settings of one phase: defaults < ``phase['execution']`` < ``overrides``.
-
-    Parameters
-    ----------
-    phase : dict
-        One entry of ``policy['phases']`` (lmc-policy/1).
-    **overrides
-        Any key of :data:`DEFAULT_EXECUTION`; ``None`` values are ignored (= "not set").
-
-    Returns
-    -------
-    params : dict
-        ValueError on an unknown key or a non-numeric value, naming it.
-    """
-    params = dict(DEFAULT_EXECUTION)
-    for where, source in (("execution", phase.get("execution") or {}), ("override", overrides)):
-        for key, value in source.items():
-            if key not in DEFAULT_EXECUTION:
-                raise ValueError(f"{where}.{key}: unknown execution setting; valid: {sorted(DEFAULT_EXECUTION)}")
-            if value is None:
-                continue
-            if key == "goal_along":
-                if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-                    raise ValueError(f"{where}.goal_along: expected a finite number (m), got {value!r}")
-                value = float(value)
-            elif key == "goal_position":
-                value = np.asarray(value, dtype=float)
-                if value.shape != (3,) or not np.all(np.isfinite(value)):
-                    raise ValueError(f"{where}.goal_position: expected 3 finite numbers, got {value.tolist()}")
-            else:
-                if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) \
-                        or value < 0:
-                    raise ValueError(f"{where}.{key}: expected a finite number >= 0, got {value!r}")
-                value = float(value)
-            params[key] = value
-    return params
-
-
 def motion_gains(block, where="motion"):
     """Arrays of one ``translation`` or ``rotation`` block of a phase.
 
@@ -368,134 +313,3 @@ class LMCController:
                              self.rot["stiffness"], self.rot["damping"], force_ff, torque_ff)
         w, self.saturated = saturate_wrench(w, self.params["force_limit"], self.params["torque_limit"])
         return w
-
-
-class PolicyRunner:
-    """Runs the phases of a policy: one after the other, or chosen online by the phase filter.
-
-    **Sequential** (no ``hmm:`` block): phase 0 first; the next starts when one ends by goal or stall; the run
-    is done when the last phase ends, or any phase times out.
-
-    **Online switching** (the policy has an ``hmm:`` block, issue 5): every update first feeds the pose and
-    wrench to a :class:`lmc_control.phase_switch.PhaseSwitcher`; its choice (``phase_to_policy[argmax α]``) is
-    the active phase. On a change the new phase's controller is reset at the current TCP pose (its equilibrium
-    starts there, its phase time from 0), and the switch is recorded (:attr:`switches`). Policy phases are
-    numbered in the teacher's order (the learner numbers them by first appearance), so:
-
-    * the run is **done** when the *last* policy phase (index ``n - 1``) is active and ends by stall, or by
-      goal *and* the TCP has come to rest (slower than ``stall_speed`` and ``stall_angular_speed``: a goal is
-      declared while moving, the held equilibrium is up to a leash ahead, so ``done`` waits until the arm
-      holds still), or when any active phase times out (``reason = "timeout"``);
-    * an earlier phase that ends by goal or stall while the filter still selects it hands over to the next
-      phase in order, as the sequential runner would (a ``"sequence"`` switch); the filter may switch again on
-      any later block. The filter sees only the motion the running LMC produces; without this fallback a
-      phase that has stalled (e.g. the descent resting at the bottom of the valley) could hold forever.
-
-    * a filter switch only happens on a *change* of the filter's choice (so a ``"sequence"`` hand-over is not
-      undone at the next block unless the filter changes its mind), and never away from a phase whose
-      controller has ended (the last phase settling after its goal: the filter sees the arm come to rest,
-      which the demos label as the coast after the teacher let go, and must not restart the task).
-
-    With a single-phase policy that has an ``hmm:`` block the filter runs but never switches.
-
-    Parameters
-    ----------
-    policy : dict
-        A validated lmc-policy/1 dict.
-    controller_factory : callable, optional
-        ``factory(phase_dict, **overrides)``; default :class:`LMCController` (the ``stiff`` baseline passes
-        its own).
-    switching : bool, optional
-        Use the phase filter; default: if the policy has an ``hmm:`` block. ``False`` runs a multi-phase
-        policy sequentially.
-    **overrides
-        Passed to every phase controller.
-
-    Attributes
-    ----------
-    phase : int
-        Index of the running phase.
-    done, reason
-        As :class:`LMCController`; ``reason`` is the last phase's, or ``timeout`` of the phase that timed out.
-    switcher : PhaseSwitcher or None
-    switches : list of dict
-        ``{"t", "from", "to", "source"}`` per phase change after :meth:`reset` (``source``: ``"filter"`` or
-        ``"sequence"``); also sequential runs record their hand-overs here.
-    """
-
-    def __init__(self, policy, controller_factory=None, switching=None, **overrides):
-        factory = controller_factory
-        if factory is None:  # kind: search phases get the search controller (the executor node runs them too)
-            if any(ph.get("kind", "lmc") == "search" for ph in policy["phases"]):
-                from lmc_control.search_controller import search_controller_factory as factory
-            else:
-                factory = LMCController
-        self.policy = policy
-        self.controllers = []
-        for i, ph in enumerate(policy["phases"]):
-            try:
-                self.controllers.append(factory(ph, **overrides))
-            except ValueError as exc:
-                raise ValueError(f"phases[{i}]: {exc}") from None
-        from lmc_control.phase_switch import PhaseSwitcher, policy_has_hmm
-
-        if switching is None:
-            switching = policy_has_hmm(policy)
-        self.switcher = PhaseSwitcher(policy) if switching else None
-        self.phase, self.done, self.reason = 0, False, None
-        self.switches = []
-
-    @property
-    def current(self):
-        return self.controllers[self.phase]
-
-    @property
-    def phase_name(self):
-        return self.current.phase.get("name", f"phase{self.phase}")
-
-    @property
-    def phase_time(self):
-        return self.current.phase_time
-
-    @property
-    def last_switch(self):
-        """Newest entry of :attr:`switches`, or None."""
-        return self.switches[-1] if self.switches else None
-
-    def reset(self, position, quat_xyzw, t):
-        """Start from the TCP pose at time ``t``: phase 0, or the filter's initial choice (``argmax π``)."""
-        self.done, self.reason = False, None
-        self.switches = []
-        self.phase = 0
-        if self.switcher is not None:
-            self.switcher.reset()
-            self.phase = self.switcher.phase
-        self.current.reset(position, quat_xyzw, t)
-
-    def _switch(self, new, t, position, quat_xyzw, source):
-        self.switches.append({"t": float(t), "from": int(self.phase), "to": int(new), "source": source})
-        self.phase = int(new)
-        self.current.reset(position, quat_xyzw, t)
-
-    def update(self, t, position, quat_xyzw, linear_velocity, angular_velocity, force, torque, **ff):
-        """As :meth:`LMCController.update`; switches phases as described in the class docstring."""
-        if self.switcher is not None and not self.done:
-            n_before = len(self.switcher.switches)
-            chosen = self.switcher.update(t, position, quat_xyzw, force, torque)
-            if len(self.switcher.switches) > n_before and chosen != self.phase and not self.current.done:
-                self._switch(chosen, t, position, quat_xyzw, "filter")
-        w = self.current.update(t, position, quat_xyzw, linear_velocity, angular_velocity, force, torque, **ff)
-        c = self.current
-        if c.done and not self.done:
-            if c.reason != "timeout" and self.phase + 1 < len(self.controllers):
-                self._switch(self.phase + 1, t, position, quat_xyzw, "sequence")
-            elif self.switcher is None or c.reason != "goal" or self._at_rest(c, linear_velocity, angular_velocity):
-                self.done, self.reason = True, c.reason
-        return w
-
-    @staticmethod
-    def _at_rest(c, linear_velocity, angular_velocity):
-        """The TCP is slower than the phase's stall speeds (a goal-ended phase has reached its held pose)."""
-        p = getattr(c, "params", None) or DEFAULT_EXECUTION
-        return (float(np.linalg.norm(linear_velocity)) < p["stall_speed"]
-                and float(np.linalg.norm(angular_velocity)) < p["stall_angular_speed"])

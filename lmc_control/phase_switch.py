@@ -1,4 +1,4 @@
-"""Online phase switching for multi-phase policies (issue 5): the forward filter on live pose and wrench.
+"""Online phase switching for multi-phase policies: the forward filter on live pose and wrench.
 
 A multi-phase ``lmc-policy/1`` file carries an ``hmm:`` block (``InputDrivenARHMM.to_dict()`` plus
 ``online``, see :func:`lmc_learning.multiphase.learn_multiphase`). :class:`PhaseSwitcher` turns the
@@ -29,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from lmc_learning.hmm import InputDrivenARHMM, OnlinePhaseFilter, _block_factor
+from lmc_learning.hmm import InputDrivenARHMM, OnlinePhaseFilter, block_factor
 
 __all__ = ["PhaseSwitcher", "policy_has_hmm"]
 
@@ -199,7 +199,7 @@ class PhaseSwitcher:
             self._pending.append((t, s, a))
             if len(self._pending) <= self.rate_samples:
                 return self.phase
-            self.factor = _block_factor(np.array([p[0] for p in self._pending]), self.rate_hz)
+            self.factor = block_factor(np.array([p[0] for p in self._pending]), self.rate_hz)
             pending, self._pending = self._pending, []
             for item in pending:
                 self._add(*item)

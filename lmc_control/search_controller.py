@@ -1,4 +1,4 @@
-"""Executes a ``kind: search`` phase (issue 6, thesis ch. 5): follow a planned search path under impedance
+"""Executes a ``kind: search`` phase (thesis ch. 5): follow a planned search path under impedance
 control, pressing down, until the peg drops into the hole.
 
 The phase dict::
@@ -40,8 +40,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from lmc_control.impedance import (check_gain, impedance_torque, quat_multiply, quat_normalize,
-                                   saturate)
+from lmc_control.execution import DEFAULT_EXECUTION, lmc_overrides
+from lmc_control.impedance import check_gain, impedance_torque, saturate
+from lmc_control.lmc_controller import LMCController
+from lmc_learning.search import (DEFAULT_SPEED, METHODS, SearchLearner, feedforward_along, plan,
+                                 rotation_prior, sample_path, yaw_sweep)
+from lmc_msgs_py.rotations import quat_multiply, quat_normalize, tool_yaw
 
 DEFAULT_SEARCH_EXECUTION = {
     "speed": 0.01,  # m/s along the path (every method the same)
@@ -88,13 +92,9 @@ def search_execution_params(phase, **overrides):
 
 
 def _yaw_quat(yaw):
+    # lmc_msgs_py.rotations.yaw_quat gives the same bits (checked on 20,000 angles) but takes ~22 us on a
+    # scalar against ~2 us here, and this runs every control tick of a 3-D search.
     return np.array([0.0, 0.0, np.sin(0.5 * yaw), np.cos(0.5 * yaw)])
-
-
-def _tool_yaw(quat_xyzw):
-    from lmc_learning.search import tool_yaw
-
-    return float(tool_yaw(np.asarray(quat_xyzw, float)[None])[0])
 
 
 class SearchController:
@@ -127,23 +127,17 @@ class SearchController:
     """
 
     def __init__(self, policy_phase, **overrides):
-        from lmc_learning.search import SearchLearner
-
         if policy_phase.get("kind") != "search":
             raise ValueError(f"phase kind {policy_phase.get('kind')!r} is not executable by SearchController")
         if "search" not in policy_phase:
             raise ValueError("search phase: missing its 'search' block (SearchLearner.to_dict())")
         self.phase = policy_phase
-        from lmc_control.lmc_controller import DEFAULT_EXECUTION
-
         own = {k: v for k, v in overrides.items() if k in DEFAULT_SEARCH_EXECUTION or k not in DEFAULT_EXECUTION}
         self.params = search_execution_params(policy_phase, **own)
         self.learner = SearchLearner.from_dict(policy_phase["search"], "search")
         self.dim = int(self.learner.dim)
         self.plan_params = dict(policy_phase.get("plan") or {})
         method = self.plan_params.get("method", "tshix")
-        from lmc_learning.search import METHODS
-
         if method not in METHODS:
             raise ValueError(f"search phase: plan.method {method!r} unknown; expected one of {METHODS}")
         self.method = method
@@ -162,8 +156,6 @@ class SearchController:
     # ------------------------------------------------------------------------------------------ plan
     def _plan(self, start_state):
         """The path in the world frame, planned from ``start_state`` (x, y[, yaw])."""
-        from lmc_learning.search import DEFAULT_SPEED
-
         given = self.phase.get("path")
         if given is not None:
             rel = np.asarray(given, float)
@@ -180,8 +172,6 @@ class SearchController:
         if self.method == "tshix" and "duration" in kw:
             kw.setdefault("speed", self.params["speed"])
         if self.staged:  # translation first: the method over the x-y marginal, at the start yaw
-            from lmc_learning.search import plan
-
             if self.method == "tshix":
                 kw["n_samples"] = n
             xy = plan(self.method, self.learner.distribution_.marginal([0, 1]), start_state[:2], rng, **kw)
@@ -190,11 +180,9 @@ class SearchController:
 
     def reset(self, position, quat_xyzw, t):
         """Start the phase at the TCP pose (world) at time ``t``; plans the path from there."""
-        from lmc_learning.search import feedforward_along, sample_path
-
         position = np.asarray(position, float)
         self.quat0 = quat_normalize(quat_xyzw)
-        self.yaw0 = _tool_yaw(self.quat0)
+        self.yaw0 = float(tool_yaw(self.quat0)[0])  # the yaw the demos' search frame is taken in
         start = position[:2] if self.dim == 2 else np.array([position[0], position[1], self.yaw0])
         self.path_world = self._plan(start)
         p = self.params
@@ -237,10 +225,8 @@ class SearchController:
 
     def _plan_sweep(self, quat_xyzw):
         """Knots (t from the first sinking, s; world yaw, rad) of the staged yaw sweep."""
-        from lmc_learning.search import rotation_prior, yaw_sweep
-
         mean, std = rotation_prior(self.learner.distribution_)
-        rel = _tool_yaw(quat_xyzw) - self.yaw0
+        rel = float(tool_yaw(quat_xyzw)[0]) - self.yaw0
         now = self.yaw0 + (rel + np.pi) % (2 * np.pi) - np.pi  # unwrapped next to the start yaw
         yaws = yaw_sweep(now, self.yaw0 + mean, max(std, 1e-3))
         t = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(yaws)) / self.params["yaw_speed"])])
@@ -312,11 +298,11 @@ class SearchController:
 
 
 def search_controller_factory(phase, **overrides):
-    """``controller_factory`` for PolicyRunner / ExecutorCore: ``kind: search`` phases get a
-    :class:`SearchController`, every other phase the default :class:`~lmc_control.lmc_controller.LMCController`
-    (with the LMC's own overrides only)."""
-    from lmc_control.lmc_controller import DEFAULT_EXECUTION, LMCController
-
+    """The controller of one phase by its kind, the ``controller_factory`` of a policy with a search phase
+    (:func:`lmc_control.runner.default_controller_factory`): ``kind: search`` gets a :class:`SearchController`
+    (with all overrides: it ignores the LMC's), every other phase an
+    :class:`~lmc_control.lmc_controller.LMCController` with the LMC's own overrides only
+    (:func:`lmc_control.execution.lmc_overrides`), so one override set serves a mixed policy."""
     if phase.get("kind", "lmc") == "search":
         return SearchController(phase, **overrides)
-    return LMCController(phase, **{k: v for k, v in overrides.items() if k in DEFAULT_EXECUTION})
+    return LMCController(phase, **lmc_overrides(overrides))

@@ -1,4 +1,4 @@
-"""Multi-phase learning: segment demonstrations with the AR-HMM, then one LMC per phase (issue 5).
+"""Multi-phase learning: segment demonstrations with the AR-HMM, then one LMC per phase.
 
 Pipeline (pure numpy, no rclpy)::
 
@@ -10,7 +10,7 @@ Pipeline (pure numpy, no rclpy)::
 * :func:`segment_bags` — the same for bags, in the JSON form of ``lmc segment --json``;
 * :func:`learn_multiphase` — the multi-phase policy behind ``lmc learn --phases K|auto``.
 
-Why the extra steps around the colleague's core (``lmc_learning.hmm``):
+Why the extra steps around the AR-HMM (``lmc_learning.hmm``):
 
 * *Active window.* Before the teacher starts and after it lets go the tool stands still (or coasts to a
   stop with no push); such stretches carry no force-to-motion law of the task and would become a phase of
@@ -18,12 +18,12 @@ Why the extra steps around the colleague's core (``lmc_learning.hmm``):
   left out of the fit and then given to the first / last segment.
 * *Minimum duration.* Viterbi runs shorter than ``min_segment_s`` are given to the longer neighbour (a
   compliant phase of the task lasts longer than 0.2 s; shorter runs are flicker at boundaries).
-* *Same LMC, same phase.* The issue asks to merge phases whose dynamics *and LMCs* are indistinguishable.
-  On the simulator's demos the dynamics alone keep apart what one LMC serves (the teacher's push varies in
+* *Same LMC, same phase.* Phases whose dynamics *and LMCs* are indistinguishable are one phase of the
+  task. On the simulator's demos the dynamics alone keep apart what one LMC serves (the teacher's push varies in
   magnitude, so the constant velocity of eq. 6.1 does; and the two plates' contact laws differ by friction):
   two phases whose learned translational desired directions are within ``lmc_merge_deg`` (or both absent)
-  are merged and EM is rerun from the merged responsibilities, as :func:`lmc_learning.hmm.merge_phases`
-  does.
+  are merged and EM is rerun from the merged responsibilities (:meth:`InputDrivenARHMM.merged
+  <lmc_learning.hmm.InputDrivenARHMM.merged>`, the refit :func:`lmc_learning.hmm.merge_phases` uses).
 """
 from __future__ import annotations
 
@@ -31,12 +31,16 @@ import warnings
 
 import numpy as np
 
-from lmc_learning import hmm as _hmm
+from lmc_learning.hmm import (MAX_PHASES, HMMConvergenceWarning, InputDrivenARHMM, SequenceData, block_factor,
+                              contact_fractions, demo_features, segments, select_n_phases)
 from lmc_learning.lmc import LMCLearner
 from lmc_learning.preprocess import DemoError, LearningError
+from lmc_learning.segment_plots import save_segment_plots
+from lmc_msgs_py.bags import expand_bag_paths, read_demo
 from lmc_msgs_py.demo import Demo
+from lmc_msgs_py.policy import new_policy, to_plain
 
-__all__ = ["SegmentationError", "check_phases", "check_topic_sets", "slice_demo", "segment_demos",
+__all__ = ["SegmentationError", "check_phases", "check_topic_sets", "slice_demo", "active_window", "segment_demos",
            "segment_bags", "learn_multiphase", "DEFAULTS"]
 
 #: Segmentation settings (see the module docstring); override any of them through ``seg_params``.
@@ -64,7 +68,7 @@ def _counts(demos, rate_hz=50.0):
     """Transitions per demo at the model rate, and the text used in error messages."""
     n = []
     for d in demos:
-        f = _hmm._block_factor(np.asarray(d.t, float), rate_hz)
+        f = block_factor(np.asarray(d.t, float), rate_hz)
         n.append(max(0, -(-len(d.t) // f) - 1))
     text = ", ".join(f"{d.name or f'demo[{i}]'}: {len(d.t)} samples = {k} transitions at {rate_hz:g} Hz"
                      for i, (d, k) in enumerate(zip(demos, n)))
@@ -89,11 +93,11 @@ def check_phases(phases, demos=None, rate_hz=50.0):
     SegmentationError
     """
     support = ""
-    max_k = _hmm.MAX_PHASES
+    max_k = MAX_PHASES
     if demos is not None:
         n, text = _counts(demos, rate_hz)
-        per = _hmm.InputDrivenARHMM(n_phases=1)._per_phase_min_samples()
-        max_k = min(_hmm.MAX_PHASES, sum(n) // per)
+        per = InputDrivenARHMM(n_phases=1).per_phase_min_samples()
+        max_k = min(MAX_PHASES, sum(n) // per)
         support = (f" (the demos have {sum(n)} transitions: {text}; at {per} transitions per phase they "
                    f"support at most {max_k} phase(s))")
     if isinstance(phases, str):
@@ -102,12 +106,12 @@ def check_phases(phases, demos=None, rate_hz=50.0):
         try:
             phases = int(phases)
         except ValueError:
-            raise SegmentationError(f"phases: expected an integer 1..{_hmm.MAX_PHASES} or 'auto', got "
+            raise SegmentationError(f"phases: expected an integer 1..{MAX_PHASES} or 'auto', got "
                                     f"{phases!r}{support}") from None
     if isinstance(phases, bool) or not isinstance(phases, (int, np.integer)):
-        raise SegmentationError(f"phases: expected an integer 1..{_hmm.MAX_PHASES} or 'auto', got {phases!r}")
-    if not 1 <= phases <= _hmm.MAX_PHASES:
-        raise SegmentationError(f"phases: expected an integer 1..{_hmm.MAX_PHASES} or 'auto', got "
+        raise SegmentationError(f"phases: expected an integer 1..{MAX_PHASES} or 'auto', got {phases!r}")
+    if not 1 <= phases <= MAX_PHASES:
+        raise SegmentationError(f"phases: expected an integer 1..{MAX_PHASES} or 'auto', got "
                                 f"{phases}{support}")
     if demos is not None and phases > max_k:
         raise SegmentationError(f"phases={phases}: more phases than the data can support{support}")
@@ -162,16 +166,34 @@ def slice_demo(demo, t_start, t_end, t_zero=True):
 
 
 # ---------------------------------------------------------------------------------------- helpers
-def _active_window(demo, idle_speed, rate_hz, idle_fraction=0.0, idle_angular_speed=None):
-    """(t_first, t_last) of the moving part: from the first to the last model-rate step that moves.
+def active_window(demo, idle_speed, rate_hz, idle_fraction=0.0, idle_angular_speed=None):
+    """The moving part of a demonstration: from the first to the last model-rate step that moves.
 
-    A step moves when its speed exceeds ``max(idle_speed, idle_fraction * median moving speed)`` (m/s) or its
-    angular speed exceeds ``max(idle_angular_speed, idle_fraction * median moving angular speed)`` (rad/s;
-    None: rotation is not looked at — the segmentation passes it when its state includes rotation).
+    A step moves when its speed exceeds ``max(idle_speed, idle_fraction * median moving speed)`` or its
+    angular speed exceeds ``max(idle_angular_speed, idle_fraction * median moving angular speed)``.
     The relative part cuts the coast after the teacher lets go (the tool rolls out at a fraction of the
     task's speed, pushed by nobody: it shows no intention) as well as the standstill.
+
+    Parameters
+    ----------
+    demo : Demo
+        World frame.
+    idle_speed : float
+        m/s; a step of the TCP position slower than this does not move.
+    rate_hz : float or None
+        Model rate the steps are taken at (block means, as :func:`lmc_learning.hmm.demo_features`).
+    idle_fraction : float
+        Relative threshold, a fraction of the median speed of the steps above ``idle_speed``.
+    idle_angular_speed : float or None
+        rad/s, the same for the rotation (rotation vector from the first pose); None: rotation is not
+        looked at (the segmentation passes it when its state includes rotation).
+
+    Returns
+    -------
+    t_first, t_last : float
+        s, in the demo's own time; the whole demo when fewer than 3 model-rate samples or nothing moves.
     """
-    s, _, t = _hmm.demo_features(demo, state=("position", "rotation"), rate_hz=rate_hz)
+    s, _, t = demo_features(demo, state=("position", "rotation"), rate_hz=rate_hz)
     if len(t) < 3:
         return float(demo.t[0]), float(demo.t[-1])
     dt = np.diff(t)
@@ -284,7 +306,7 @@ def _moves(demo, learner_params):
     defaults = LMCLearner().get_params()
     travel_min = float(learner_params.get("min_travel_m", defaults["min_travel_m"]))
     turn_min = np.deg2rad(float(learner_params.get("min_rotation_deg", defaults["min_rotation_deg"])))
-    s, _, _ = _hmm.demo_features(demo, state=("position", "rotation"), rate_hz=50.0)
+    s, _, _ = demo_features(demo, state=("position", "rotation"), rate_hz=50.0)
     step = np.diff(s, axis=0)
     travel = float(np.linalg.norm(step[:, :3], axis=1).sum())
     turn = float(np.linalg.norm(step[:, 3:], axis=1).sum())
@@ -303,11 +325,11 @@ def _policy_contact(model, active, phase_map, k, contact_force):
     if contact_force is None:
         return None
     feats = [model.features(d) for d in active]
-    frac = _hmm.contact_fractions(model, _hmm._Data([f[0] for f in feats], [f[1] for f in feats]),
-                                  float(contact_force))
+    frac = contact_fractions(model, SequenceData([f[0] for f in feats], [f[1] for f in feats]),
+                             float(contact_force))
     if frac is None:
         return None
-    g = model._train_gamma
+    g = model.train_gamma_
     pm = np.asarray(phase_map if phase_map is not None else range(model.n_phases_))
     mass = np.array([g[:, pm == p].sum() for p in range(k)])
     hit = np.array([(g[:, pm == p].sum(0) * frac[pm == p]).sum() for p in range(k)])
@@ -345,17 +367,6 @@ def _lmc_groups(learners, max_deg, contact=None):
                 parent[find(j)] = find(i)
     roots = sorted({find(i) for i in range(k)})
     return [[i for i in range(k) if find(i) == r] for r in roots]
-
-
-def _refit_merged(model, active, groups, seed):
-    """EM with len(groups) phases from the merged responsibilities (as hmm.merge_phases does)."""
-    g = model._train_gamma
-    g0 = np.stack([g[:, grp].sum(axis=1) for grp in groups], axis=1)
-    feats = [model.features(d) for d in active]
-    new = _hmm.InputDrivenARHMM(**{**model.get_params(), "n_phases": len(groups), "random_state": seed})
-    new._fit_features([f[0] for f in feats], [f[1] for f in feats], init_gamma=g0)
-    new.selection_ = dict(getattr(model, "selection_", {}) or {})
-    return new
 
 
 # ------------------------------------------------------------------------------------ segmentation
@@ -404,7 +415,7 @@ def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_par
     learner_params = dict(learner_params or {})
 
     idle_ang = 0.1 if "rotation" in tuple(hmm_kw.get("state", ("position",))) else None  # rad/s
-    windows = [_active_window(d, idle, rate, idle_frac, idle_ang) if idle else (float(d.t[0]), float(d.t[-1]))
+    windows = [active_window(d, idle, rate, idle_frac, idle_ang) if idle else (float(d.t[0]), float(d.t[-1]))
                for d in demos]
     active = [slice_demo(d, *w, t_zero=False) for d, w in zip(demos, windows)]
 
@@ -413,19 +424,19 @@ def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_par
     k_req = check_phases(phases, active, rate if rate else 50.0)
     caught = []
     with warnings.catch_warnings(record=True) as rec:
-        warnings.simplefilter("always", _hmm.HMMConvergenceWarning)
+        warnings.simplefilter("always", HMMConvergenceWarning)
         if k_req == "auto":
-            per = _hmm.InputDrivenARHMM(n_phases=1)._per_phase_min_samples()
+            per = InputDrivenARHMM(n_phases=1).per_phase_min_samples()
             n_tr = sum(_counts(active, rate)[0])
-            k_hi = max(1, min(k_max, _hmm.MAX_PHASES, n_tr // per))
-            model = _hmm.select_n_phases(active, k_max=k_hi, merge_contact_force=contact_force, **hmm_kw)
+            k_hi = max(1, min(k_max, MAX_PHASES, n_tr // per))
+            model = select_n_phases(active, k_max=k_hi, merge_contact_force=contact_force, **hmm_kw)
             sel = model.selection_
             criterion = {"name": sel["criterion"], "convention": sel["convention"], "k_range": [1, k_hi],
                          "scores": {str(k): v for k, v in sel["scores"].items()}, "k_best": sel["k_best"],
                          "merged": sel["merged"], "skipped": {str(k): v for k, v in sel["skipped"].items()},
                          "converged_per_k": {str(k): v for k, v in sel["converged"].items()}}
         else:
-            model = _hmm.InputDrivenARHMM(n_phases=k_req, **hmm_kw).fit(active)
+            model = InputDrivenARHMM(n_phases=k_req, **hmm_kw).fit(active)
             criterion = {"name": "fixed", "k_requested": k_req}
 
         def label(model, pmap=None):
@@ -434,7 +445,7 @@ def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_par
                 raw = model.predict(a)
                 if pmap is not None:
                     raw = np.asarray(pmap)[raw]
-                sg = _clean_runs(_hmm.segments(raw, a.t), min_s)
+                sg = _clean_runs(segments(raw, a.t), min_s)
                 sg[0]["t_start"], sg[-1]["t_end"] = float(d.t[0]), float(d.t[-1])
                 segs.append(sg)
                 labs.append(_labels_from_segments(sg, np.asarray(d.t, float)))
@@ -452,7 +463,7 @@ def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_par
         learners, used, skipped = _learn_phase_lmcs(demos, clip(segs), model.n_phases_, min_s, learner_params,
                                                     strict=False)
         if k_req == "auto":
-            for _ in range(_hmm.MAX_PHASES):
+            for _ in range(MAX_PHASES):
                 k = n_pol()
                 alive = [p for p in range(k) if learners[p] is not None]
                 if not alive:
@@ -479,7 +490,9 @@ def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_par
                     break
                 lmc_merges.append({"groups": groups, "k_before": int(k)})
                 if refit:
-                    model = _refit_merged(model, active, groups, seed)
+                    refitted = model.merged(groups, active, random_state=seed)
+                    refitted.selection_ = dict(getattr(model, "selection_", {}) or {})
+                    model = refitted
                     segs, labs = label(model)
                 else:  # keep the HMM; map its phases onto the merged ones
                     mapping = {p: gi for gi, g in enumerate(groups) for p in g}
@@ -490,12 +503,12 @@ def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_par
         if strict:
             learners, used, skipped = _learn_phase_lmcs(demos, clip(segs), n_pol(), min_s, learner_params,
                                                         strict=True)
-        caught = [str(w.message) for w in rec if issubclass(w.category, _hmm.HMMConvergenceWarning)]
+        caught = [str(w.message) for w in rec if issubclass(w.category, HMMConvergenceWarning)]
     converged = bool(model.converged_)
     if not converged:
         msg = (f"EM did not converge for the final K={model.n_phases_} model (log-likelihood "
                f"{model.log_likelihood_:.1f}); the segmentation may be unreliable")
-        warnings.warn(msg, _hmm.HMMConvergenceWarning, stacklevel=2)
+        warnings.warn(msg, HMMConvergenceWarning, stacklevel=2)
         caught.append(msg)
     k_final = n_pol()
     phase_map = list(range(model.n_phases_)) if phase_map is None else [int(p) for p in phase_map]
@@ -535,8 +548,6 @@ def segment_bags(bags, phases="auto", transitions="input", seed=0, pose_topic=No
         "criterion": {...}}``; times in s from the bag's first pose message; ``criterion["converged"]``
         is False (and a warning issued) when EM did not converge.
     """
-    from lmc_msgs_py.bags import expand_bag_paths, read_demo
-
     paths = expand_bag_paths(bags)
     if not paths:
         raise SegmentationError("no bags given")
@@ -547,12 +558,8 @@ def segment_bags(bags, phases="auto", transitions="input", seed=0, pose_topic=No
                     for p, sg in zip(paths, res["segments"])},
            "n_phases": int(res["n_phases"]),
            "criterion": res["criterion"]}
-    from lmc_msgs_py.policy import to_plain
-
     out = to_plain(out)
     if plot_dir is not None:
-        from lmc_learning.segment_plots import save_segment_plots
-
         res["plots"] = save_segment_plots(res["model"], demos, res["segments"], plot_dir)
     return (out, res) if return_details else out
 
@@ -589,8 +596,6 @@ def learn_multiphase(demos, phases, bags=(), transitions="input", seed=0, seg_pa
     summary : str
     model : InputDrivenARHMM
     """
-    from lmc_msgs_py.policy import new_policy
-
     res = segment_demos(demos, phases=phases, transitions=transitions, seed=seed,
                         learner_params=learner_params, **(seg_params or {}))
     model = res["model"]

@@ -5,6 +5,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from lmc_learning.lmc import LMCLearner
+from lmc_learning.multiphase import learn_multiphase
 from lmc_msgs_py.bags import expand_bag_paths, read_demos
 from lmc_msgs_py.policy import save_policy
 
@@ -47,8 +48,6 @@ def learn_from_bags(bags, output, *, phases=1, pose_topic=None, wrench_topic=Non
     if rot_stiffness is not None:
         learner_params["rot_stiffness"] = float(rot_stiffness)
     if phases not in (1, "1"):
-        from lmc_learning.multiphase import learn_multiphase
-
         policy, summary, model = learn_multiphase(demos, phases, bags=paths, **learner_params)
         learner = None
     else:
@@ -58,6 +57,7 @@ def learn_from_bags(bags, output, *, phases=1, pose_topic=None, wrench_topic=Non
     path = save_policy(policy, output)
     plots = []
     if plot_dir is not None and learner is not None:
+        # matplotlib is loaded (and switched to Agg) only when figures are asked for
         from lmc_learning import plots as lmc_plots
 
         plots = lmc_plots.save_plots(learner, demos, plot_dir)

@@ -19,6 +19,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.signal import savgol_filter
 
+from lmc_msgs_py.rotations import continuous_quaternions, quat_conjugate, quat_multiply
+
 FREE, CONTACT, STATIONARY = 0, 1, 2
 LABEL_NAMES = {FREE: "free", CONTACT: "contact", STATIONARY: "stationary"}
 
@@ -54,25 +56,6 @@ def drop_nan(t, *arrays):
         a = np.asarray(a, dtype=float)
         keep &= np.all(np.isfinite(a.reshape(len(t), -1)), axis=1)
     return keep, int(np.count_nonzero(~keep))
-
-
-def continuous_quaternions(quat_xyzw):
-    """Flip signs so that consecutive quaternions lie in one hemisphere (q and -q are one rotation).
-
-    Parameters
-    ----------
-    quat_xyzw : array, shape (n, 4)
-
-    Returns
-    -------
-    array, shape (n, 4)
-        Unit quaternions with ``q[i] . q[i-1] >= 0``.
-    """
-    q = np.asarray(quat_xyzw, dtype=float)
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    dots = np.einsum("ij,ij->i", q[1:], q[:-1])
-    sign = np.concatenate([[1.0], np.cumprod(np.where(dots < 0, -1.0, 1.0))])
-    return q * sign[:, None]
 
 
 # -------------------------------------------------------------------------------------- derivatives
@@ -132,16 +115,6 @@ def savgol_velocity(t, x, window_s=0.1, polyorder=2):
     return (xs[:, 0], xd[:, 0]) if one_d else (xs, xd)
 
 
-def quat_multiply(p, q):
-    """Hamilton product ``p * q`` of quaternions in (x, y, z, w) order, shapes (n, 4) -> (n, 4)."""
-    px, py, pz, pw = np.moveaxis(np.asarray(p, dtype=float), -1, 0)
-    qx, qy, qz, qw = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
-    return np.stack([pw * qx + px * qw + py * qz - pz * qy,
-                     pw * qy - px * qz + py * qw + pz * qx,
-                     pw * qz + px * qy - py * qx + pz * qw,
-                     pw * qw - px * qx - py * qy - pz * qz], axis=-1)
-
-
 def angular_velocity_from_quat(t, quat_xyzw, window_s=0.1, polyorder=2):
     """Angular velocity in the world frame from TCP orientations.
 
@@ -164,8 +137,7 @@ def angular_velocity_from_quat(t, quat_xyzw, window_s=0.1, polyorder=2):
     q = continuous_quaternions(quat_xyzw)
     qs, qd = savgol_velocity(t, q, window_s, polyorder)
     qs = qs / np.linalg.norm(qs, axis=1, keepdims=True)
-    conj = qs * np.array([-1.0, -1.0, -1.0, 1.0])
-    return 2.0 * quat_multiply(qd, conj)[:, :3]
+    return 2.0 * quat_multiply(qd, quat_conjugate(qs))[:, :3]
 
 
 # ----------------------------------------------------------------------------------- classification

@@ -4,8 +4,6 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-import numpy as np
-
 
 def save_segment_plots(model, demos, segments, out_dir):
     """One PNG per demo: position (m) and force (N) vs time, phase spans shaded, smoothed posterior γ.
@@ -24,6 +22,7 @@ def save_segment_plots(model, demos, segments, out_dir):
     -------
     list of Path
     """
+    # matplotlib is loaded (and switched to Agg) only when figures are asked for, not with the segmentation
     import matplotlib
 
     matplotlib.use("Agg")

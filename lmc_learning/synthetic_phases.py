@@ -14,7 +14,7 @@ admittance)::
 2. slide along the valley bottom — once the tool sits in the bottom the teacher (after a short reaction
    delay) changes intention to +y while still pressing down; both plates push back.
 
-Note (issue 5, "know the limit"): phases 0 and 1 obey the same linear force-to-motion law, so their
+A limit of the method, on purpose: phases 0 and 1 obey the same linear force-to-motion law, so their
 dynamics (eq. 6.1) are identical; only the contact force tells them apart.
 
 The measured force is the one the environment applies to the tool (contact only, as an F/T sensor between

@@ -433,7 +433,7 @@ def _check_execution(block, where):
         _number(value, at, minimum=lo, maximum=hi)
 
 
-_FREE_FORM = ("diagnostics", "source", "selection", "warnings")
+_FREE_FORM = ("diagnostics", "source", "selection", "warnings", "log_likelihood")
 """Blocks of free-form plain types (reports for people): not held to :data:`MAX_ABS` or to finiteness."""
 
 

@@ -9,7 +9,8 @@ One :class:`World` = one ``BulletClient`` (passed explicitly, no global client),
 dynamically consistent null-space projector (refreshed every ``null_refresh`` steps). The teacher's wrench
 acts at the handle (the flange, wrist side of the sensor), so the F/T sensor does not see it (METHODS eq. 3.1).
 
-The hot loop avoids numpy on tiny arrays (see docs/PYBULLET_NOTES.md): plain floats, one call per quantity.
+The hot loop avoids numpy on tiny arrays (numpy's per-call overhead on 3- and 4-vectors costs more than the
+arithmetic): plain floats and tuples, one PyBullet call per quantity, bound to the client id.
 """
 from __future__ import annotations
 
@@ -26,6 +27,7 @@ import pybullet
 import pybullet_data
 from pybullet_utils import bullet_client
 
+from lmc_msgs_py.rotations import cross_tuple, quat_to_matrix_tuple
 from lmc_sim_bridge.worlds import ToolSpec, WorldSpec, get_world, perturbed
 
 GRAVITY = (0.0, 0.0, -9.81)
@@ -182,36 +184,11 @@ def write_robot_urdf(tool: ToolSpec, tcp_offset: float, mass: float, directory: 
 
 
 # ------------------------------------------------------------------------------------ small float math
-def _quat_to_rot(q):
-    x, y, z, w = q
-    xx, yy, zz = x * x, y * y, z * z
-    xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
-    return ((1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)),
-            (2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)),
-            (2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)))
-
-
-def _mv(R, v):
-    return (R[0][0] * v[0] + R[0][1] * v[1] + R[0][2] * v[2],
-            R[1][0] * v[0] + R[1][1] * v[1] + R[1][2] * v[2],
-            R[2][0] * v[0] + R[2][1] * v[1] + R[2][2] * v[2])
-
-
-def _mtv(R, v):
-    return (R[0][0] * v[0] + R[1][0] * v[1] + R[2][0] * v[2],
-            R[0][1] * v[0] + R[1][1] * v[1] + R[2][1] * v[2],
-            R[0][2] * v[0] + R[1][2] * v[1] + R[2][2] * v[2])
-
-
-def _cross(a, b):
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
 def rotation_error(R_desired, R):
     """Rotation vector (approx., exact direction, |.| = sin(angle)) taking R to R_desired, world frame."""
     e = [0.0, 0.0, 0.0]
     for i in range(3):
-        c = _cross((R[0][i], R[1][i], R[2][i]), (R_desired[0][i], R_desired[1][i], R_desired[2][i]))
+        c = cross_tuple((R[0][i], R[1][i], R[2][i]), (R_desired[0][i], R_desired[1][i], R_desired[2][i]))
         e[0] += 0.5 * c[0]
         e[1] += 0.5 * c[1]
         e[2] += 0.5 * c[2]
@@ -325,7 +302,7 @@ class Robot:
         """Hold the current TCP pose with a stiff Cartesian spring-damper (replaces the wrench command)."""
         on = bool(on)
         if on and not self._hold:
-            self._hold_pose = (tuple(self._p), _quat_to_rot(self._quat))
+            self._hold_pose = (tuple(self._p), quat_to_matrix_tuple(self._quat))
         self._hold = on
 
     @property
@@ -416,12 +393,7 @@ class Robot:
         q = [s[0] for s in js]
         qd = [s[1] for s in js]
         com, _, _, _, flange, quat, vc, w = self._getLinkState()
-        x, y, z, qw = quat
-        xx, yy, zz = x * x, y * y, z * z
-        xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, qw * x, qw * y, qw * z
-        R = ((1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)),
-             (2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)),
-             (2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)))
+        R = quat_to_matrix_tuple(quat)
         zx, zy, zz_ = R[0][2], R[1][2], R[2][2]  # tool axis, world
         L = self.tcp_offset
         p = (flange[0] + L * zx, flange[1] + L * zy, flange[2] + L * zz_)
@@ -492,14 +464,14 @@ class Robot:
         c = self.world.client
         q = np.array(q_seed if q_seed is not None else self.spec.rest_q, float)
         target = np.asarray(position_world, float)
-        Rt = _quat_to_rot(tuple(float(v) for v in quat_xyzw))
+        Rt = quat_to_matrix_tuple(tuple(float(v) for v in quat_xyzw))
         rest = np.array(self.spec.rest_q)
         err = np.inf
         for _ in range(max_iter):
             for j in range(7):
                 c.resetJointState(self.body, j, float(q[j]), 0.0)
             ls = c.getLinkState(self.body, self.tool_link, computeForwardKinematics=1)
-            R = _quat_to_rot(ls[5])
+            R = quat_to_matrix_tuple(ls[5])
             p = np.array(ls[4]) + self.tcp_offset * np.array([R[0][2], R[1][2], R[2][2]])
             e = np.concatenate([target - p, rotation_error(Rt, R)])
             err = float(np.linalg.norm(e[:3]))
@@ -563,7 +535,7 @@ class Robot:
             f1, d1, f2, d2 = cp[10], cp[11], cp[12], cp[13]
             f = [fn * n[i] + f1 * d1[i] + f2 * d2[i] for i in range(3)]
             r = [cp[5][i] - p[i] for i in range(3)]
-            rxf = _cross(r, f)
+            rxf = cross_tuple(r, f)
             for i in range(3):
                 F[i] += f[i]
                 T[i] += rxf[i]

@@ -1,4 +1,4 @@
-"""Scripted *blindfolded* search teacher for the search worlds (issue 6): presses down and wanders until the
+"""Scripted *blindfolded* search teacher for the search worlds: presses down and wanders until the
 peg drops in.
 
 Pure Python (no rclpy). Like :class:`lmc_sim_bridge.teacher.Teacher` it pushes the handle of the
@@ -32,7 +32,8 @@ import math
 
 import numpy as np
 
-from lmc_sim_bridge.teacher import TeacherOutput, _cross, _quat_to_R, step_inputs
+from lmc_msgs_py.rotations import cross, quat_multiply_tuple
+from lmc_sim_bridge.teaching import TeacherOutput, rotation_matrix, run_demo, step_inputs
 from lmc_sim_bridge.worlds import (TOOL_DOWN, WorldSpec, draw_plug_offset, draw_search_offset, get_world,
                                    search_offset_cov)
 
@@ -135,13 +136,11 @@ class SearchTeacher:
 
     def _quat_at(self, yaw):
         """Start orientation turned by ``yaw`` about world z (quat_xyzw)."""
-        from lmc_sim_bridge.worlds import _quat_mul
-
         q = (0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
-        return np.asarray(_quat_mul(q, tuple(self.q_start)), float)
+        return np.asarray(quat_multiply_tuple(q, tuple(self.q_start)), float)
 
     def _R_at(self, yaw):
-        return _quat_to_R(self._quat_at(yaw)) if self.plug else _quat_to_R(TOOL_DOWN)
+        return rotation_matrix(self._quat_at(yaw)) if self.plug else rotation_matrix(TOOL_DOWN)
 
     def _wander_yaw(self, dt):
         """Advance the yaw target (plug_socket): underdamped Langevin about ``_yaw_c``, std ``yaw_std``."""
@@ -204,7 +203,7 @@ class SearchTeacher:
                 self._wander(dt)
         # hand force at the handle; the resistance is collocated (handle velocity)
         r_handle = -self.tcp_offset * z_tool
-        v_handle = v + _cross(w, r_handle)
+        v_handle = v + cross(w, r_handle)
         push = (self.force if self.phase == 0 else self.press) * max(0.3, 1.0 + self._fnoise)
         force = np.zeros(3)
         force[2] = -push - self.d_hand * v_handle[2] * (1.0 if self.phase == 0 else 0.3)
@@ -214,8 +213,8 @@ class SearchTeacher:
             force[:2] = self.k_hand * (self.target - p[:2]) - self.d_hand * v_handle[:2]
         n = np.linalg.norm(force)
         self.intent = force / n if n > 1e-9 else np.array([0.0, 0.0, -1.0])
-        e_R = 0.5 * (_cross(R[:, 0], self.R_goal[:, 0]) + _cross(R[:, 1], self.R_goal[:, 1])
-                     + _cross(R[:, 2], self.R_goal[:, 2]))
+        e_R = 0.5 * (cross(R[:, 0], self.R_goal[:, 0]) + cross(R[:, 1], self.R_goal[:, 1])
+                     + cross(R[:, 2], self.R_goal[:, 2]))
         w_ax = (w @ z_tool) * z_tool
         e_ax = (e_R @ z_tool) * z_tool
         k_ax, d_ax = (self.k_yaw, self.d_yaw) if self.plug else (self.k_axis, self.d_axis)
@@ -231,8 +230,7 @@ class SearchTeacher:
 
 
 def run_search_demo(world, demo_index, seed, max_time=120.0, **kw):
-    """One search demonstration in-process (:func:`lmc_sim_bridge.teacher.run_demo_inprocess` with a time
-    limit that fits a search); ``meta["done"]`` tells whether the teacher found the hole."""
-    from lmc_sim_bridge.teacher import run_demo_inprocess
-
-    return run_demo_inprocess(world, demo_index, seed, max_time=max_time, **kw)
+    """One search demonstration in-process (:func:`lmc_sim_bridge.teaching.run_demo` with the
+    :class:`SearchTeacher` and a time limit that fits a search); ``meta["done"]`` tells whether the teacher
+    found the hole. ``world`` must be a search world."""
+    return run_demo(SearchTeacher, world, demo_index, seed, max_time=max_time, **kw)

@@ -18,16 +18,21 @@ Pure Python (no rclpy). The robot runs no wrench command; the teacher's hand wre
 * ``K_o e_R - D_o omega``: a small torque holding the tool orientation (``R_goal``), weak about the tool
   axis (joint 7 plus the tool have ~1e-3 kg m^2: explicit damping there must stay below ~I/dt).
 
-One scenario per world (see :class:`Teacher`); :func:`run_demo_inprocess` drives World + Teacher without
-ROS at 1 kHz physics and records at 500 Hz.
+One scenario per world (see :class:`Teacher`; the search worlds have the blindfolded
+:class:`~lmc_sim_bridge.search_teacher.SearchTeacher`). :func:`make_teacher` builds the teacher of a
+world; :func:`run_demo_inprocess` drives World + that teacher without ROS at 1 kHz physics and records at
+500 Hz.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
+from lmc_msgs_py.rotations import cross
+from lmc_sim_bridge.search_teacher import SearchTeacher, is_search_world
+from lmc_sim_bridge.teaching import TeacherOutput, rotation_matrix, run_demo, step_inputs
 from lmc_sim_bridge.worlds import TOOL_DOWN, WorldSpec, get_world, goal_test
 
 
@@ -39,24 +44,6 @@ COUPLER_TWIST = {"torque": 0.5, "speed": 0.6, "damping": 0.4, "press": 3.0}
 resistance (N m s/rad) and the light push on the bore floor (N) while twisting."""
 
 
-@dataclass
-class TeacherOutput:
-    """wrench6: hand wrench, world frame (force at the handle N, torque N m); intent3: unit intention,
-    world frame; phase: scenario phase id; done: the scenario's goal is reached (and settled)."""
-
-    wrench6: np.ndarray
-    intent3: np.ndarray
-    phase: int
-    done: bool
-
-
-def _cross(a, b):
-    """Cross product of two 3-vectors (np.cross costs ~15 us on tiny arrays)."""
-    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
-    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
-    return np.array((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0))
-
-
 def _unit(v):
     v = np.asarray(v, float)
     return v / np.linalg.norm(v)
@@ -64,34 +51,8 @@ def _unit(v):
 
 def _perp_basis(d):
     a = np.array([1.0, 0, 0]) if abs(d[0]) < 0.9 else np.array([0, 1.0, 0])
-    e1 = _unit(_cross(d, a))
-    return e1, _cross(d, e1)
-
-
-def step_inputs(teacher, t, state):
-    """What a teacher's ``step`` reads: ``(dt, p, v, w, F, R)``; advances ``teacher._t_prev`` to ``t``.
-
-    ``dt`` (s) since the previous step (0 on the first), position (m), linear and angular velocity (m/s,
-    rad/s), force on the tool (N), all world frame, and the TCP rotation matrix (3, 3).
-    """
-    dt = 0.0 if teacher._t_prev is None else max(0.0, t - teacher._t_prev)
-    teacher._t_prev = t
-    return (dt, np.asarray(state.position_world, float), np.asarray(state.linear_velocity_world, float),
-            np.asarray(state.angular_velocity_world, float), np.asarray(state.force_world, float),
-            _quat_to_R(np.asarray(state.quat_xyzw, float)))
-
-
-def _quat_to_R(q):
-    x, y, z, w = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-
-
-def _R_to_quat(R):
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_matrix(R).as_quat()
+    e1 = _unit(cross(d, a))
+    return e1, cross(d, e1)
 
 
 def _tilted(d, angle, azimuth):
@@ -134,14 +95,6 @@ class Teacher:
         |F| (N) above which the teacher feels contact.
     """
 
-    def __new__(cls, spec, *args, **kwargs):
-        # search worlds (issue 6) have their own, blindfolded teacher: Teacher(spec, i, rng) builds it
-        from lmc_sim_bridge.search_teacher import SearchTeacher, is_search_world
-
-        if cls is Teacher and is_search_world(spec):
-            return SearchTeacher(spec, *args, **kwargs)
-        return super().__new__(cls)
-
     def __init__(self, spec: WorldSpec, demo_index: int, rng: np.random.Generator, *, force=10.0, speed=0.04,
                  hand_damping=150.0, noise_deg=3.0, noise_tau=0.4, force_var=0.15, tilt_deg=4.0,
                  rot_stiffness=20.0, rot_damping=2.0, axis_stiffness=1.0, axis_damping=0.05,
@@ -170,14 +123,14 @@ class Teacher:
         self.done = False
         setup = getattr(self, f"_setup_{self.kind}")
         start_position, self.R_goal = setup()
-        q_start = _R_to_quat(self.R_goal)
+        # scipy's conversion on purpose: lmc_msgs_py.rotations.matrix_to_quat (Shepperd's method) differs from
+        # it in the last bit for some start orientations (coupler), and every demonstration would change
+        q_start = Rotation.from_matrix(self.R_goal).as_quat()
         if self.kind == "peg_hole":  # start tilted; the hole, not the teacher, aligns the peg (see step)
-            from scipy.spatial.transform import Rotation
-
             ang, az = self._start_tilt
             q_start = (Rotation.from_rotvec(ang * np.array([math.cos(az), math.sin(az), 0.0]))
                        * Rotation.from_quat(q_start)).as_quat()
-            self._R_hold = _quat_to_R(q_start)  # free space: the teacher keeps the peg as grasped
+            self._R_hold = rotation_matrix(q_start)  # free space: the teacher keeps the peg as grasped
             self._touched = False
         self.start_pose = (np.asarray(start_position, float), np.asarray(q_start, float))
         self.intent = _unit(self.intents[0])
@@ -195,7 +148,7 @@ class Teacher:
         start = (np.array(g["bottom_point"]) + side * off * across + self.rng.uniform(-0.03, 0.03) * along
                  + np.array([0, 0, off + self.rng.uniform(0.03, 0.045)]))
         self.intents = [self._down_tilted()]
-        return start, _quat_to_R(TOOL_DOWN)
+        return start, rotation_matrix(TOOL_DOWN)
 
     def _setup_valley_slide(self):
         g = self.geometry
@@ -211,20 +164,20 @@ class Teacher:
         slide = _tilted(_unit(math.cos(slide_angle) * along - math.sin(slide_angle) * np.array([0, 0, 1.0])),
                         self.rng.uniform(0, 0.5 * self.tilt), self.rng.uniform(-math.pi, math.pi))
         self.intents = [down, down, slide]
-        return start, _quat_to_R(TOOL_DOWN)
+        return start, rotation_matrix(TOOL_DOWN)
 
     def _setup_funnel(self):
         g = self.geometry
         c = np.array(g["hole_center"], float)
         n = np.array(g["side_normals"][0 if self.demo_index % 2 == 0 else 1], float)
         outward = _unit([-n[0], -n[1], 0.0])
-        lateral = _cross([0, 0, 1.0], outward)
+        lateral = cross([0, 0, 1.0], outward)
         off = self.rng.uniform(0.045, 0.055)
         surface = (off - g["hole_half"]) * math.tan(math.radians(g["slope_deg"]))
         start = c + off * outward + self.rng.uniform(-0.006, 0.006) * lateral + np.array(
             [0, 0, surface + self.rng.uniform(0.03, 0.04)])
         self.intents = [self._down_tilted()]
-        return start, _quat_to_R(TOOL_DOWN)
+        return start, rotation_matrix(TOOL_DOWN)
 
     def _setup_peg_hole(self):
         g = self.geometry
@@ -236,8 +189,8 @@ class Teacher:
         start = c - axis * self.rng.uniform(0.010, 0.015) + lat * (math.cos(az) * e1 + math.sin(az) * e2)
         # tool +z along the hole axis (pointing into the hole)
         zt = axis
-        xt = _unit(_cross([0, 1.0, 0], zt)) if abs(zt[1]) < 0.9 else _unit(_cross([1.0, 0, 0], zt))
-        R_goal = np.column_stack([xt, _cross(zt, xt), zt])
+        xt = _unit(cross([0, 1.0, 0], zt)) if abs(zt[1]) < 0.9 else _unit(cross([1.0, 0, 0], zt))
+        R_goal = np.column_stack([xt, cross(zt, xt), zt])
         # start tilt: PEG_START_TILT_DEG, about a horizontal axis that differs by ~90 deg between even and
         # odd demonstrations, so two demos show the hole turning the peg about both horizontal axes
         lo, hi = (math.radians(v) for v in PEG_START_TILT_DEG)
@@ -254,7 +207,7 @@ class Teacher:
                                  self.rng.uniform(0.025, 0.035)])
         ang = math.radians(35.0)
         self.intents = [self._down_tilted(), _unit([math.cos(ang), 0.0, -math.sin(ang)])]
-        return start, _quat_to_R(TOOL_DOWN)
+        return start, rotation_matrix(TOOL_DOWN)
 
     def _setup_free(self):
         g = self.geometry
@@ -262,10 +215,10 @@ class Teacher:
         s = self.spec.start
         start = np.array(s.center) + self.rng.uniform(-1, 1, 3) * np.array(s.half_size)
         self.intents = [_unit(goal - start)]
-        return start, _quat_to_R(TOOL_DOWN)
+        return start, rotation_matrix(TOOL_DOWN)
 
     def _setup_coupler(self):
-        """Coupler (issue 5): above the socket (tip 10-15 mm over the top, 0.5-2 mm off the axis, lug yaw
+        """Coupler: above the socket (tip 10-15 mm over the top, 0.5-2 mm off the axis, lug yaw
         +-8 deg off the slot); phase 0 pushes down (the chamfer centres the peg, the lug runs down the slot),
         phase 1 (tip at the bore floor) twists about world +z with :data:`COUPLER_TWIST` until locked (yaw
         relative to the slot, ``geometry["slot_yaw"]``)."""
@@ -276,7 +229,7 @@ class Teacher:
         yaw = g["slot_yaw"] + self.spec.object_offset[2] + math.radians(self.rng.uniform(-8.0, 8.0))
         Rz = np.array([[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0], [0, 0, 1.0]])
         self.intents = [self._down_tilted(), np.array([0, 0, -1.0])]
-        return start, Rz @ _quat_to_R(TOOL_DOWN)
+        return start, Rz @ rotation_matrix(TOOL_DOWN)
 
     # ---------------------------------------------------------------------------- phases
     def _update_phase(self, p, v, F, dt):
@@ -337,14 +290,14 @@ class Teacher:
         d_noisy = _unit(d + self._noise[0] * e1 + self._noise[1] * e2)
         # handle (flange) velocity for the collocated hand resistance
         r_handle = -self.tcp_offset * z_tool
-        v_handle = v + _cross(w, r_handle)
+        v_handle = v + cross(w, r_handle)
         speed = float(np.linalg.norm(v))
         ease = min(1.0, max(0.0, 1.0 - 2.0 * (speed - self.speed) / self.speed))
         f = self.force * max(0.3, 1.0 + self._fnoise) * ease * scale
         force = f * d_noisy - self.hand_damping * v_handle
         # orientation holding torque (weak about the tool axis)
-        e_R = 0.5 * (_cross(R[:, 0], self.R_goal[:, 0]) + _cross(R[:, 1], self.R_goal[:, 1])
-                     + _cross(R[:, 2], self.R_goal[:, 2]))
+        e_R = 0.5 * (cross(R[:, 0], self.R_goal[:, 0]) + cross(R[:, 1], self.R_goal[:, 1])
+                     + cross(R[:, 2], self.R_goal[:, 2]))
         w_ax = (w @ z_tool) * z_tool
         e_ax = (e_R @ z_tool) * z_tool
         k_rot = self.k_rot
@@ -357,12 +310,12 @@ class Teacher:
             # the rotational work and the learner sees rotational compliance.
             self._touched = self._touched or bool(np.linalg.norm(F) > self.contact_force)
             R_ref = self._R_hold
-            e_R = 0.5 * (_cross(R[:, 0], R_ref[:, 0]) + _cross(R[:, 1], R_ref[:, 1])
-                         + _cross(R[:, 2], R_ref[:, 2]))
+            e_R = 0.5 * (cross(R[:, 0], R_ref[:, 0]) + cross(R[:, 1], R_ref[:, 1])
+                         + cross(R[:, 2], R_ref[:, 2]))
             e_ax = (e_R @ z_tool) * z_tool
             if self._touched:
                 k_rot = 0.0
-                force_torque = _cross(-r_handle, force)
+                force_torque = cross(-r_handle, force)
         torque = (k_rot * (e_R - e_ax) + self.k_axis * e_ax - self.d_rot * (w - w_ax) - self.d_axis * w_ax)
         if self.kind == "peg_hole" and self._touched:
             torque = torque + force_torque
@@ -382,50 +335,17 @@ class Teacher:
         return TeacherOutput(np.concatenate([force, torque]), d.copy(), int(self.phase), bool(self.done))
 
 
-def run_demo_inprocess(world_name, demo_index, seed, max_time=15.0, *, world_overrides=None, object_offset=None,
-                       sample_rate=500.0, control_period=1, robot_spec=None, **teacher_params):
-    """One demonstration without ROS: World + Teacher at 1 kHz physics, samples at ``sample_rate`` Hz.
+def make_teacher(spec, demo_index, rng, **params):
+    """The scripted teacher of one demonstration of ``spec`` (WorldSpec or name): the blindfolded
+    :class:`~lmc_sim_bridge.search_teacher.SearchTeacher` in a search world, else the kinesthetic
+    :class:`Teacher`. ``rng``: its random generator (:func:`~lmc_sim_bridge.teaching.demo_rng` of a seed and
+    ``demo_index``); ``params`` go to its constructor."""
+    cls = SearchTeacher if is_search_world(spec) else Teacher
+    return cls(spec, demo_index, rng, **params)
 
-    The teacher acts on every sample (500 Hz). Stops when the teacher is done or after ``max_time`` sim s.
 
-    Returns
-    -------
-    lmc_msgs_py.demo.Demo
-        Samples from the reset pose on; ``intent_world`` and ``phase`` are the teacher's ground truth;
-        ``meta`` holds world, demo_index, seed, done, duration and the teacher wrench (n, 6).
-    """
-    from lmc_msgs_py.demo import Demo
-    from lmc_sim_bridge.physics import RobotSpec, World
-
-    spec = get_world(world_name, **(world_overrides or {}))
-    world = World(spec, robots=(robot_spec or RobotSpec(),), object_offset=object_offset,
-                  control_period=control_period)
-    try:
-        robot = world.robots[0]
-        rng = np.random.default_rng([int(seed), int(demo_index)])
-        teacher = Teacher(world.spec, demo_index, rng, **teacher_params)
-        position = teacher.start_pose[0]
-        robot.reset(position, teacher.start_pose[1])
-        steps = max(1, int(round(1.0 / (sample_rate * world.dt))))
-        t0 = world.t
-        rows = []
-        while True:
-            s = robot.state()
-            out = teacher.step(world.t - t0, s)
-            rows.append((world.t - t0, s.position_world, s.quat_xyzw, s.force_world, s.torque_world,
-                         out.intent3, out.phase, out.wrench6))
-            if out.done or world.t - t0 >= max_time:
-                break
-            robot.set_teacher_wrench(out.wrench6)
-            world.step(steps)
-        cols = list(zip(*rows))
-        return Demo(t=np.array(cols[0]), position_world=np.array(cols[1]), quat_xyzw=np.array(cols[2]),
-                    force_world=np.array(cols[3]), torque_world=np.array(cols[4]),
-                    intent_world=np.array(cols[5]), phase=np.array(cols[6], dtype=int),
-                    name=f"{spec.name}_{demo_index}_seed{seed}",
-                    meta={"world": spec.name, "demo_index": int(demo_index), "seed": int(seed),
-                          "done": bool(teacher.done), "duration": float(cols[0][-1]),
-                          "object_offset": world.spec.object_offset, "teacher_wrench": np.array(cols[7]),
-                          "geometry": world.task_geometry()})
-    finally:
-        world.close()
+def run_demo_inprocess(world_name, demo_index, seed, max_time=15.0, **kwargs):
+    """One demonstration without ROS by the world's teacher (:func:`make_teacher`): World + teacher at 1 kHz
+    physics, samples at 500 Hz; arguments and the returned Demo as
+    :func:`lmc_sim_bridge.teaching.run_demo`."""
+    return run_demo(make_teacher, world_name, demo_index, seed, max_time, **kwargs)

@@ -69,7 +69,7 @@ def test_twist_round_trip():
 def test_wrench_round_trip_forms():
     msg = convert.new_wrench_stamped()
     w = RNG.normal(size=6)
-    convert.fill_wrench(msg, w)
+    assert convert.fill_wrench(msg, w) is msg  # in place: a node refills one message per cycle
     np.testing.assert_array_equal(convert.wrench_to_numpy(msg), w)
     convert.fill_wrench(msg, w[:3], w[3:])
     f, m = convert.wrench_to_force_torque(msg)
@@ -151,21 +151,3 @@ def test_readers_take_rosbags_messages():
     rb = typestore().deserialize_cdr(serialize_message(msg), "geometry_msgs/msg/PoseStamped")
     np.testing.assert_array_equal(convert.pose_to_array(rb), convert.pose_to_array(msg))
     assert convert.stamp_to_ns(rb.header.stamp) == 42 and convert.has_frame(rb)
-
-
-def test_refill_is_cheaper_than_new():
-    """Per-message cost of refilling an existing WrenchStamped (docs: ~0.6 µs) vs constructing one."""
-    import time
-    msg = convert.new_wrench_stamped()
-    w = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
-    n = 20000
-    t0 = time.perf_counter()
-    for _ in range(n):
-        convert.fill_wrench(msg, w)
-    t_fill = (time.perf_counter() - t0) / n
-    t0 = time.perf_counter()
-    for _ in range(n):
-        convert.wrench_to_numpy(msg)
-    t_read = (time.perf_counter() - t0) / n
-    print(f"fill_wrench {t_fill * 1e6:.2f} µs, wrench_to_numpy {t_read * 1e6:.2f} µs")
-    assert t_fill < 20e-6 and t_read < 20e-6

@@ -1,4 +1,4 @@
-"""coupler world (issue 5): a task with a rotational phase -- push the lugged peg down, then twist it to lock.
+"""coupler world: a multi-phase task with a rotational phase -- push the lugged peg down, then twist it to lock.
 
 Demonstrations reach the lock with teacher phases 0 -> 1; ``learn_multiphase(demos, 2)`` with rotation and
 torque features gives one translational phase (-z) and one rotational phase (+z); the learned policy locks
@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from lmc_sim_bridge.worlds import get_world, goal_test, tool_yaw
+from lmc_msgs_py.rotations import yaw_of
+from lmc_sim_bridge.worlds import get_world, goal_test
 
 from lmc.bench.convergence import COUPLER_SEGMENTATION as SEG  # noqa: E402
 
@@ -52,7 +53,7 @@ def test_demo_reaches_lock_with_phases_0_then_1(demos):
         assert d.meta["done"], d.name
         ph = np.asarray(d.phase)
         assert ph[0] == 0 and ph[-1] == 1 and np.all(np.diff(ph) >= 0)
-        yaw = math.degrees(tool_yaw(d.quat_xyzw[-1]) - g["slot_yaw"])
+        yaw = math.degrees(yaw_of(d.quat_xyzw[-1]) - g["slot_yaw"])
         yaw = (yaw + 180) % 360 - 180
         assert yaw > math.degrees(g["lock_yaw"] - g["lock_tol"])
         assert g["hole_center"][2] - d.position_world[-1, 2] > g["goal_depth"]

@@ -24,9 +24,11 @@ from rclpy.parameter import Parameter  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
+from _helpers import wait_until  # noqa: E402
 from _lmc_pointmass import valley_policy  # noqa: E402
 from lmc_control.nodes.executor_node import ExecutorNode  # noqa: E402
 from lmc_msgs_py import names  # noqa: E402
+from lmc_msgs_py.policy import dump_policy  # noqa: E402
 
 pytestmark = pytest.mark.ros
 assert os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == "LOCALHOST"
@@ -43,7 +45,7 @@ class FakeSim:
         self.commands, self.status = [], None
         self.pubs = {t: node.create_publisher(c, t, 10) for t, c in
                      ((names.TCP_POSE, PoseStamped), (names.TCP_TWIST, TwistStamped), (names.FT_WRENCH, WrenchStamped))}
-        node.create_subscription(WrenchStamped, names.WRENCH_COMMAND, self._on_cmd, 100)
+        self.cmd_sub = node.create_subscription(WrenchStamped, names.WRENCH_COMMAND, self._on_cmd, 100)
         node.create_subscription(String, names.EXECUTOR_STATUS, self._on_status, 10)
         self.step = 0
         if not lockstep:
@@ -84,7 +86,7 @@ class Rig:
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx)
         path = tmp_path / "policy.yaml"
-        path.write_text(yaml.safe_dump(valley_policy() if policy is None else policy))
+        path.write_text(dump_policy(valley_policy() if policy is None else policy))
         overrides = [Parameter("policy", value=str(path)), Parameter("lockstep", value=lockstep)]
         overrides += [Parameter(k, value=v) for k, v in params.items()]
         self.node = ExecutorNode(context=self.ctx, parameter_overrides=overrides)
@@ -127,10 +129,10 @@ class Rig:
 
     def close(self):
         self.executor.shutdown()
+        self.thread.join(2.0)  # the spin thread ends before its context does (else: "context is not valid")
         self.node.destroy_node()
         self.probe.destroy_node()
         rclpy.try_shutdown(context=self.ctx)
-        self.thread.join(2.0)
 
 
 @pytest.fixture
@@ -239,7 +241,9 @@ def test_lockstep_one_command_per_feedback_set(rig_factory):
     rig = rig_factory(lockstep=True)
     rig.sim.lockstep_steps = 300
     rig.bring_up()
-    time.sleep(0.3)  # discovery of the feedback topics
+    # one feedback set starts the chain: the executor must hear it and the fake sim must hear the answer
+    wait_until(lambda: all(p.get_subscription_count() >= 1 for p in rig.sim.pubs.values())
+               and rig.sim.cmd_sub.get_publisher_count() >= 1, 10.0, "executor <-> fake sim topics matched")
     rig.sim.send()
     assert rig.wait_for(lambda: len(rig.sim.commands) >= 300, timeout=10.0)
     time.sleep(0.2)

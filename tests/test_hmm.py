@@ -8,6 +8,7 @@ import yaml
 
 from lmc_learning import hmm
 from lmc_learning.hmm import InputDrivenARHMM, OnlinePhaseFilter
+from lmc_learning.hmm.em import grouped_responsibilities
 from lmc_learning.synthetic_phases import valley_slide_demo, valley_slide_demos
 from lmc_msgs_py.demo import Demo
 
@@ -278,3 +279,23 @@ def test_non_convergence_is_reported():
         m = InputDrivenARHMM(n_phases=3, max_iter=2, n_restarts=1, random_state=0).fit(demos)
     assert m.converged_ is False
     assert m.to_dict()["converged"] is False
+
+
+def test_merged_refits_from_the_summed_responsibilities():
+    """model.merged(groups, demos): EM from each group's γ columns summed; merge_phases refits through it."""
+    demos = valley_slide_demos(2, seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", hmm.HMMConvergenceWarning)
+        model = InputDrivenARHMM(n_phases=3, n_restarts=1, random_state=0).fit(demos)
+        g = model.train_gamma_
+        g0 = grouped_responsibilities(g, [[0, 2], [1]])
+        np.testing.assert_array_equal(g0, np.column_stack([g[:, 0] + g[:, 2], g[:, 1]]))
+        new = model.merged([[0, 2], [1]], demos, max_iter=5)
+    assert new.n_phases_ == 2 and new.max_iter == 5 and new.train_gamma_.shape == (len(g), 2)
+    assert model.n_phases_ == 3  # the original is left as it was
+    with pytest.raises(ValueError, match="partition"):
+        model.merged([[0], [2]], demos)
+    with pytest.raises(ValueError, match="training demos"):
+        model.merged([[0, 1, 2]], demos[:1])
+    with pytest.raises(RuntimeError, match="responsibilities"):
+        InputDrivenARHMM.from_dict(model.to_dict()).merged([[0, 1, 2]], demos)

@@ -1,6 +1,6 @@
 """Accuracy of the LMC learner on synthetic demonstrations with a known intention, over 5 seeds each.
 
-Goals (issue 3): valley -> direction within 3 deg, exactly 1 compliant axis across the valley; funnel (4 demos)
+Required accuracy: valley -> direction within 3 deg, exactly 1 compliant axis across the valley; funnel (4 demos)
 -> 3 deg, 2 axes; free space -> 3 deg, 0 axes; table edge -> translation 3-DoF compliant, no direction;
 twist -> rotational desired direction, pitch within 10 %; stiffness symmetric PSD and zero on every compliant
 axis; the policy round-trips through save_policy / load_policy.

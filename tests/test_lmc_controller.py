@@ -5,6 +5,7 @@ import pytest
 from _lmc_pointmass import descend_then_sideways_policy, floor_force, free_force, simulate, valley_phase, valley_policy
 from lmc_control import lmc_controller as lc
 from lmc_control.impedance import orientation_error, quat_from_rotvec
+from lmc_control.runner import PolicyRunner
 from lmc_msgs_py.policy import validate_policy
 
 Q0 = np.array([0.0, 0.0, 0.0, 1.0])
@@ -181,9 +182,9 @@ def test_late_tick_is_clipped():
 def test_policy_runner_sequences_phases():
     pol = descend_then_sideways_policy()
     validate_policy(pol)
-    runner = lc.PolicyRunner(pol, goal_distance=None)  # an override applies to every phase ...
+    runner = PolicyRunner(pol, goal_distance=None)  # an override applies to every phase ...
     assert runner.controllers[0].params["goal_distance"] == 0.01  # ... but None means "not set"
-    runner = lc.PolicyRunner(pol, timeout=2.0)
+    runner = PolicyRunner(pol, timeout=2.0)
     r, _ = simulate(runner, [0.0, 0.0, 0.2], env=free_force, duration=5.0)
     assert runner.phase == 1 and runner.phase_name == "sideways"
     assert r["reason"] == "timeout" and r["position"][0] > 0.02  # moved along +x in phase 2

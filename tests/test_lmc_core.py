@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from lmc_learning import lmc, preprocess as pp
+from lmc_learning import lmc, preprocess as pp, synthetic
 from lmc_msgs_py.policy import validate_policy
 
 
@@ -97,8 +97,8 @@ def test_sector_bounding_vectors_free_sample_is_square_of_half_width_eps():
 
 
 def test_sector_pyramid_contains_both_ends_and_the_push():
-    a = lmc._unit(np.array([[1.0, 0.0, -1.0]]))  # sliding down a 45 deg plate
-    b = lmc._unit(np.array([[-0.8, 0.0, -1.2]]))  # -F_m with mu 0.2
+    a = lmc.unit(np.array([[1.0, 0.0, -1.0]]))  # sliding down a 45 deg plate
+    b = lmc.unit(np.array([[-0.8, 0.0, -1.2]]))  # -F_m with mu 0.2
     push = np.array([[0.0, 0.0, -1.0]])
     corners = lmc.sector_bounding_vectors(a, b, np.deg2rad(3.0))
     basis = lmc.projection_basis(np.vstack([a, b]))
@@ -110,7 +110,7 @@ def test_sector_pyramid_contains_both_ends_and_the_push():
 
 def test_projection_lift_round_trip():
     rng = np.random.default_rng(2)
-    v = lmc._unit(rng.normal(size=(50, 3)) * [0.3, 0.3, 0.3] + [0, 0, -1.0])
+    v = lmc.unit(rng.normal(size=(50, 3)) * [0.3, 0.3, 0.3] + [0, 0, -1.0])
     basis = lmc.projection_basis(v)
     np.testing.assert_allclose(basis @ basis.T, np.eye(3), atol=1e-12)
     np.testing.assert_allclose(lmc.lift_from_disc(lmc.project_to_disc(v, basis), basis), v, atol=1e-12)
@@ -170,13 +170,13 @@ def test_desired_direction_by_sectors_two_plates_plus_free_descent():
     a_list, b_list, demo, free = [], [], [], []
     for j, side in enumerate((1.0, -1.0)):
         n_ = np.array([-side * np.sqrt(0.5), 0.0, np.sqrt(0.5)])
-        t_ = lmc._unit(np.array([-side * np.sqrt(0.5), 0.0, -np.sqrt(0.5)]))  # down the slope
+        t_ = lmc.unit(np.array([-side * np.sqrt(0.5), 0.0, -np.sqrt(0.5)]))  # down the slope
         for _ in range(100):
             a_list.append(t_)
-            b_list.append(lmc._unit(-(n_ - 0.2 * t_)))
+            b_list.append(lmc.unit(-(n_ - 0.2 * t_)))
             demo.append(j), free.append(False)
         for _ in range(40):
-            d = lmc._unit(np.array([0, 0, -1.0]) + rng.normal(0, 0.01, 3))
+            d = lmc.unit(np.array([0, 0, -1.0]) + rng.normal(0, 0.01, 3))
             a_list.append(d), b_list.append(d), demo.append(j), free.append(True)
     demo, free = np.array(demo), np.array(free)
     w, _ = lmc.vote_weights(demo, free, np.array([1.0, 1.0]), np.array([2.0, 2.0]))
@@ -210,13 +210,13 @@ def test_bic_parameter_count():
 
 
 def test_stiffness_damping_psd_zero_on_axes_critical_elsewhere():
-    axes = lmc._unit(np.array([[1.0, 1.0, 0.0]]))
+    axes = lmc.unit(np.array([[1.0, 1.0, 0.0]]))
     K, D = lmc.stiffness_damping(axes, 400.0, 2.0, 15.0)
     for M in (K, D):
         np.testing.assert_allclose(M, M.T, atol=1e-12)
         assert np.linalg.eigvalsh(M).min() > -1e-9
     np.testing.assert_allclose(K @ axes[0], 0.0, atol=1e-9)
-    other = lmc._unit(np.array([1.0, -1.0, 0.0]))
+    other = lmc.unit(np.array([1.0, -1.0, 0.0]))
     assert other @ K @ other == pytest.approx(400.0)
     assert other @ D @ other == pytest.approx(2 * np.sqrt(400.0 * 2.0))
     assert axes[0] @ D @ axes[0] == pytest.approx(15.0)
@@ -224,8 +224,6 @@ def test_stiffness_damping_psd_zero_on_axes_critical_elsewhere():
 
 # ---------------------------------------------------------------------------------- estimator
 def test_learner_params_unchanged_and_phase_dict_valid():
-    from lmc_learning import synthetic
-
     L = lmc.LMCLearner(eps_deg=5.0, stiffness=300.0)
     assert L.get_params()["eps_deg"] == 5.0 and L.get_params()["stiffness"] == 300.0
     assert L.fit(synthetic.free_space(seed=0, n_demos=2)) is L
@@ -238,7 +236,7 @@ def test_learner_params_unchanged_and_phase_dict_valid():
 
 
 def test_plots_write_pngs(tmp_path):
-    from lmc_learning import plots, synthetic
+    from lmc_learning import plots  # loads matplotlib: only this test needs it
 
     demos = synthetic.valley(seed=0)
     L = lmc.LMCLearner().fit(demos)

@@ -1,14 +1,16 @@
-"""Multi-phase learning (issue 5): segment_demos / segment_bags / learn_multiphase on synthetic and sim demos."""
+"""Multi-phase learning: segment_demos / segment_bags / learn_multiphase on synthetic and sim demos."""
+import json
 import warnings
 
 import numpy as np
 import pytest
 
 from lmc_learning.hmm import InputDrivenARHMM
-from lmc_learning.multiphase import (SegmentationError, check_phases, learn_multiphase, segment_bags,
-                                     segment_demos, slice_demo)
+from lmc_learning.multiphase import (SegmentationError, active_window, check_phases, learn_multiphase,
+                                     segment_bags, segment_demos, slice_demo)
 from lmc_learning.synthetic_phases import valley_slide_demos
 from lmc_msgs_py.bags import write_demo_bag
+from lmc_msgs_py.demo import Demo
 from lmc_msgs_py.policy import load_policy, save_policy
 
 TOL_S = 0.1
@@ -63,7 +65,13 @@ def test_segment_bags_json_form(synth_bags, synth):
         assert all(set(s) == {"phase", "t_start", "t_end"} for s in segs)
         assert segs[0]["t_start"] == 0.0  # from the bag's first pose message
         assert _boundary_error(segs, _bottom_time(d)) < TOL_S
-    assert out["criterion"]["converged"] in (True, False)
+    crit = out["criterion"]
+    # clean synthetic demos: EM converges for every K tried and the final model; a False would come with
+    # an "EM did not converge" entry in the warnings
+    assert crit["converged"] is True and crit["warnings"] == []
+    assert crit["converged_per_k"] and all(v is True for v in crit["converged_per_k"].values())
+    assert crit["n_phases"] == out["n_phases"]
+    assert json.loads(json.dumps(out)) == out  # plain JSON types throughout
 
 
 def test_learn_multiphase_policy_roundtrip(tmp_path, synth, synth_bags):
@@ -128,17 +136,13 @@ def test_empty_phase_is_an_error(synth):
 
 def test_active_window_cuts_the_coast_after_the_teacher_lets_go():
     """Slow trailing samples (the tool rolling out, < idle_fraction of the demo's median speed) are idle."""
-    from lmc_learning.multiphase import _active_window
-
     t = np.arange(0.0, 3.0, 0.002)
     speed = np.where(t < 2.0, 0.04, 0.04 * np.exp(-(t - 2.0) / 0.1) + 0.008 * (t < 2.6))  # stop, then a coast
     pos = np.column_stack([np.zeros_like(t), np.cumsum(speed) * 0.002, np.full_like(t, 0.1)])
-    from lmc_msgs_py.demo import Demo
-
     d = Demo(t=t, position_world=pos, quat_xyzw=np.tile([0, 0, 0, 1.0], (len(t), 1)),
              force_world=np.zeros((len(t), 3)), torque_world=np.zeros((len(t), 3)), name="coast")
-    assert _active_window(d, 0.005, 50.0)[1] > 2.5           # an absolute 5 mm/s keeps the 8 mm/s coast
-    assert 2.0 < _active_window(d, 0.005, 50.0, 0.5)[1] < 2.2  # where it slows below 20 mm/s, ~0.07 s after
+    assert active_window(d, 0.005, 50.0)[1] > 2.5           # an absolute 5 mm/s keeps the 8 mm/s coast
+    assert 2.0 < active_window(d, 0.005, 50.0, 0.5)[1] < 2.2  # where it slows below 20 mm/s, ~0.07 s after
 
 
 @pytest.mark.parametrize("seed", [0, 3])

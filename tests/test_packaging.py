@@ -1,6 +1,5 @@
 """Packaging: the numerical core does not import rclpy; the ROS package layout is what `ros2 run` expects."""
 import os
-import pkgutil
 import re
 import subprocess
 import sys
@@ -13,21 +12,40 @@ PACKAGES = ["lmc_msgs_py", "lmc_learning", "lmc_control", "lmc_sim_bridge"]
 NODES = ["sim", "teacher", "recorder", "learner", "executor"]
 
 
-def core_modules():
-    """Every module of the four packages except the ROS nodes and the CLI (which may import rclpy)."""
+def package_modules(pkg):
+    """Every module of a package, found on disk (subpackages at any depth, nothing imported)."""
     mods = []
-    for pkg in PACKAGES:
-        mods.append(pkg)
-        for info in pkgutil.walk_packages([str(ROOT / pkg)], prefix=pkg + "."):
-            if ".nodes" in info.name or info.name.endswith(".cli") or ".cli." in info.name:
-                continue
-            mods.append(info.name)
+    for f in sorted((ROOT / pkg).rglob("*.py")):
+        parts = list(f.relative_to(ROOT).with_suffix("").parts)
+        if "__pycache__" in parts or parts[-1] == "__main__":
+            continue
+        if parts[-1] == "__init__":
+            parts.pop()
+        mods.append(".".join(parts))
     return mods
+
+
+def is_node_module(mod):
+    return "nodes" in mod.split(".")[1:]
+
+
+def core_modules():
+    """Every module of the four packages except the ROS nodes (``<pkg>.nodes``, which import rclpy). The
+    app ``lmc`` (the command, orchestration) is not one of them: it may import rclpy."""
+    return [m for pkg in PACKAGES for m in package_modules(pkg) if not is_node_module(m)]
+
+
+def node_entry_modules():
+    """The modules of the node entry points in pyproject.toml (``lmc-sim = "pkg.nodes.mod:main"``)."""
+    pyproject = (ROOT / "pyproject.toml").read_text()
+    return sorted(set(re.findall(r'^lmc-\w+\s*=\s*"([\w.]+):\w+"', pyproject, re.M)))
 
 
 def test_core_does_not_import_rclpy():
     mods = core_modules()
-    assert "lmc_msgs_py.policy" in mods and "lmc_learning" in mods
+    assert "lmc_learning" in mods and "lmc_control" in mods and "lmc_sim_bridge" in mods
+    assert any(m.startswith("lmc_msgs_py.") for m in mods)
+    assert not any(is_node_module(m) or m.split(".")[0] == "lmc" for m in mods)
     code = (
         "import importlib, sys\n"
         f"mods = {mods!r}\n"
@@ -42,9 +60,22 @@ def test_core_does_not_import_rclpy():
 
 
 def test_node_modules_do_import_rclpy_so_the_check_above_can_fail():
-    # the detector itself works: importing a node module pulls rclpy in
-    code = "import sys, rclpy; sys.exit(0 if 'rclpy' in sys.modules else 1)"
-    assert subprocess.run([sys.executable, "-c", code], timeout=60).returncode == 0
+    """The detector works: a fresh interpreter has no rclpy, importing a node module (each declared entry
+    point's module, in its own interpreter) pulls it in."""
+    mods = node_entry_modules()
+    assert "lmc_control.nodes.executor_node" in mods and all(is_node_module(m) for m in mods), mods
+    code = (
+        "import importlib, sys\n"
+        "before = 'rclpy' in sys.modules\n"
+        "importlib.import_module(sys.argv[1])\n"
+        "print(before, 'rclpy' in sys.modules)\n"
+    )
+    procs = {m: subprocess.Popen([sys.executable, "-c", code, m], cwd=ROOT, stdout=subprocess.PIPE,
+                                 stderr=subprocess.PIPE, text=True) for m in mods}
+    for m, p in procs.items():
+        out, err = p.communicate(timeout=120)
+        assert p.returncode == 0, f"{m}: {err[-2000:]}"
+        assert out.split() == ["False", "True"], f"{m}: rclpy before/after import: {out}"
 
 
 def test_versions_agree():

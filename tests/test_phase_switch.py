@@ -1,5 +1,6 @@
-"""Online phase switching (issue 5): PhaseSwitcher == batch forward pass on demo_features; PolicyRunner switches
-on a synthetic 2-phase case; policies without ``hmm:`` run sequentially as before; executor status."""
+"""Online phase switching: PhaseSwitcher == batch forward pass on demo_features; PolicyRunner switches
+on a synthetic 2-phase case; policies without ``hmm:`` run their phases one after the other; executor
+status."""
 import json
 import warnings
 
@@ -10,6 +11,7 @@ from _lmc_pointmass import descend_then_sideways_policy, free_force, simulate, v
 from lmc_control import lmc_controller as lc
 from lmc_control.executor_core import ExecutorCore
 from lmc_control.phase_switch import PhaseSwitcher
+from lmc_control.runner import PolicyRunner
 from lmc_learning import hmm
 from lmc_learning.synthetic_phases import valley_slide_demos
 from lmc_msgs_py.demo import Demo
@@ -209,7 +211,7 @@ def _feed_trajectory(target, t_turn=1.0, duration=2.0, dt=0.002):
 
 def test_runner_switches_with_the_filter():
     pol = _two_phase_policy()
-    runner = lc.PolicyRunner(pol)
+    runner = PolicyRunner(pol)
     assert runner.switcher is not None
     phases, positions = _feed_trajectory(runner)
     assert phases[0] == 0 and phases[-1] == 1
@@ -224,7 +226,7 @@ def test_runner_switches_with_the_filter():
     assert c._start == pytest.approx(positions[k])
     assert not runner.done
     # without switching the same policy runs phase 0 only (nothing ends it here)
-    seq = lc.PolicyRunner(pol, switching=False)
+    seq = PolicyRunner(pol, switching=False)
     phases, _ = _feed_trajectory(seq)
     assert seq.switcher is None and set(phases) == {0}
 
@@ -251,7 +253,7 @@ def test_stalled_phase_hands_over_in_sequence_and_last_phase_ends_the_run():
     pol["hmm"] = block
     pol["phases"][1].setdefault("execution", {})["goal_distance"] = 0.01
     validate_policy(pol)
-    runner = lc.PolicyRunner(pol)
+    runner = PolicyRunner(pol)
 
     def floor(p, v):
         depth = 0.19 - p[2]
@@ -264,9 +266,10 @@ def test_stalled_phase_hands_over_in_sequence_and_last_phase_ends_the_run():
     assert r["position"][1] >= 0.01  # slid its goal distance along +y
 
 
-# --------------------------------------------------------------------------- no hmm: as before
+# --------------------------------------------------------------------------- no hmm: phases in sequence
 def _reference_sequential(pol, position, env, duration=5.0, dt=0.002, **overrides):
-    """The pre-issue-5 PolicyRunner logic, inlined: phases one after the other."""
+    """Sequential execution without a phase switcher, inlined as the reference: each phase runs until its
+    controller is done; the next one starts from there unless that phase timed out or was the last."""
     ctrls = [lc.LMCController(ph, **overrides) for ph in pol["phases"]]
     p, v = np.array(position, float), np.zeros(3)
     i = 0
@@ -288,11 +291,11 @@ def _reference_sequential(pol, position, env, duration=5.0, dt=0.002, **override
     return wrenches
 
 
-def test_policy_without_hmm_runs_sequentially_as_before():
+def test_policy_without_hmm_runs_phases_one_after_the_other():
     pol = descend_then_sideways_policy()
     validate_policy(pol)
     ref = _reference_sequential(pol, [0.0, 0.0, 0.2], free_force, timeout=2.0)
-    runner = lc.PolicyRunner(pol, timeout=2.0)
+    runner = PolicyRunner(pol, timeout=2.0)
     assert runner.switcher is None
     p, v = np.array([0.0, 0.0, 0.2]), np.zeros(3)
     runner.reset(p, Q0, 0.0)

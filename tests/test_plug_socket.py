@@ -1,4 +1,4 @@
-"""The 3-D search world ``plug_socket`` (issue 6): a keyed plug that needs x, y and yaw to enter its socket.
+"""The 3-D search world ``plug_socket``: a keyed plug that needs x, y and yaw to enter its socket.
 The blindfolded teacher translates first and turns after the key touches; the SearchController follows an
 (x, y, yaw) path onto the socket and inserts. In-process PyBullet, no ROS."""
 import math
@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from lmc_learning.search import SearchLearner, tool_yaw
-from lmc_learning.synthetic_search import make_search_demos
+from lmc_learning.search.synthetic import make_search_demos
 from lmc.bench import search as bs
 from lmc_sim_bridge.physics import tool_urdf_xml
 from lmc_sim_bridge.search_teacher import SearchTeacher, is_search_world
-from lmc_sim_bridge.teacher import Teacher, run_demo_inprocess
+from lmc_sim_bridge.teacher import make_teacher, run_demo_inprocess
 from lmc_sim_bridge.worlds import draw_plug_offset, get_world
 
 WORLD = "plug_socket"
@@ -30,7 +30,7 @@ def test_world_tool_and_offsets():
     rng = np.random.default_rng(0)
     offs = np.array([draw_plug_offset(rng) for _ in range(200)])
     assert offs.shape == (200, 3) and 0.1 < offs[:, 2].std() < 0.3
-    assert isinstance(Teacher(spec, 0, np.random.default_rng(0)), SearchTeacher)
+    assert isinstance(make_teacher(spec, 0, np.random.default_rng(0)), SearchTeacher)
     assert bs.WORLD_DIM[WORLD] == 3 and WORLD in bs.SEARCH_WORLDS
     assert len(bs.draw_holes(WORLD, 3, 0)[0]) == 3
 

@@ -13,7 +13,7 @@ import yaml
 
 from lmc_learning import search as S
 from lmc_learning.search import SearchLearner
-from lmc_learning.synthetic_search import make_search_demos
+from lmc_learning.search.synthetic import make_search_demos
 from lmc_msgs_py import policy as P
 from lmc_msgs_py.policy import PolicyError, load_policy, new_policy, save_policy, validate_policy
 
@@ -238,7 +238,7 @@ def test_corruption_names_the_field(name, dim, mutate, match, policy2, policy3, 
         validate_policy(pol)
     # the same from a file: load_policy prefixes the path, the field path follows
     path = tmp_path / f"{name}.yaml"
-    path.write_text(yaml.safe_dump(pol, sort_keys=False))
+    path.write_text(P.dump_policy(pol))
     with pytest.raises(PolicyError) as err:
         load_policy(path)
     msg = str(err.value)

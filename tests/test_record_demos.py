@@ -117,19 +117,20 @@ def test_ctrl_c_stops_every_node(tmp_path):
     """SIGINT to `lmc record-demos` mid-run: exit 130, a clear line, and no node process left behind."""
     import os
     import signal
-    import time
+
+    from _helpers import wait_until
 
     cmd = [sys.executable, "-m", "lmc", "record-demos", "--world", "valley", "--count", "3",
            "--out", str(tmp_path)]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and not (tmp_path / "valley_0").exists():
-        time.sleep(0.2)
-    assert (tmp_path / "valley_0").exists(), "recording never started"
+    wait_until(lambda: (tmp_path / "valley_0").exists(), 120, "the first bag (recording never started)",
+               interval=0.2)
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=60)
     assert p.returncode == 130, err[-2000:]
     assert "interrupted" in err and "Traceback" not in err
-    time.sleep(1.0)
-    left = subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True, text=True).stdout.split()
-    assert not [pid for pid in left if int(pid) != os.getpid()], left
+
+    def left():  # processes whose command line names this test's directory: the nodes it started
+        pids = subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True, text=True).stdout.split()
+        return [pid for pid in pids if int(pid) != os.getpid()]
+    wait_until(lambda: not left(), 5.0, lambda: f"every node process to exit; left: {left()}", interval=0.1)

@@ -13,7 +13,8 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from lmc_msgs_py import bags, convert  # noqa: E402
+from _helpers import wait_until  # noqa: E402
+from lmc_msgs_py import bag_repair, bags, convert  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -210,10 +211,8 @@ def test_refuses_overwrite_and_repairs_after_sigkill(tmp_path, namespace):
         # a topic outside our table: its type comes from the graph once a publisher shows up
         from std_msgs.msg import String
         chatter = h.node.create_publisher(String, "chatter", 10)
-        deadline = time.monotonic() + 10
-        while chatter.get_subscription_count() < 1 and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert chatter.get_subscription_count() >= 1, "recorder did not discover chatter's type"
+        wait_until(lambda: chatter.get_subscription_count() >= 1, 10.0,
+                   "the recorder subscribing to chatter (its type comes from the graph)")
         res = h.call(h.start_cli)
         assert not res.success and "exists" in res.message, res.message
         assert list((tmp_path / "taken").iterdir()) == []  # untouched
@@ -229,7 +228,7 @@ def test_refuses_overwrite_and_repairs_after_sigkill(tmp_path, namespace):
         assert not (bag / "metadata.yaml").exists()
         with pytest.raises(bags.BagError, match="repair"):
             bags.bag_info(bag)
-        result = bags.repair_bag(bag)
+        result = bag_repair.repair_bag(bag)
         assert result["repaired"]
         got = bag_counts(bag)
         published = sum(h.published.values()) + 10

@@ -74,7 +74,7 @@ def test_record_demos_refuses_a_bad_max_rate(tmp_path, bad):
 def test_search_learning_from_decimated_bags(tmp_path):
     """Search demos at 500 Hz and the same bags put through RateLimiter(100) + the threaded writer (what the
     recorder does): `lmc bench search --bags` reads either folder and learns the same distribution."""
-    from lmc_learning.synthetic_search import make_search_demos
+    from lmc_learning.search.synthetic import make_search_demos
     from lmc.bench.search import learn_search, search_demos
 
     full, thin = tmp_path / "full", tmp_path / "thin"
@@ -128,7 +128,8 @@ def test_record_demos_max_rate(tmp_path):
     assert set(rates) == {"/tcp_pose", "/ft_wrench"}
     assert all(90 <= r <= 110 for r in rates.values()), rates
     d = bags.read_demo(bag)
-    assert 90 <= d.meta["rate_hz"] <= 110 and len(d) > 300
+    # every 10 ms of the demo is there once (its length varies with where the teacher lets go)
+    assert 90 <= d.meta["rate_hz"] <= 110 and d.t[-1] > 1.0 and abs(len(d) - 1 - 100 * d.t[-1]) <= 2
     assert np.all(np.diff(d.t) >= 0.0099)
     assert 0.2 <= (np.linalg.norm(d.force_world, axis=1) > 1.0).mean() <= 0.99
     log = (tmp_path / ".logs" / "recorder.log").read_text()

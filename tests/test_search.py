@@ -7,8 +7,9 @@ import yaml
 from lmc_learning import search as S
 from lmc_learning.search import (SearchDistribution, SearchLearner, condition_gaussian, fit_exploration_distribution,
                                  tsp_open_path)
-from lmc_learning.synthetic_search import (NOMINAL_HOLE_XY, compare_methods_kinematic, draw_holes, kinematic_trial,
-                                           make_search_demos)
+from lmc_learning.search.plots import plot_search_paths
+from lmc_learning.search.synthetic import NOMINAL_HOLE_XY, draw_holes, make_search_demos
+from lmc.bench.search_kinematic import compare_methods_kinematic, kinematic_trial
 from lmc_msgs_py.demo import Demo
 
 # the kinematic scenario (also docs/SEARCH.md): capture radius 0.5 mm, 10 mm/s, 30 s for every method
@@ -82,7 +83,7 @@ def test_tsp_tour_is_permutation_and_shorter_than_random_order():
     random_len = np.mean([S.open_path_length(pts, np.r_[0, rng.permutation(np.arange(1, 200))]) for _ in range(5)])
     assert tour < 0.2 * random_len, (tour, random_len)
     # the fallback is a valid, much shorter than random, and not far from LKH
-    nn = S.nearest_neighbour_2opt(S._distance_matrix(pts, np.ones(2)), 0)
+    nn = S.nearest_neighbour_2opt(S.distance_matrix(pts, np.ones(2)), 0)
     assert nn[0] == 0 and sorted(nn.tolist()) == list(range(200))
     assert tour <= S.open_path_length(pts, nn) * 1.02 and S.open_path_length(pts, nn) < 1.15 * tour
 
@@ -91,7 +92,7 @@ def test_tsp_falls_back_when_elkai_raises(monkeypatch):
     def broken(*args, **kwargs):
         raise RuntimeError("solver unavailable")
 
-    monkeypatch.setattr(S, "lkh_tour", broken)
+    monkeypatch.setattr(S.tsp, "lkh_tour", broken)  # the module tsp_open_path looks it up in
     pts = np.random.default_rng(4).normal(size=(60, 2))
     order, solver = tsp_open_path(pts, start_index=5)
     assert solver == "nn+2opt" and order[0] == 5 and sorted(order.tolist()) == list(range(60))
@@ -218,6 +219,7 @@ def test_planners_share_one_interface(learner):
 
 # ---------------------------------------------------------------- the kinematic comparison
 
+@pytest.mark.slow  # 30 kinematic trials for each of two planners
 def test_tshix_beats_ergodic_on_kinematic_trials(learner):
     holes = draw_holes(30, np.random.default_rng(12))
     start = np.array(NOMINAL_HOLE_XY)
@@ -301,8 +303,6 @@ def test_hole_outside_workspace(learner):
 
 
 def test_search_plot(tmp_path, learner):
-    from lmc_learning.search_plots import plot_search_paths
-
     start = np.array(NOMINAL_HOLE_XY)
     paths = {m: learner.plan(m, 100, np.random.default_rng(17), start_xy=start) for m in S.METHODS}
     out = plot_search_paths(paths, learner.distribution_, start, start + [2e-3, 1e-3], tmp_path / "p.png",

@@ -1,15 +1,15 @@
-"""Learned search in the physics (issue 6): the blindfolded teacher finds the hole, the SearchController
+"""Learned search in the physics: the blindfolded teacher finds the hole, the SearchController
 follows a path onto a hole and reports success, a search that misses times out as a reported failure, bad
 inputs give clear errors. In-process PyBullet, no ROS."""
 import numpy as np
 import pytest
 
 from lmc_control.search_controller import SearchController, search_controller_factory
-from lmc_learning.search import SearchLearner
-from lmc_learning.synthetic_search import make_search_demos
+from lmc_learning.search import SearchLearner, plan_tshix
+from lmc_learning.search.synthetic import make_search_demos
 from lmc.bench import search as bs
 from lmc_sim_bridge.search_teacher import SearchTeacher, run_search_demo
-from lmc_sim_bridge.teacher import Teacher
+from lmc_sim_bridge.teacher import make_teacher
 from lmc_sim_bridge.worlds import get_world
 
 WORLD = "peg_hole_search"
@@ -27,13 +27,14 @@ def _policy_with_path(learner, path, budget):
     return pol
 
 
-def test_teacher_constructor_gives_the_search_teacher():
-    t = Teacher(get_world(WORLD), 0, np.random.default_rng(0))
+def test_teacher_factory_gives_the_search_teacher():
+    t = make_teacher(get_world(WORLD), 0, np.random.default_rng(0))
     assert isinstance(t, SearchTeacher)
     assert t.start_pose[0][2] > get_world(WORLD).geometry["top_z"]
-    assert not isinstance(Teacher(get_world("valley"), 0, np.random.default_rng(0)), SearchTeacher)
+    assert not isinstance(make_teacher(get_world("valley"), 0, np.random.default_rng(0)), SearchTeacher)
 
 
+@pytest.mark.slow  # a whole blindfolded search demo in PyBullet (up to 60 s of sim time)
 def test_search_demo_finds_the_hole():
     demo = run_search_demo(WORLD, 1, 1, max_time=60.0)
     g = get_world(WORLD).geometry
@@ -107,8 +108,6 @@ def test_bad_inputs(learner):
 
 
 def test_density_ordered_tshix_tours_the_dense_blocks_first(learner):
-    from lmc_learning.search import plan_tshix
-
     dist = learner.distribution_
     info = {}
     wp = plan_tshix(dist, np.zeros(2), np.random.default_rng(0), n_samples=200, n_shells=4, info=info)

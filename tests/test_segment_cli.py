@@ -38,7 +38,7 @@ def synth_bags(tmp_path_factory):
 
 
 def _sim_bags(root, seed):
-    from lmc_sim_bridge.teacher import run_demo_inprocess
+    from lmc_sim_bridge.teacher import run_demo_inprocess  # the simulator (pybullet) only for the sim tests
 
     demos = [run_demo_inprocess("valley_slide", i, seed) for i in (0, 1)]
     return demos, [str(write_demo_bag(d, root / f"valley_slide_{seed}_{i}")) for i, d in enumerate(demos)]

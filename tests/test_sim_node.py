@@ -7,6 +7,7 @@ import time
 
 import pytest
 
+from _helpers import wait_until
 from lmc.procs import NodeGroup
 
 pytestmark = pytest.mark.ros
@@ -47,9 +48,11 @@ def test_real_time_rates_bad_messages_and_hold(client, tmp_path):
         group.start("sim", "sim", {"world": "free", "command_timeout": 0.1})
         client.wait_for(lambda: _status(client) is not None, 30, "sim_status", check=group.check_alive)
         client.wait_for(lambda: len(stamps) > 50, 20, "tcp_pose messages")
-        t_sim0, t0 = _status(client)["t"], time.monotonic()
-        time.sleep(2.0)
-        advance = (_status(client)["t"] - t_sim0) / (time.monotonic() - t0)
+        first = _status(client)
+        # the pacing from the sim's own clock readings, so a subscriber that is served late cannot skew it
+        last = wait_until(lambda: (s := _status(client))["wall_time"] - first["wall_time"] >= 2.0 and s, 30.0,
+                          "a sim_status 2 s after the first")
+        advance = (last["t"] - first["t"]) / (last["wall_time"] - first["wall_time"])
         # sim time keeps pace with the wall clock (real time; a shared machine may slow it, never speed it up)
         assert 0.2 < advance < 1.1, advance
         # feedback on the 500 Hz grid of sim time: stamps 2 ms apart (multiples, if this subscriber lagged)
@@ -57,6 +60,7 @@ def test_real_time_rates_bad_messages_and_hold(client, tmp_path):
         assert min(diffs) == pytest.approx(0.002, abs=1e-6)
         assert all(abs(d / 0.002 - round(d / 0.002)) < 1e-3 for d in diffs)
         # NaN and wrong frame: dropped and counted, node keeps running
+        wait_until(lambda: pub.get_subscription_count() >= 1, 10.0, "the sim subscribing to /wrench_command")
         bad = WrenchStamped()
         bad.header.frame_id = "world"
         bad.wrench.force.x = math.nan
@@ -89,14 +93,12 @@ def test_reset_moves_to_start_pose_and_rejects_bad_pose(client, tmp_path):
         client.set_params("/lmc_sim", {"start_pose": target}, 30)
         ok, msg = client.trigger("/lmc_sim/reset", 30)
         assert ok, msg
-        deadline = time.monotonic() + 10.0  # a loaded machine may take a while to deliver the next pose
 
         def dist():
             p = latest["p"].pose.position if "p" in latest else None
             return math.inf if p is None else math.dist((p.x, p.y, p.z), target[:3])
-        while dist() >= 1e-3 and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert dist() < 1e-3
+        # a loaded machine may take a while to deliver the next pose
+        wait_until(lambda: dist() < 1e-3, 10.0, lambda: f"tcp_pose at the reset pose (off by {dist():.4f} m)")
         client.set_params("/lmc_sim", {"start_pose": [0.6, 0.0, 0.2, 0.0, 0.0, 0.0, 0.0]})
         ok, msg = client.trigger("/lmc_sim/reset", 30)
         assert not ok and "quaternion" in msg

@@ -5,7 +5,7 @@ import pytest
 
 from lmc_control.search_controller import SearchController
 from lmc_learning.search import SearchDistribution, SearchLearner, rotation_prior, tool_yaw, yaw_sweep
-from lmc_learning.synthetic_search import make_search_demos, tool_down_quat
+from lmc_learning.search.synthetic import make_search_demos, tool_down_quat
 
 
 def test_marginal_keeps_weights_and_the_chosen_axes():

@@ -11,8 +11,16 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
-METHODS = ("lmc", "replay", "dmp", "stiff")
+from lmc.bench.trials import run_jobs, run_trial
+from lmc_control.baselines import METHODS
+from lmc_learning.lmc import LMCLearner
+from lmc_learning.multiphase import learn_multiphase
+from lmc_msgs_py.bags import expand_bag_paths, read_demos
+from lmc_sim_bridge.teacher import run_demo_inprocess
+from lmc_sim_bridge.worlds import get_world
+
 BENCH_WORLDS = ("valley", "funnel", "peg_hole", "valley_slide", "coupler")
 
 
@@ -27,8 +35,6 @@ def start_grid(world, n):
     -------
     list of (position (3,), quat_xyzw (4,))
     """
-    from lmc_sim_bridge.worlds import get_world
-
     spec = get_world(world)
     g = spec.geometry
     c = np.asarray(spec.start.center, float)
@@ -52,8 +58,6 @@ def start_grid(world, n):
             for y in np.linspace(-span, span, side):
                 poses.append((np.asarray(g["hole_center"], float) * [1, 1, 0] + [x, y, c[2]], q0))
     elif g["kind"] == "peg_hole":
-        from scipy.spatial.transform import Rotation
-
         tilts = [0.0, 5.0, 10.0, 15.0]
         k = max(1, math.ceil(n / len(tilts)))
         for i in range(k):
@@ -64,8 +68,6 @@ def start_grid(world, n):
                 shift = 0.002 * np.array([math.cos(ang + 1.0), math.sin(ang + 1.0), 0.0])
                 poses.append((c + shift, r.as_quat()))
     elif g["kind"] == "coupler":  # +-3 mm around the axis (8 azimuths), yaw -10..+10 deg off the slot
-        from scipy.spatial.transform import Rotation
-
         yaws = [-10.0, -5.0, 0.0, 5.0, 10.0, -7.5, 7.5, 2.5]
         k = max(1, n)
         for i in range(k):
@@ -94,8 +96,6 @@ def object_offsets(world, n, seed, scale=1.0):
 
 
 def _one(args):
-    from lmc.bench.trials import run_trial
-
     world, policy, pos, quat, method, demos, offset, max_time = args
     r = run_trial(world, policy, pos, quat, method=method, demos=demos, object_offset=offset, max_time=max_time)
     return method, r.as_dict(with_path=True)
@@ -104,11 +104,7 @@ def _one(args):
 def demos_for(world, count, seed, bags=None):
     """The demonstrations every method learns from: the given bags, or in-process teacher runs (seeded)."""
     if bags:
-        from lmc_msgs_py.bags import expand_bag_paths, read_demos
-
         return read_demos(expand_bag_paths(bags))
-    from lmc_sim_bridge.teacher import run_demo_inprocess
-
     return [run_demo_inprocess(world, i, seed) for i in range(count)]
 
 
@@ -147,8 +143,6 @@ def learn_multiphase_policy(demos, seed=0):
     policy : dict
     summary : str
     """
-    from lmc_learning.multiphase import learn_multiphase
-
     policy, summary, _ = learn_multiphase(demos, "auto", seed=seed)
     last = policy["phases"][-1]
     ends = demo_end_along(demos, last)
@@ -170,8 +164,6 @@ not learn the push before it as a translation of its own (with 0.4 s it did, and
 def learn_coupler_policy(demos, seed=0, phases="auto"):
     """The benchmark's learning step for ``coupler``: ``learn_multiphase(demos, phases)`` with
     :data:`COUPLER_SEGMENTATION` (push down, then twist; both phases end by stall). Returns (policy, summary)."""
-    from lmc_learning.multiphase import learn_multiphase
-
     policy, summary, _ = learn_multiphase(demos, phases, seed=seed, seg_params=dict(COUPLER_SEGMENTATION))
     return policy, summary
 
@@ -179,8 +171,6 @@ def learn_coupler_policy(demos, seed=0, phases="auto"):
 def bench_convergence(world, n_starts=36, methods=METHODS, object_offset_scale=1.0, seed=0, workers=None,
                       bags=None, n_demos=None, max_time=20.0, progress=True):
     """Run the benchmark; returns the JSON-ready result dict (``{"world", "methods": {...}, ...}``)."""
-    from lmc_learning.lmc import LMCLearner
-
     if world not in BENCH_WORLDS:
         raise ValueError(f"unknown benchmark world {world!r}; valid: {', '.join(BENCH_WORLDS)}")
     bad = [m for m in methods if m not in METHODS]
@@ -204,8 +194,6 @@ def bench_convergence(world, n_starts=36, methods=METHODS, object_offset_scale=1
     jobs = [(world, policy, p.tolist(), list(q), m, demos, off, max_time)
             for m in methods for (p, q), off in zip(starts, offsets)]
     workers = workers or os.cpu_count() or 1
-    from lmc.bench.trials import run_jobs
-
     results = run_jobs(_one, jobs, workers, say, "bench")
     out = {"world": world, "seed": seed, "object_offset_scale": object_offset_scale,
            "policy_phase": policy["phases"][0], "wall_time_s": round(time.perf_counter() - t_start, 1),

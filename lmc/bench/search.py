@@ -1,18 +1,16 @@
 """``lmc bench search``: learned search (TSHIX) against ergodic coverage, an Archimedean spiral and a random
-walk, in the physics (issue 6).
+walk, in the physics.
 
 Every method runs through the executor's core (:class:`~lmc_control.executor_core.ExecutorCore`, lockstep,
 as :mod:`lmc.bench.trials`) with the same :class:`~lmc_control.search_controller.SearchController`:
 the same impedance law, press, feed-forward of eq. 5.3, speed (10 mm/s), limits and time budget; only the
 planned path differs. The hole's true position is drawn per trial (seeded, the same for every method) from
 the world's offset distribution around the nominal one; every search starts above the nominal hole.
-
-Register in ``lmc/__init__.py`` (inside ``_add_bench``, after the convergence parser)::
-
-    from lmc.bench.search import add_parser as _add_bench_search; _add_bench_search(bsub)
+The kinematic counterpart (no physics) is :mod:`lmc.bench.search_kinematic`.
 """
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import os
@@ -23,7 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
-METHODS = ("tshix", "ergodic", "spiral", "random")
+from lmc_learning.search import DEFAULT_SPEED, METHODS, SearchLearner, check_in_workspace
+from lmc_msgs_py.policy import new_policy, validate_policy
+from lmc_msgs_py.rotations import tool_yaw
+
+# The simulator (lmc_sim_bridge), the executor (lmc_control, lmc.bench.trials) and the bag reader are
+# imported inside the functions that use them: ``lmc`` imports this module to build its parser for every
+# subcommand, and together they take about 2 s (pybullet, the executor core).
+
 SEARCH_WORLDS = ("peg_hole_search", "plug_socket")
 #: search-state dimension per world: (x, y) or (x, y, yaw)
 WORLD_DIM = {"peg_hole_search": 2, "plug_socket": 3}
@@ -42,8 +47,6 @@ def search_demos(world, count, seed, bags=None, workers=1):
         from lmc_msgs_py.bags import expand_bag_paths, read_demos
 
         return read_demos(expand_bag_paths(bags))
-    from lmc_sim_bridge.search_teacher import run_search_demo
-
     jobs = [(world, i, seed) for i in range(count)]
     if workers > 1 and count > 1:
         with ProcessPoolExecutor(max_workers=workers) as pool:
@@ -60,8 +63,6 @@ def _demo_job(args):
 def learn_search(demos, dim=2, drop_depth=2e-3):
     """SearchLearner fitted on ``demos``; ValueError with a clear message for fewer than 2 search demos or a
     degenerate distribution."""
-    from lmc_learning.search import SearchLearner
-
     return SearchLearner(dim=dim, drop_depth=drop_depth).fit(demos)
 
 
@@ -78,8 +79,6 @@ def search_policy(learner, method="tshix", n_samples=TSHIX_SAMPLES, seed=0, budg
     (:func:`lmc_learning.search.plan_tshix`), tours repeated until the budget unless ``one_tour``. ``staged``
     (3-D): translation first over the x-y marginal, the yaw sweep once the bore is found
     (:mod:`lmc_control.search_controller`)."""
-    from lmc_msgs_py.policy import new_policy, validate_policy
-
     plan = {"method": method, "n_samples": int(n_samples), "seed": int(seed)}
     if staged and learner.dim == 3:
         plan["staged"] = True
@@ -128,7 +127,6 @@ def run_search_trial(world, policy, hole_offset, *, max_time=None, steps_per_com
     """
     from lmc_control.executor_core import ExecutorCore
     from lmc_control.search_controller import search_controller_factory
-    from lmc_learning.search import check_in_workspace
     from lmc.bench.trials import run_lockstep
     from lmc_sim_bridge.physics import World
     from lmc_sim_bridge.worlds import get_world
@@ -165,16 +163,10 @@ def run_search_trial(world, policy, hole_offset, *, max_time=None, steps_per_com
         success = core.state == "done" and reason == "goal" and spec.goal_reached(s.position_world)
         found = ctrl.found_time
         return {"hole": [round(float(v), 6) for v in hole], "hole_offset": [float(v) for v in hole_offset],
-                "final_yaw": round(float(_yaw_of(s.quat_xyzw)), 4),
+                "final_yaw": round(float(tool_yaw(s.quat_xyzw)[0]), 4),
                 "success": bool(success), "time": round(float(found if success else (done_at or sim.t) - t0), 3),
                 "path_length": round(float(length), 5), "reason": reason, "state": core.state,
                 "final_position": [round(float(v), 5) for v in s.position_world], "path": path}
-
-
-def _yaw_of(quat_xyzw):
-    from lmc_learning.search import tool_yaw
-
-    return tool_yaw(np.asarray(quat_xyzw, float)[None])[0]
 
 
 def _trial_job(args):
@@ -224,8 +216,6 @@ def bench_search(world="peg_hole_search", trials=30, samples=TSHIX_SAMPLES, meth
         holes = draw_holes(world, trials, seed + 1)
     else:
         holes = [tuple(float(v) for v in h) for h in holes]
-    from lmc_learning.search import check_in_workspace
-
     nominal = np.asarray(spec.geometry["nominal_hole"], float)[:2]
     for h in holes:  # before any demonstration or trial runs
         check_in_workspace(nominal + np.asarray(h)[:2], workspace_of(spec), "hole")
@@ -250,7 +240,7 @@ def bench_search(world="peg_hole_search", trials=30, samples=TSHIX_SAMPLES, meth
             jobs.append((world, pol, h, f"sweep{int(n)}"))
     results = _run_jobs(jobs, workers, say)
     out = {"world": world, "seed": seed, "samples": int(samples), "budget_s": budget, "staged": bool(staged),
-           "speed_m_s": 0.01, "n_demos": int(learner.n_demos_),
+           "speed_m_s": DEFAULT_SPEED, "n_demos": int(learner.n_demos_),
            "demos_found": int(found), "distribution": learner.distribution_.to_dict(),
            "start": nominal.tolist(), "methods": {}}
     out["dim"] = int(dim)
@@ -298,7 +288,7 @@ def write_json(result, path):
 def plot_paths(result, out_dir, trials=None):
     """PNGs ``search_<world>_trial<i>.png``: each method's executed TCP path over the learned distribution's
     1/2/3 σ ellipses, the start and the true hole; for trial 0 and the first TSHIX failure (if any)."""
-    from lmc_learning.search_plots import plot_search_paths
+    from lmc_learning.search.plots import plot_search_paths  # matplotlib: only when plotting
 
     learner = result["_learner"]
     methods = {m: r for m, r in result["methods"].items() if r["results"]}
@@ -371,9 +361,7 @@ def _cmd(a):
 
 
 def main(argv=None):
-    """Standalone entry (``python -m lmc.bench.search ...``) until it is registered."""
-    import argparse
-
+    """Standalone entry, ``python -m lmc.bench.search ...``: the same as ``lmc bench search ...``."""
     parser = argparse.ArgumentParser(prog="lmc bench")
     sub = parser.add_subparsers(dest="bench")
     add_parser(sub)

@@ -3,17 +3,22 @@
 The loop is the lockstep protocol of the two nodes, step for step: the sim node publishes the robot state,
 the executor node feeds it to :class:`~lmc_control.executor_core.ExecutorCore` and answers with one
 ``wrench_command``; the sim node then advances ``steps_per_command`` physics steps. Running the same
-objects here gives the same trajectory without DDS in between (a test checks it against the nodes).
+objects here (the sim node's :class:`~lmc_sim_bridge.sim_core.SimCore`, the executor node's core) gives the
+same trajectory without DDS in between (a test checks it against the nodes).
 """
 from __future__ import annotations
 
-import math
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from lmc_control.baselines import make_controller
 from lmc_control.executor_core import ExecutorCore
 from lmc_msgs_py.names import FT_WRENCH, TCP_POSE, TCP_TWIST, WORLD_FRAME
+from lmc_sim_bridge.physics import World
+from lmc_sim_bridge.sim_core import SimCore
+from lmc_sim_bridge.worlds import get_world, goal_test
 
 FINISHED = ("done", "stopped", "fault")
 
@@ -58,8 +63,6 @@ def run_jobs(fn, jobs, workers, say, tag):
     ``reason`` and ``time``. Returns ``{label: [result, ...]}`` in job order, the same as a serial run.
     ``say`` gets one progress line per finished trial, prefixed ``[tag]``.
     """
-    from concurrent.futures import ProcessPoolExecutor
-
     results = {}
 
     def record(done, label, r):
@@ -76,17 +79,22 @@ def run_jobs(fn, jobs, workers, say, tag):
     return results
 
 
-def run_lockstep(sim, robot, core, *, max_time, settle_time=0.3, steps_per_command=2, observe=None):
+def run_lockstep(sim, robot, core, *, max_time, settle_time=0.3, steps_per_command=2, observe=None,
+                 sim_core=None):
     """Drive ``core`` (an ExecutorCore) against ``robot`` in ``sim`` exactly as the two nodes do in lockstep.
 
     Every cycle: the robot state goes to the core as the three feedback messages would, the core's wrench is
-    commanded, and the world advances ``steps_per_command`` physics steps. Stops ``settle_time`` sim seconds
-    after the core reports done (holding), at once on a fault or stop, or after ``max_time`` sim seconds.
+    the answer to that state, and the world advances ``steps_per_command`` physics steps. Stops
+    ``settle_time`` sim seconds after the core reports done (holding), at once on a fault or stop, or after
+    ``max_time`` sim seconds.
 
     Parameters
     ----------
     observe : callable (k, RobotState) -> None, optional
-        Called with every state before it is fed (cycle index k), e.g. to log the path or the peak force.
+        Called with every state before it is fed (cycle index k), e.g. to log the path.
+    sim_core : SimCore, optional
+        The lockstep simulator around ``sim`` (default: a new one with ``steps_per_command``); pass one to
+        read what it tracks afterwards, e.g. ``sim_core.channels[robot.index].peak_force``.
 
     Returns
     -------
@@ -95,22 +103,27 @@ def run_lockstep(sim, robot, core, *, max_time, settle_time=0.3, steps_per_comma
     done_at : float or None
         Sim time the core first finished (done, stopped or fault), s.
     """
+    lock = sim_core
+    if lock is None:
+        lock = SimCore(sim, lockstep=True, steps_per_command=steps_per_command)
     t0 = sim.t
     core.start(t0)
+    lock.start()  # publishes the state at t0
     k, done_at = 0, None
     while True:
         s = robot.state()
         if observe is not None:
             observe(k, s)
         feed_state(core, s, sim.t)
-        robot.set_wrench_command(core.step(sim.t))
+        wrench = core.step(sim.t)
         if core.state in FINISHED and done_at is None:
             done_at = sim.t
-        if done_at is not None and (core.state != "done" or sim.t - done_at >= settle_time):
+        stop = ((done_at is not None and (core.state != "done" or sim.t - done_at >= settle_time))
+                or sim.t - t0 >= max_time)
+        # the answer to the newest state steps the world; the last one answers no state (commanded, no step)
+        lock.command(robot.index, wrench, None if stop else lock.last_pub_ns)
+        if stop:
             break
-        if sim.t - t0 >= max_time:
-            break
-        sim.step(steps_per_command)
         k += 1
     return t0, done_at
 
@@ -141,10 +154,6 @@ def run_trial(world, policy, start_position, start_quat_xyzw=None, *, method="lm
     settle_time : float
         Sim seconds the controller keeps holding after it reports done, before judging "settled".
     """
-    from lmc_control.baselines import make_controller
-    from lmc_sim_bridge.physics import World
-    from lmc_sim_bridge.worlds import get_world, goal_test
-
     spec = get_world(world, object_offset=tuple(object_offset))
     overrides = dict(execution or {})
     factory = None
@@ -156,17 +165,16 @@ def run_trial(world, policy, start_position, start_quat_xyzw=None, *, method="lm
         quat = spec.start.quat_xyzw if start_quat_xyzw is None else start_quat_xyzw
         robot.reset(np.asarray(start_position, float), np.asarray(quat, float))
         core = ExecutorCore(policy, lockstep=True, max_force=max_force, controller_factory=factory, **overrides)
-        peak, prev, path = 0.0, 0.0, []
+        # the sim node's core: the lockstep protocol, and the peak force filtered as the node does
+        lock = SimCore(sim, lockstep=True, steps_per_command=steps_per_command)
+        path = []
 
         def observe(k, s):
-            nonlocal peak, prev
-            fn = math.sqrt(float(s.force_world @ s.force_world))
-            peak = max(peak, min(fn, prev))  # as the sim node: a one-sample impact spike of rigid contact is no load
-            prev = fn
             if k % path_every == 0:
                 path.append([round(float(v), 5) for v in s.position_world])
         t0, done_at = run_lockstep(sim, robot, core, max_time=max_time, settle_time=settle_time,
-                                   steps_per_command=steps_per_command, observe=observe)
+                                   observe=observe, sim_core=lock)
+        peak = lock.channels[robot.index].peak_force
         s = robot.state()
         speed = float(np.linalg.norm(s.linear_velocity_world))
         success = core.state in ("done", "running") and goal_test(spec, s.position_world, speed, s.quat_xyzw,

@@ -16,7 +16,6 @@ import json
 import sys
 import time
 
-import rclpy
 import yaml
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor
@@ -25,8 +24,8 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from lmc_control.execution import parse_overrides
 from lmc_control.executor_core import ExecutorCore
-from lmc_control.lmc_controller import DEFAULT_EXECUTION
 from lmc_msgs_py import convert as cv
 from lmc_msgs_py import names
 from lmc_msgs_py.policy import PolicyError, load_policy
@@ -76,10 +75,7 @@ class ExecutorNode(LifecycleNode):
                 raise PolicyError("policy: parameter not set (path of an lmc-policy/1 file)")
             if not p["rate"] > 0 or not p["max_force"] > 0 or p["stale_timeout"] < 0:
                 raise ValueError("rate and max_force must be > 0, stale_timeout >= 0")
-            overrides = yaml.safe_load(p["execution"]) if p["execution"] else {}
-            if not isinstance(overrides, dict) or set(overrides) - set(DEFAULT_EXECUTION):
-                raise ValueError(f"execution: expected a YAML mapping of {sorted(DEFAULT_EXECUTION)}, "
-                                 f"got {p['execution']!r}")
+            overrides = parse_overrides(p["execution"])
             self.core = ExecutorCore(load_policy(p["policy"]), max_force=p["max_force"],
                                      stale_timeout=p["stale_timeout"], startup_timeout=p["startup_timeout"],
                                      frame=p["frame"], lockstep=p["lockstep"], **overrides)

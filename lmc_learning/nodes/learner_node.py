@@ -47,14 +47,17 @@ class LearnerNode(Node):
             response.success, response.message = False, "already learning; try again when it has finished"
             return response
         try:
+            # imported at the first request: the learning stack (scipy) takes seconds to import, and the node
+            # should be up (and `lmc-learner --help` answer) at once
             from lmc_learning.errors import user_error_types
+            from lmc_learning.phase_count import parse_phase_count
             from lmc_learning.pipeline import learn_from_bags
 
             p = {name: self.get_parameter(name).value for name, _, _ in PARAMS}
             bags = [b for b in p["bags"] if b]
             if not bags:
                 raise ValueError("bags: parameter is empty; expected one or more bag directories")
-            phases = p["phases"] if p["phases"] == "auto" else int(p["phases"])
+            phases = parse_phase_count(p["phases"], "phases")
             result = learn_from_bags(bags, p["output"], phases=phases, pose_topic=p["pose_topic"] or None,
                                      wrench_topic=p["wrench_topic"] or None, plot_dir=p["plot_dir"] or None,
                                      stiffness=p["stiffness"], rot_stiffness=p["rot_stiffness"])

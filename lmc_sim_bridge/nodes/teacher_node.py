@@ -20,7 +20,8 @@ from std_srvs.srv import Trigger
 
 from lmc_msgs_py import convert, names
 from lmc_msgs_py.ros_main import run_node
-from lmc_sim_bridge.teacher import Teacher
+from lmc_sim_bridge.teacher import make_teacher
+from lmc_sim_bridge.teaching import demo_rng
 from lmc_sim_bridge.worlds import get_world
 
 PARAMS = [
@@ -29,12 +30,6 @@ PARAMS = [
     ("seed", 0, "seed of the teacher's noise; (seed, demo_index) fixes a demonstration"),
     ("max_time", 30.0, "give up a demonstration after this many sim seconds"),
 ]
-
-
-def make_teacher(world, demo_index, seed):
-    """The teacher for one demonstration; the CLI uses the same call to know its start pose."""
-    rng = np.random.default_rng([int(seed), int(demo_index)])
-    return Teacher(get_world(world), int(demo_index), rng)
 
 
 class TeacherNode(Node):
@@ -67,7 +62,9 @@ class TeacherNode(Node):
     def on_start(self, request, response):
         self.p["demo_index"] = self.get_parameter("demo_index").value
         self.p["seed"] = self.get_parameter("seed").value
-        self.teacher = make_teacher(self.p["world"], self.p["demo_index"], self.p["seed"])
+        # the same call as the CLI's, which asks it for the start pose
+        self.teacher = make_teacher(self.p["world"], int(self.p["demo_index"]),
+                                    demo_rng(self.p["seed"], self.p["demo_index"]))
         self.t0 = None
         self.done_pub.publish(Bool(data=False))
         response.success = True

@@ -1,0 +1,282 @@
+"""The simulator's behaviour apart from ROS: what ``lmc-sim`` does with one physics World.
+
+:class:`SimCore` holds
+
+* **real-time pacing**: a physics thread steps the world at ``real_time_factor`` sim seconds per wall second
+  (a backlog beyond 0.2 s is forgotten, not raced through) and publishes every ``1 / publish_rate`` s;
+* **the job queue**: in real time only the physics thread touches the world; :meth:`SimCore.in_physics`
+  hands it work and waits for the answer;
+* **lockstep**: the world advances ``steps_per_command`` steps only for an answer to the *newest* published
+  state (the answer carries that state's stamp), so exactly one step cycle circulates and a run is
+  deterministic;
+* **the command-hold state machine**: a robot whose controller went silent for ``command_timeout`` s holds
+  its pose until the next command;
+* **the peak-force filter** (:class:`PeakForce`) and the status of every robot.
+
+Publishing is the caller's: after every state update the core calls ``on_publish(sec, nsec)``, the stamp of
+the new state. The sim node turns that into messages; :func:`lmc.bench.trials.run_lockstep` runs the same
+lockstep protocol in one process.
+"""
+from __future__ import annotations
+
+import math
+import queue
+import threading
+import time
+
+from lmc_msgs_py import names
+
+#: s of sim time a real-time loop may fall behind the wall clock before it forgets the backlog
+MAX_BACKLOG = 0.2
+#: s the real-time loop sleeps at most while it is ahead of the wall clock
+MAX_SLEEP = 0.005
+
+
+class PeakForce:
+    """Largest |force| (N) held for two consecutive samples: a one-sample impact spike of rigid contact is no
+    load. :meth:`reset` clears the peak (not the previous sample)."""
+
+    def __init__(self):
+        self.peak = 0.0
+        self._prev = 0.0
+
+    def update(self, force3):
+        """Take one sample (force, N, 3 components); returns the peak so far."""
+        f = force3
+        fn = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+        self.peak = max(self.peak, min(fn, self._prev))
+        self._prev = fn
+        return self.peak
+
+    def reset(self):
+        self.peak = 0.0
+
+
+class RobotChannel:
+    """What the simulator keeps about one robot besides its physics: command state, dropped messages, peak
+    force and the last published pose."""
+
+    def __init__(self, robot):
+        self.robot = robot
+        self.index = robot.index
+        ns = robot.spec.namespace
+        self.prefix = f"{ns}/" if ns else ""  # of the robot's topics
+        self.active = self.holding = False  # a controller is commanding; the robot holds its pose
+        self.last_cmd_wall = 0.0  # perf_counter of the latest wrench_command or teacher_wrench
+        self.dropped = 0
+        self.peak = PeakForce()  # of |ft_wrench force| since the last reset
+        self.last_position = self.last_quat = None
+
+    @property
+    def peak_force(self):
+        return self.peak.peak
+
+    def observe(self, state):
+        """Track a state about to be published."""
+        self.peak.update(state.force_world)
+        self.last_position = [float(v) for v in state.position_world]
+        self.last_quat = [float(v) for v in state.quat_xyzw]
+
+
+def parse_start_pose(values):
+    """The ``start_pose`` parameter as a pose: None for all zeros (each robot's default start), else
+    ``[x, y, z, qx, qy, qz, qw]`` with the quaternion normalised. ValueError when not finite or the
+    quaternion is zero."""
+    pose = list(values)
+    if not any(abs(v) > 0 for v in pose):
+        return None
+    n = math.sqrt(sum(q * q for q in pose[3:]))
+    if not all(math.isfinite(v) for v in pose) or n < 1e-6:
+        raise ValueError(f"start_pose: expected x y z qx qy qz qw (finite, quaternion norm > 0), got {pose}")
+    return pose[:3] + [q / n for q in pose[3:]]
+
+
+class SimCore:
+    """One world stepped in real time or in lockstep; see the module docstring.
+
+    Parameters
+    ----------
+    world : lmc_sim_bridge.physics.World
+        :meth:`close` closes it.
+    lockstep : bool
+        Advance only on answers to the newest state (:meth:`command`, :meth:`teacher`), else real time.
+    steps_per_command : int
+        Physics steps per lockstep answer.
+    lockstep_topic : str
+        Which input advances the world in lockstep: ``names.WRENCH_COMMAND`` (a controller) or
+        ``names.TEACHER_WRENCH`` (the teacher, for recording).
+    command_timeout : float
+        s without a wrench_command (while a controller was active) before the robot holds its pose
+        (real time).
+    real_time_factor : float
+        Sim seconds per wall second in real time; 0 = as fast as possible.
+    publish_rate : float
+        Hz of sim time between publications in real time.
+    on_publish : callable (sec, nsec) -> None
+        Called after every state update with the state's stamp.
+    warn : callable (str) -> None
+        Told when a robot starts holding.
+    """
+
+    def __init__(self, world, *, lockstep=False, steps_per_command=2, lockstep_topic=names.WRENCH_COMMAND,
+                 command_timeout=0.1, real_time_factor=1.0, publish_rate=500.0, on_publish=None, warn=None):
+        self.world = world
+        self.channels = [RobotChannel(r) for r in world.robots]
+        self.lockstep = bool(lockstep)
+        self.steps_per_command = int(steps_per_command)
+        self.lockstep_topic = lockstep_topic
+        self.command_timeout = float(command_timeout)
+        self.real_time_factor = float(real_time_factor)
+        self.publish_rate = float(publish_rate)
+        self.on_publish = on_publish or (lambda sec, nsec: None)
+        self.warn = warn or (lambda text: None)
+        self.jobs = queue.Queue()  # real time: work the physics thread does between steps
+        self.last_pub_ns = None  # stamp of the newest published state
+        self.running = False
+        self.thread = None
+
+    # --- running ----------------------------------------------------------------------------------------
+    def start(self, ok=lambda: True):
+        """Publish the first state; in real time start the physics thread (it runs while ``ok()``)."""
+        self.running = True
+        self.publish_all()
+        if not self.lockstep:
+            self.thread = threading.Thread(target=self._real_time_loop, args=(ok,), daemon=True)
+            self.thread.start()
+
+    def _real_time_loop(self, ok):
+        """The physics thread (real-time mode): it alone touches the world; callbacks leave it work."""
+        dt, rtf = self.world.dt, self.real_time_factor
+        pub_every = max(1, round(1.0 / (self.publish_rate * dt)))
+        wall0, sim0, k = time.perf_counter(), self.world.t, 0
+        while self.running and ok():
+            while not self.jobs.empty():
+                self.jobs.get_nowait()()
+            if rtf > 0:
+                ahead = (self.world.t - sim0) / rtf - (time.perf_counter() - wall0)
+                if ahead > 0:
+                    time.sleep(min(ahead, MAX_SLEEP))
+                    continue
+                if ahead < -MAX_BACKLOG:  # cannot keep up: forget the backlog instead of racing
+                    wall0 += -MAX_BACKLOG - ahead
+            self._check_command_timeouts()
+            self.world.step(1)
+            k += 1
+            if k % pub_every == 0:
+                self.publish_all()
+                time.sleep(0)  # let the executor thread take the GIL
+
+    def in_physics(self, fn, timeout=30.0):
+        """Run ``fn()`` where the world may be touched: at once in lockstep, else in the physics thread."""
+        if self.lockstep:
+            return fn()
+        done, box = threading.Event(), {}
+
+        def job():
+            try:
+                box["value"] = fn()
+            except Exception as exc:  # handed back to the caller
+                box["error"] = exc
+            done.set()
+        self.jobs.put(job)
+        if not done.wait(timeout):
+            raise TimeoutError("physics thread did not answer")
+        if "error" in box:
+            raise box["error"]
+        return box.get("value")
+
+    def close(self):
+        """Stop the physics thread and close the world."""
+        self.running = False
+        if self.thread is not None:
+            self.thread.join(timeout=1.0)
+        self.world.close()
+
+    # --- inputs -----------------------------------------------------------------------------------------
+    def command(self, i, wrench6, stamp_ns):
+        """A wrench_command (world frame, checked finite) for robot ``i``, answering the state stamped
+        ``stamp_ns`` (None: answers no state); held until the next one."""
+        ch = self.channels[i]
+        ch.robot.set_wrench_command(wrench6)
+        ch.last_cmd_wall = time.perf_counter()
+        ch.active = True
+        if ch.holding:
+            self.in_physics(lambda: ch.robot.hold(False))
+            ch.holding = False
+        self._lockstep_tick(names.WRENCH_COMMAND, stamp_ns)
+
+    def teacher(self, i, wrench6, stamp_ns):
+        """A teacher_wrench (world frame, checked finite) for robot ``i``, answering the state
+        ``stamp_ns``; held until the next one."""
+        ch = self.channels[i]
+        ch.robot.set_teacher_wrench(wrench6)
+        ch.last_cmd_wall = time.perf_counter()
+        self._lockstep_tick(names.TEACHER_WRENCH, stamp_ns)
+
+    def _lockstep_tick(self, topic, stamp_ns):
+        """Lockstep: advance once per answer to the *newest* published state. Answers to an older or repeated
+        state (e.g. after an idle re-publish) set the wrench but do not step."""
+        if self.lockstep and topic == self.lockstep_topic and stamp_ns == self.last_pub_ns:
+            self.world.step(self.steps_per_command)
+            self.publish_all()
+
+    def _check_command_timeouts(self):
+        now = time.perf_counter()
+        for ch in self.channels:
+            if ch.active and not ch.holding and now - ch.last_cmd_wall > self.command_timeout:
+                ch.robot.set_wrench_command([0.0] * 6)
+                ch.robot.hold(True)
+                ch.holding = True
+                ch.active = False
+                self.warn(f"{ch.prefix}wrench_command silent for > {self.command_timeout} s: "
+                          "holding the pose")
+
+    def publish_if_idle(self, idle=0.2):
+        """Re-publish the state when no robot got an input for ``idle`` s (lockstep: a controller can start
+        from the state without a command)."""
+        now = time.perf_counter()
+        if all(now - ch.last_cmd_wall > idle for ch in self.channels):
+            self.publish_all()
+
+    # --- outputs ----------------------------------------------------------------------------------------
+    def publish_all(self):
+        """Stamp the current state, track it (peak force, pose) and hand it to ``on_publish``."""
+        t = self.world.t
+        sec = int(t)
+        nsec = int(round((t - sec) * 1e9))
+        if nsec >= 1_000_000_000:
+            sec, nsec = sec + 1, nsec - 1_000_000_000
+        self.last_pub_ns = sec * 1_000_000_000 + nsec
+        for ch in self.channels:
+            ch.observe(ch.robot.state())
+        self.on_publish(sec, nsec)
+
+    def status(self):
+        """The ``sim_status`` dict: sim time, the wall clock it was read at (``wall_time``, s since the epoch:
+        a subscriber judges the pacing without its own delivery delays), world, and per robot (namespace,
+        "/" for none) its state."""
+        return {"t": self.world.t, "wall_time": time.time(), "world": self.world.spec.name,
+                "robots": {ch.prefix.rstrip("/") or "/": {"controller_active": ch.active,
+                                                          "holding": ch.holding,
+                                                          "dropped_messages": ch.dropped,
+                                                          "peak_force": ch.peak_force,
+                                                          "tcp_position": ch.last_position,
+                                                          "tcp_quat_xyzw": ch.last_quat}
+                           for ch in self.channels}}
+
+    def reset(self, pose=None):
+        """Every robot to ``pose`` (see :func:`parse_start_pose`; None: each robot's default start), commands
+        cleared, not holding, peak force cleared; publishes the new state. Returns the sim time.
+        ValueError / RuntimeError / TimeoutError when it fails (e.g. an unreachable pose)."""
+        def reset_all():
+            for ch in self.channels:
+                position, quat = (pose[:3], pose[3:]) if pose is not None else ch.robot.default_start_pose()
+                ch.robot.set_wrench_command([0.0] * 6)
+                ch.robot.set_teacher_wrench([0.0] * 6)
+                ch.robot.hold(False)
+                ch.active = ch.holding = False
+                ch.peak.reset()
+                ch.robot.reset(position, quat)
+            self.publish_all()
+            return self.world.t
+        return self.in_physics(reset_all)

@@ -1,0 +1,104 @@
+"""What every scripted teacher shares: its output, what its ``step`` reads, the random generator of a
+demonstration and the in-process demonstration loop (World + teacher, no ROS).
+
+A teacher is any object built as ``cls(spec, demo_index, rng, **params)`` with a ``start_pose``
+(position (3,), quat_xyzw (4,)), a ``done`` flag and ``step(t, state) -> TeacherOutput``: the kinesthetic
+:class:`~lmc_sim_bridge.teacher.Teacher` and the blindfolded
+:class:`~lmc_sim_bridge.search_teacher.SearchTeacher`; :func:`lmc_sim_bridge.teacher.make_teacher` picks
+the one of a world.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from lmc_msgs_py.demo import Demo
+from lmc_msgs_py.rotations import quat_to_matrix_tuple
+from lmc_sim_bridge.worlds import get_world
+
+
+@dataclass
+class TeacherOutput:
+    """wrench6: hand wrench, world frame (force at the handle N, torque N m); intent3: unit intention,
+    world frame; phase: scenario phase id; done: the scenario's goal is reached (and settled)."""
+
+    wrench6: np.ndarray
+    intent3: np.ndarray
+    phase: int
+    done: bool
+
+
+def rotation_matrix(quat_xyzw):
+    """Rotation matrix, array (3, 3), of a unit quaternion as given (not normalised again: the teachers'
+    quaternions are unit already, and re-normalising would change the last bits of their arithmetic)."""
+    return np.array(quat_to_matrix_tuple(quat_xyzw))
+
+
+def step_inputs(teacher, t, state):
+    """What a teacher's ``step`` reads: ``(dt, p, v, w, F, R)``; advances ``teacher._t_prev`` to ``t``.
+
+    ``dt`` (s) since the previous step (0 on the first), position (m), linear and angular velocity (m/s,
+    rad/s), force on the tool (N), all world frame, and the TCP rotation matrix (3, 3).
+    """
+    dt = 0.0 if teacher._t_prev is None else max(0.0, t - teacher._t_prev)
+    teacher._t_prev = t
+    return (dt, np.asarray(state.position_world, float), np.asarray(state.linear_velocity_world, float),
+            np.asarray(state.angular_velocity_world, float), np.asarray(state.force_world, float),
+            rotation_matrix(np.asarray(state.quat_xyzw, float)))
+
+
+def demo_rng(seed, demo_index):
+    """The random generator of demonstration ``demo_index`` of ``seed``: (seed, demo_index) fixes a
+    demonstration (start pose, noise), in-process and through the teacher node alike."""
+    return np.random.default_rng([int(seed), int(demo_index)])
+
+
+def run_demo(make_teacher, world_name, demo_index, seed, max_time=15.0, *, world_overrides=None,
+             object_offset=None, sample_rate=500.0, control_period=1, robot_spec=None, **teacher_params):
+    """One demonstration without ROS: World + teacher at 1 kHz physics, samples at ``sample_rate`` Hz.
+
+    The teacher, ``make_teacher(spec, demo_index, rng, **teacher_params)``, acts on every sample (500 Hz).
+    Stops when the teacher is done or after ``max_time`` sim s.
+
+    Returns
+    -------
+    lmc_msgs_py.demo.Demo
+        Samples from the reset pose on; ``intent_world`` and ``phase`` are the teacher's ground truth;
+        ``meta`` holds world, demo_index, seed, done, duration and the teacher wrench (n, 6).
+    """
+    # imported here, not at the top: the teacher node and ``lmc record-demos`` use the teachers without a
+    # physics world, and should not load PyBullet (it also prints its build time on every import)
+    from lmc_sim_bridge.physics import RobotSpec, World
+
+    spec = get_world(world_name, **(world_overrides or {}))
+    world = World(spec, robots=(robot_spec or RobotSpec(),), object_offset=object_offset,
+                  control_period=control_period)
+    try:
+        robot = world.robots[0]
+        teacher = make_teacher(world.spec, demo_index, demo_rng(seed, demo_index), **teacher_params)
+        position = teacher.start_pose[0]
+        robot.reset(position, teacher.start_pose[1])
+        steps = max(1, int(round(1.0 / (sample_rate * world.dt))))
+        t0 = world.t
+        rows = []
+        while True:
+            s = robot.state()
+            out = teacher.step(world.t - t0, s)
+            rows.append((world.t - t0, s.position_world, s.quat_xyzw, s.force_world, s.torque_world,
+                         out.intent3, out.phase, out.wrench6))
+            if out.done or world.t - t0 >= max_time:
+                break
+            robot.set_teacher_wrench(out.wrench6)
+            world.step(steps)
+        cols = list(zip(*rows))
+        return Demo(t=np.array(cols[0]), position_world=np.array(cols[1]), quat_xyzw=np.array(cols[2]),
+                    force_world=np.array(cols[3]), torque_world=np.array(cols[4]),
+                    intent_world=np.array(cols[5]), phase=np.array(cols[6], dtype=int),
+                    name=f"{spec.name}_{demo_index}_seed{seed}",
+                    meta={"world": spec.name, "demo_index": int(demo_index), "seed": int(seed),
+                          "done": bool(teacher.done), "duration": float(cols[0][-1]),
+                          "object_offset": world.spec.object_offset, "teacher_wrench": np.array(cols[7]),
+                          "geometry": world.task_geometry()})
+    finally:
+        world.close()
