@@ -26,6 +26,18 @@ def change_state(client, node, transition, timeout=20.0):
     return bool(fut.result().success)
 
 
+def run_status(msg, run):
+    """The executor status in ``msg`` (std_msgs/String JSON, or None) if it is of run ``run``, else None.
+
+    A status published before ``~/start`` can arrive after it (DDS delivers the two services and the topic
+    independently): only the run counter the start answered with tells this run's status from the last one.
+    """
+    if msg is None:
+        return None
+    status = json.loads(msg.data)
+    return status if status.get("run") == run else None
+
+
 def execute_over_dds(policy_path, world, starts, *, object_offset=(0.0, 0.0, 0.0), max_time=20.0,
                      settle_time=0.3, log_dir=None, progress=True, wall_timeout=180.0):
     """Run the executor node against the sim node from each start pose; judge each run on the world.
@@ -75,19 +87,22 @@ def execute_over_dds(policy_path, world, starts, *, object_offset=(0.0, 0.0, 0.0
                 if not ok:
                     raise RuntimeError(f"sim reset failed: {msg}")
                 t_reset = json.loads(msg)["t"]
-                client.clear("/" + names.EXECUTOR_STATUS)
                 ok, msg = client.trigger("/lmc_executor/start")
                 if not ok:
                     raise RuntimeError(f"executor refused to start: {msg}")
+                run = json.loads(msg)["run"]
                 path, status, sim = [], None, None
                 finished_at, wall0 = None, time.monotonic()
                 while True:
                     time.sleep(0.05)
                     group.check_alive()
-                    s_msg, e_msg = client.latest("/" + names.SIM_STATUS), client.latest("/" + names.EXECUTOR_STATUS)
-                    if s_msg is None or e_msg is None:
+                    s_msg = client.latest("/" + names.SIM_STATUS)
+                    e_status = run_status(client.latest("/" + names.EXECUTOR_STATUS), run)
+                    if s_msg is None or e_status is None:  # an older run's status is no answer
+                        if time.monotonic() - wall0 > wall_timeout:
+                            raise RuntimeError(f"no status of run {run} from the executor after {wall_timeout} s")
                         continue
-                    sim, status = json.loads(s_msg.data), json.loads(e_msg.data)
+                    sim, status = json.loads(s_msg.data), e_status
                     robot = sim["robots"].get("/") or next(iter(sim["robots"].values()))
                     if robot["tcp_position"] is not None:
                         path.append(robot["tcp_position"])

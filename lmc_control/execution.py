@@ -3,12 +3,16 @@
 Every phase controller reads them (:mod:`lmc_control.lmc_controller`, the baselines), and the search
 controller and the runner need the key set to tell the LMC's overrides from their own; so they live below
 all of them. A phase's optional ``execution:`` mapping overrides the defaults, and keyword overrides (node
-parameters) override both.
+parameters) override both. Both are held to the bounds the policy file is held to
+(:data:`lmc_msgs_py.policy.EXECUTION_BOUNDS`), with the same messages: a bound on ``force_limit`` and
+``torque_limit`` is what keeps an override from switching the saturation of the commanded wrench off.
 """
 from __future__ import annotations
 
 import numpy as np
 import yaml
+
+from lmc_msgs_py.policy import EXECUTION_BOUNDS
 
 DEFAULT_EXECUTION = {
     "leash": 0.02,  # m, equilibrium at most this far ahead of the TCP along the desired direction
@@ -34,6 +38,57 @@ REASONS = ("goal", "stalled", "timeout")
 """Why a phase ended; ``goal`` and ``stalled`` end it normally, ``timeout`` is a failure."""
 
 
+def check_execution_value(key, value, where):
+    """One execution setting as the controllers take it (float, or an array for ``goal_position``).
+
+    Parameters
+    ----------
+    key : str
+        A key of :data:`DEFAULT_EXECUTION` (not None).
+    value : object
+    where : str
+        Named in the message, e.g. ``"execution.force_limit"``.
+
+    Raises
+    ------
+    ValueError
+        Not a finite number, or outside :data:`~lmc_msgs_py.policy.EXECUTION_BOUNDS`; the message is the
+        policy validator's (``<where>: expected a number <= 200, got 1e+300``).
+    """
+    if key == "goal_position":
+        arr = np.asarray(value, dtype=float) if _numbers(value) else None
+        if arr is None or arr.shape != (3,):
+            raise ValueError(f"{where}: expected a list of 3 numbers, got {_describe(value)}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{where}: expected finite numbers, got {value}")
+        if np.abs(arr).max() > 10.0:
+            raise ValueError(f"{where}: expected a point within 10 m of the world origin, got {arr.tolist()}")
+        return arr
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+        raise ValueError(f"{where}: expected a finite number, got {_describe(value)}")
+    lo, hi = EXECUTION_BOUNDS[key]
+    if value < lo:
+        raise ValueError(f"{where}: expected a number >= {lo}, got {value}")
+    if value > hi:
+        raise ValueError(f"{where}: expected a number <= {hi:.6g}, got {value:.6g}")
+    return float(value)
+
+
+def _numbers(value):
+    try:
+        np.asarray(value, dtype=float)
+        return True
+    except (TypeError, ValueError):
+        return False
+
+
+def _describe(value):
+    """A value in a message, as the policy validator describes it."""
+    if _numbers(value):
+        return f"shape {np.asarray(value, dtype=float).shape}"
+    return f"{type(value).__name__} {value!r}"[:80]
+
+
 def execution_params(phase, **overrides):
     """Execution settings of one phase: defaults < ``phase['execution']`` < ``overrides``.
 
@@ -47,29 +102,16 @@ def execution_params(phase, **overrides):
     Returns
     -------
     params : dict
-        ValueError on an unknown key or a non-numeric value, naming it.
+        ValueError on an unknown key, a non-numeric value or one outside the bounds, naming it
+        (:func:`check_execution_value`).
     """
     params = dict(DEFAULT_EXECUTION)
     for where, source in (("execution", phase.get("execution") or {}), ("override", overrides)):
         for key, value in source.items():
             if key not in DEFAULT_EXECUTION:
                 raise ValueError(f"{where}.{key}: unknown execution setting; valid: {sorted(DEFAULT_EXECUTION)}")
-            if value is None:
-                continue
-            if key == "goal_along":
-                if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-                    raise ValueError(f"{where}.goal_along: expected a finite number (m), got {value!r}")
-                value = float(value)
-            elif key == "goal_position":
-                value = np.asarray(value, dtype=float)
-                if value.shape != (3,) or not np.all(np.isfinite(value)):
-                    raise ValueError(f"{where}.goal_position: expected 3 finite numbers, got {value.tolist()}")
-            else:
-                if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) \
-                        or value < 0:
-                    raise ValueError(f"{where}.{key}: expected a finite number >= 0, got {value!r}")
-                value = float(value)
-            params[key] = value
+            if value is not None:
+                params[key] = check_execution_value(key, value, f"{where}.{key}")
     return params
 
 
@@ -87,11 +129,15 @@ def parse_overrides(text):
     Raises
     ------
     ValueError
-        Not a mapping, or a key that is not in :data:`DEFAULT_EXECUTION` (the message lists the valid ones).
+        Not a mapping, a key that is not in :data:`DEFAULT_EXECUTION` (the message lists the valid ones), or
+        a value outside the bounds (:func:`check_execution_value`, named ``execution.<key>``).
     yaml.YAMLError
         Not YAML.
     """
     overrides = yaml.safe_load(text) if text else {}
     if not isinstance(overrides, dict) or set(overrides) - set(DEFAULT_EXECUTION):
         raise ValueError(f"execution: expected a YAML mapping of {sorted(DEFAULT_EXECUTION)}, got {text!r}")
+    for key, value in overrides.items():
+        if value is not None:
+            check_execution_value(key, value, f"execution.{key}")
     return overrides

@@ -6,18 +6,35 @@ benchmark can drive the same object directly with the simulator's numbers and ge
 Run states (``ExecutorCore.state``): ``idle`` (not started), ``waiting`` (started, not all feedback heard
 yet), ``running``, ``done`` (the last phase ended; the equilibrium is held), ``fault`` (latched: bad or
 missing feedback), ``stopped`` (by request or because the measured force passed ``max_force``). Every state
-other than ``running``/``done`` commands a zero wrench, and so does stale feedback.
+other than ``running``/``done`` commands a zero wrench, and so does stale feedback. The feedback rules are
+:class:`~lmc_control.safety.Watchdog`'s; a controller that fails on numbers anyway (an error it raises)
+faults the run with its message instead of ending the process.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from lmc_control.execution import parse_overrides
 from lmc_control.runner import PolicyRunner
 from lmc_control.safety import FAULT, OK, STOP, ZERO, Watchdog
-from lmc_msgs_py.names import FT_WRENCH, TCP_POSE, TCP_TWIST
+from lmc_msgs_py.names import FT_WRENCH, TCP_POSE, TCP_TWIST, WORLD_FRAME
+from lmc_msgs_py.policy import load_policy
 
 FEEDBACK_TOPICS = (TCP_POSE, TCP_TWIST, FT_WRENCH)
 ZERO_WRENCH = np.zeros(6)
+
+SETTINGS = {
+    "policy": ("", "path of the lmc-policy/1 YAML file"),
+    "rate": (500.0, "control rate in real time, Hz"),
+    "max_force": (50.0, "measured force norm that stops execution, N"),
+    "stale_timeout": (0.05, "feedback (arrival or stamp) older than this, or stamps ahead by more -> zero, s"),
+    "startup_timeout": (1.0, "no message on a feedback topic this long after start -> fault, s"),
+    "frame": (WORLD_FRAME, "required header.frame_id of all feedback"),
+    "lockstep": (False, "one update and one wrench_command per complete feedback set"),
+    "execution": ("", "YAML mapping overriding the policy's execution settings, e.g. '{leash: 0.01}'"),
+}
+"""The executor node's parameters, ``name: (default, description)``: what :meth:`ExecutorCore.from_settings`
+takes (``rate`` and ``lockstep`` are the node's, checked here too)."""
 
 
 class ExecutorCore:
@@ -60,6 +77,41 @@ class ExecutorCore:
     def last_fault(self):
         return self.watchdog.last_fault
 
+    @classmethod
+    def from_settings(cls, settings):
+        """The core the executor node's parameters describe, its policy loaded from the file they name.
+
+        Parameters
+        ----------
+        settings : dict
+            ``policy`` (path), ``rate`` (Hz, only checked here), ``max_force``, ``stale_timeout``,
+            ``startup_timeout``, ``frame``, ``lockstep`` and ``execution`` (YAML overrides, see
+            :func:`~lmc_control.execution.parse_overrides`).
+
+        Raises
+        ------
+        ValueError
+            Whatever went wrong, in one line that names the policy file (also for an error that is not a
+            ValueError, e.g. a MemoryError while reading: its type is named then).
+        """
+        path = str(settings.get("policy") or "")
+        try:
+            if not path:
+                raise ValueError("policy: parameter not set (path of an lmc-policy/1 file)")
+            if not settings["rate"] > 0 or not settings["max_force"] > 0 or settings["stale_timeout"] < 0:
+                raise ValueError("rate and max_force must be > 0, stale_timeout >= 0")
+            overrides = parse_overrides(settings["execution"])
+            return cls(load_policy(path), max_force=settings["max_force"], stale_timeout=settings["stale_timeout"],
+                       startup_timeout=settings["startup_timeout"], frame=settings["frame"],
+                       lockstep=settings["lockstep"], **overrides)
+        except Exception as exc:  # noqa: BLE001 -- any failure is a refusal that names the file
+            text = " ".join(str(exc).split())
+            if not isinstance(exc, ValueError):  # YAMLError, MemoryError, RecursionError, ...
+                text = f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+            if not path or path not in text:
+                text = f"{path or '(no policy)'}: {text}"
+            raise ValueError(text) from None
+
     def start(self, now):
         """Begin (again) from phase 0 at the next feedback; ``now`` monotonic s."""
         self.watchdog.start(now)
@@ -71,9 +123,10 @@ class ExecutorCore:
         """Stop commanding (zero wrench); ``fault`` is recorded as the last fault if given."""
         if fault:
             self.watchdog.last_fault = fault
+        self.watchdog.stop()
         self.state = "stopped"
 
-    def feed(self, topic, now, frame_id, stamp, a, b):
+    def feed(self, topic, now, frame_id, stamp, a, b, clock=None):
         """One feedback message.
 
         Parameters
@@ -86,9 +139,12 @@ class ExecutorCore:
         frame_id : str
         stamp : float
             Header stamp, s.
+        clock : float, optional
+            The node's clock at arrival, s (real time: stamps are judged against it); None in lockstep.
         """
         a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-        self.watchdog.observe(topic, now, frame_id, a, b, force=a if topic == FT_WRENCH else None)
+        self.watchdog.observe(topic, now, frame_id, a, b, force=a if topic == FT_WRENCH else None, stamp=stamp,
+                              clock=clock, pose=(a, b) if topic == TCP_POSE else None)
         self.feedback[topic] = (float(stamp), a, b)
         self._fresh.add(topic)
 
@@ -137,10 +193,19 @@ class ExecutorCore:
         _, lin, ang = self.feedback[TCP_TWIST]
         _, force, torque = self.feedback[FT_WRENCH]
         t = stamp if t is None else float(t)
-        if self.state == "waiting":
-            self.runner.reset(position, quat, t)
-            self.state = "running"
-        w = self.runner.update(t, position, quat, lin, ang, force, torque)
+        try:
+            if self.state == "waiting":
+                self.runner.reset(position, quat, t)
+                self.state = "running"
+            w = self.runner.update(t, position, quat, lin, ang, force, torque)
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            self.watchdog.latch(FAULT, f"controller failed: {exc}")
+            self.state = "fault"
+            return ZERO_WRENCH.copy()
+        if not np.all(np.isfinite(w)):
+            self.watchdog.latch(FAULT, f"controller commanded a non-finite wrench {np.round(w, 3).tolist()}")
+            self.state = "fault"
+            return ZERO_WRENCH.copy()
         if self.runner.done:
             self.state = "done"
         return w

@@ -40,11 +40,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from lmc_control.execution import DEFAULT_EXECUTION, lmc_overrides
+from lmc_control.execution import DEFAULT_EXECUTION, check_execution_value, lmc_overrides
 from lmc_control.impedance import check_gain, impedance_torque, saturate
 from lmc_control.lmc_controller import LMCController
 from lmc_learning.search import (DEFAULT_SPEED, METHODS, SearchLearner, feedforward_along, plan,
                                  rotation_prior, sample_path, yaw_sweep)
+from lmc_msgs_py.policy import EXECUTION_BOUNDS
 from lmc_msgs_py.rotations import quat_multiply, quat_normalize, tool_yaw
 
 DEFAULT_SEARCH_EXECUTION = {
@@ -82,6 +83,9 @@ def search_execution_params(phase, **overrides):
             if key not in DEFAULT_SEARCH_EXECUTION:
                 raise ValueError(f"{where}.{key}: unknown search execution setting; valid: "
                                  f"{sorted(DEFAULT_SEARCH_EXECUTION)}")
+            if key in EXECUTION_BOUNDS:  # the settings it shares with an LMC phase: the same bounds
+                params[key] = check_execution_value(key, value, f"{where}.{key}")
+                continue
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) \
                     or value < 0:
                 raise ValueError(f"{where}.{key}: expected a finite number >= 0, got {value!r}")

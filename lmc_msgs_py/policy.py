@@ -47,9 +47,9 @@ import yaml
 SCHEMA = "lmc-policy/1"
 PHASE_KINDS = ("lmc", "search")
 
-MAX_FILE_BYTES = 8 * 1024 * 1024
+MAX_FILE_BYTES = 2 * 1024 * 1024
 """A policy file larger than this is refused before it is parsed (learned policies are a few kB; a search
-phase with a precomputed path some 100 kB)."""
+phase with a precomputed path some 100 kB); parsing and checking 2 MiB takes a few seconds."""
 
 MAX_ABS = 1e9
 """No number outside ``diagnostics``, ``source`` and ``hmm.selection`` may exceed this in magnitude: the
@@ -101,7 +101,7 @@ def _is_numeric_list(value):
 
 
 def _describe(value):
-    if _is_numeric_list(value):
+    if _is_numeric_list(value) and np.ndim(value) > 0:
         return f"shape {np.asarray(value, dtype=float).shape}"
     return f"{type(value).__name__} {value!r}"[:80]
 
@@ -456,16 +456,19 @@ def _check_numbers(node, where):
         raise PolicyError(f"{where}: expected plain YAML types, got {type(node).__name__}")
 
 
-class _NoAliasLoader(yaml.SafeLoader):
-    """``yaml.SafeLoader`` that refuses anchors' aliases: policies never need them, and nested aliases let a
-    2 kB file expand to gigabytes (a "billion laughs" file)."""
+_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml where installed: ~30x faster
 
-    def compose_node(self, parent, index):
-        if self.check_event(yaml.events.AliasEvent):
-            event = self.peek_event()
-            raise yaml.composer.ComposerError(None, None, "YAML aliases (*name) are not allowed in a policy file",
-                                              event.start_mark)
-        return super().compose_node(parent, index)
+
+def _load_yaml_without_aliases(text):
+    """``yaml.safe_load`` that refuses aliases (``*name``): policies never need them, and nested aliases let
+    a 2 kB file expand to gigabytes (a "billion laughs" file). The events are scanned first, so an alias is
+    refused before anything is built."""
+    for event in yaml.parse(text, Loader=_SAFE_LOADER):
+        if isinstance(event, yaml.AliasEvent):
+            mark = event.start_mark
+            where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+            raise yaml.YAMLError(f"YAML aliases (*name) are not allowed in a policy file{where}")
+    return yaml.load(text, Loader=_SAFE_LOADER)  # noqa: S506 -- a safe loader
 
 
 def to_plain(obj):
@@ -534,7 +537,7 @@ def load_policy(path) -> dict:
         size = path.stat().st_size
         if size > MAX_FILE_BYTES:
             raise PolicyError(f"{path}: {size} bytes; a policy file holds at most {MAX_FILE_BYTES} bytes")
-        data = yaml.load(path.read_bytes().decode("utf-8"), Loader=_NoAliasLoader)  # noqa: S506 (safe loader)
+        data = _load_yaml_without_aliases(path.read_bytes().decode("utf-8"))
     except UnicodeDecodeError as exc:
         raise PolicyError(f"{path}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
     except OSError as exc:

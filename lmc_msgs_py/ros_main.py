@@ -1,6 +1,14 @@
 """The one ``main`` every node uses (Jazzy form): ``--help`` without starting DDS, a clean shutdown on
 Ctrl-C / SIGTERM, DDS kept on loopback unless the user chose a range, a bad parameter refused in one line
-(exit code 2). rclpy is imported only when a node is run, so this module stays importable without ROS."""
+(exit code 2). rclpy is imported only when a node is run, so this module stays importable without ROS.
+
+Signals: rclpy's own handlers are off (they shut the context down first, so a node could no longer publish
+the zero wrench that makes it safe). This module's SIGINT / SIGTERM handler only notes the signal; the spin
+loop (``spin_once`` with a 10 ms timeout, so it notices within 10 ms even when no callback is due) then
+calls the node's ``on_signal()`` if it has one, while the context is still valid and no callback is half
+done, and stops spinning; ``close()`` and ``destroy_node()`` follow as on any exit. The exit code of a
+shutdown by signal is 0: the node stopped the way it was asked to. A second signal during the shutdown
+takes the default action (Ctrl-C twice ends a node whose ``close`` hangs)."""
 from __future__ import annotations
 
 import os
@@ -22,6 +30,10 @@ def print_help(prog, description, parameters):
           "ROS_AUTOMATIC_DISCOVERY_RANGE is set.")
 
 
+SPIN_TIMEOUT = 0.01
+"""s one ``spin_once`` waits at most: the longest a signal waits for the node to act on it when idle."""
+
+
 def run_node(factory, prog, description, parameters=(), args=None, executor="single"):
     """Create the node with ``factory()`` and spin it until Ctrl-C / SIGTERM / external shutdown.
 
@@ -34,14 +46,22 @@ def run_node(factory, prog, description, parameters=(), args=None, executor="sin
         Shown by ``--help``.
     executor : {"single", "multi", "events"}
         ``single``: SingleThreadedExecutor; ``multi``: MultiThreadedExecutor (for nodes whose callbacks
-        block); ``events``: rclpy.experimental.EventsExecutor, polled with a timeout (its ``spin()`` and
-        ``spin_once()`` without one never run a callback with the Jazzy 7.1 wheels). ``events`` is for the
-        recorder: ~5x the message rate of the SingleThreadedExecutor (docs: RCLPY_PERF). Other nodes keep
-        the other two: under EventsExecutor a node with these wheels left service requests unanswered
-        (measured: a Trigger call timed out, the same node answered under SingleThreadedExecutor).
+        block); ``events``: rclpy.experimental.EventsExecutor (its ``spin()`` and ``spin_once()`` without a
+        timeout never run a callback with the Jazzy 7.1 wheels; here it is always polled with one).
+        ``events`` is for the recorder: ~5x the message rate of the SingleThreadedExecutor (docs:
+        RCLPY_PERF). Other nodes keep the other two: under EventsExecutor a node with these wheels left
+        service requests unanswered (measured: a Trigger call timed out, the same node answered under
+        SingleThreadedExecutor).
+
+    Returns
+    -------
+    int
+        0 after Ctrl-C, SIGTERM or an external shutdown; 2 for a bad parameter at start.
 
     A ``ValueError``, ``RuntimeError`` or rclpy ``ParameterException`` (a parameter of the wrong type) raised
-    while the node is created is printed as ``prog: message`` on stderr and gives exit code 2.
+    while the node is created is printed as ``prog: message`` on stderr and gives exit code 2. The node's
+    ``on_signal()`` (optional) runs on SIGINT / SIGTERM before anything is shut down; its ``close()``
+    (optional) runs on every exit, before ``destroy_node()``.
     """
     if executor not in ("single", "multi", "events"):
         raise ValueError(f"executor: expected 'single', 'multi' or 'events', got {executor!r}")
@@ -55,21 +75,30 @@ def run_node(factory, prog, description, parameters=(), args=None, executor="sin
     from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
     from rclpy.experimental import EventsExecutor
+    from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=[prog] + argv)
-    signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
-    node = None
+    rclpy.init(args=[prog] + argv, signal_handler_options=SignalHandlerOptions.NO)
+    signalled = []
+
+    def on_signal(signum, frame):
+        signalled.append(signum)
+        for s in (signal.SIGINT, signal.SIGTERM):  # a second one: the default action
+            signal.signal(s, signal.SIG_DFL)
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    node = ex = None
     try:
         node = factory()
         if executor == "events":
             ex = EventsExecutor()
-            ex.add_node(node)
-            while rclpy.ok():
-                ex.spin_once(timeout_sec=0.2)
+        elif executor == "single":
+            ex = SingleThreadedExecutor()
         else:
-            ex = SingleThreadedExecutor() if executor == "single" else MultiThreadedExecutor(num_threads=4)
-            ex.add_node(node)
-            ex.spin()
+            ex = MultiThreadedExecutor(num_threads=4)
+        ex.add_node(node)
+        while not signalled and rclpy.ok():
+            ex.spin_once(timeout_sec=SPIN_TIMEOUT)
+        if signalled and hasattr(node, "on_signal"):
+            node.on_signal()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, RuntimeError, ParameterException) as exc:
@@ -78,10 +107,14 @@ def run_node(factory, prog, description, parameters=(), args=None, executor="sin
             return 2
         raise
     finally:
+        if ex is not None:  # no callback may still run (a worker thread of "multi") on a node being closed
+            ex.shutdown(timeout_sec=1.0)
         if node is not None:
             close = getattr(node, "close", None)
             if close is not None:
                 close()
             node.destroy_node()
         rclpy.try_shutdown()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
     return 0

@@ -4,6 +4,7 @@ In-process: each test has its own rclpy Context and executor (spun on a thread) 
 and a fake simulator node that publishes feedback and records the commands. The domain comes from
 conftest.py (per session), discovery stays on localhost.
 """
+import gc
 import json
 import os
 import subprocess
@@ -42,18 +43,21 @@ class FakeSim:
         self.lock = threading.Lock()
         self.publish = {names.TCP_POSE, names.TCP_TWIST, names.FT_WRENCH}
         self.frame, self.nan, self.force = "world", False, (0.0, 0.0, 0.0)
-        self.commands, self.status = [], None
+        self.quat, self.z_offset = (0.0, 0.0, 0.0, 1.0), 0.0  # orientation sent, m added to z
+        self.stamp_offset, self.freeze = 0.0, False  # real time: s added to the clock stamp; repeat a stamp
+        self.commands, self.arrivals, self.status = [], [], None  # arrivals: time.monotonic() of each command
         self.pubs = {t: node.create_publisher(c, t, 10) for t, c in
                      ((names.TCP_POSE, PoseStamped), (names.TCP_TWIST, TwistStamped), (names.FT_WRENCH, WrenchStamped))}
         self.cmd_sub = node.create_subscription(WrenchStamped, names.WRENCH_COMMAND, self._on_cmd, 100)
         node.create_subscription(String, names.EXECUTOR_STATUS, self._on_status, 10)
-        self.step = 0
+        self.step, self.stamp = 0, None
         if not lockstep:
             node.create_timer(0.005, self.send)
 
     def _on_cmd(self, msg):
         f, t = msg.wrench.force, msg.wrench.torque
         with self.lock:
+            self.arrivals.append(time.monotonic())
             self.commands.append((msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec,
                                   np.array([f.x, f.y, f.z, t.x, t.y, t.z])))
         if self.lockstep and self.step < self.lockstep_steps:
@@ -64,11 +68,19 @@ class FakeSim:
 
     def send(self):
         self.step += 1
-        stamp = rclpy.time.Time(nanoseconds=self.step * 2_000_000).to_msg()  # sim time, 2 ms steps
+        if self.lockstep:  # sim time, 2 ms steps
+            stamp = rclpy.time.Time(nanoseconds=self.step * 2_000_000).to_msg()
+        elif self.freeze and self.stamp is not None:
+            stamp = self.stamp
+        else:  # real time: stamped when measured, by the same clock as the executor's
+            now = self.node.get_clock().now().nanoseconds + int(self.stamp_offset * 1e9)
+            stamp = rclpy.time.Time(nanoseconds=now).to_msg()
+        self.stamp = stamp
         nan = float("nan") if self.nan else 0.0
         msgs = {names.TCP_POSE: PoseStamped(), names.TCP_TWIST: TwistStamped(), names.FT_WRENCH: WrenchStamped()}
-        msgs[names.TCP_POSE].pose.position.z = 0.1 + nan
-        msgs[names.TCP_POSE].pose.orientation.w = 1.0
+        msgs[names.TCP_POSE].pose.position.z = 0.1 + nan + self.z_offset
+        o = msgs[names.TCP_POSE].pose.orientation
+        o.x, o.y, o.z, o.w = self.quat
         fz = msgs[names.FT_WRENCH].wrench.force
         fz.x, fz.y, fz.z = self.force
         for topic, msg in msgs.items():
@@ -91,6 +103,7 @@ class Rig:
         overrides += [Parameter(k, value=v) for k, v in params.items()]
         self.node = ExecutorNode(context=self.ctx, parameter_overrides=overrides)
         self.probe = rclpy.create_node("fake_sim", context=self.ctx)
+        self.clients = {}
         self.sim = FakeSim(self.probe, lockstep)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
@@ -99,12 +112,16 @@ class Rig:
         self.thread.start()
 
     def call(self, srv_type, name, request):
-        cli = self.probe.create_client(srv_type, name)
-        assert cli.wait_for_service(timeout_sec=5.0), name
+        # one client per service: a new one per call has to be discovered again each time
+        cli = self.clients.get(name) or self.clients.setdefault(name, self.probe.create_client(srv_type, name))
+        assert cli.wait_for_service(timeout_sec=15.0), (  # discovery: seconds on a loaded machine
+            f"{name} not available; nodes {self.probe.get_node_names()}, executor services "
+            f"{[n for n, _ in self.probe.get_service_names_and_types() if n.startswith('/executor')]}, "
+            f"spin thread alive {self.thread.is_alive()}")
         done = threading.Event()
         fut = cli.call_async(request)
         fut.add_done_callback(lambda _: done.set())
-        assert done.wait(5.0), f"no answer from {name}"
+        assert done.wait(10.0), f"no answer from {name}"
         return fut.result()
 
     def transition(self, tid):
@@ -133,6 +150,11 @@ class Rig:
         self.node.destroy_node()
         self.probe.destroy_node()
         rclpy.try_shutdown(context=self.ctx)
+        # a LifecycleNode's rcl node (and its lifecycle services) lives as long as its state machine, i.e. the
+        # Python object: collected now, it leaves the DDS graph now, not as a ghost "executor" that confuses
+        # the service discovery of the next rig's clients
+        self.node = self.probe = self.sim = self.clients = self.executor = None
+        gc.collect()
 
 
 @pytest.fixture
@@ -148,7 +170,7 @@ def rig_factory(tmp_path):
         r.close()
 
 
-def _pushing(rig):
+def pushing(rig):
     w = rig.sim.last_command()
     return w is not None and w[2] < -1.0  # the equilibrium ran ahead along -z: the push builds up
 
@@ -175,13 +197,13 @@ def test_run_stale_feedback_zero_wrench_and_recovery(rig_factory):
     rig = rig_factory()
     assert not rig.call(Trigger, "/executor/start", Trigger.Request()).success  # not active yet
     rig.bring_up()
-    assert rig.wait_for(lambda: _pushing(rig)) and rig.status_is("running")
+    assert rig.wait_for(lambda: pushing(rig)) and rig.status_is("running")
     assert rig.sim.status["phase"] == 0 and rig.sim.status["time_in_phase"] > 0
     rig.sim.publish = set()  # the simulator goes silent
     assert rig.wait_for(lambda: not rig.sim.last_command().any() and rig.status_is("running", "stale feedback")
                         and rig.sim.status["holding"])
     rig.sim.publish = {names.TCP_POSE, names.TCP_TWIST, names.FT_WRENCH}
-    assert rig.wait_for(lambda: _pushing(rig))  # transient: control resumes
+    assert rig.wait_for(lambda: pushing(rig))  # transient: control resumes
     assert rig.sim.status["stale_count"] >= 1
     assert rig.call(Trigger, "/executor/stop", Trigger.Request()).success
     assert rig.wait_for(lambda: not rig.sim.last_command().any() and rig.status_is("stopped"))
@@ -190,7 +212,7 @@ def test_run_stale_feedback_zero_wrench_and_recovery(rig_factory):
 def test_nan_feedback_is_a_fault(rig_factory):
     rig = rig_factory()
     rig.bring_up()
-    assert rig.wait_for(lambda: _pushing(rig))
+    assert rig.wait_for(lambda: pushing(rig))
     rig.sim.nan = True
     assert rig.wait_for(lambda: rig.status_is("fault", "non-finite value on tcp_pose"))
     assert rig.wait_for(lambda: not rig.sim.last_command().any())
@@ -210,7 +232,7 @@ def test_wrong_frame_is_a_fault(rig_factory):
 def test_force_above_max_force_stops(rig_factory):
     rig = rig_factory(max_force=20.0)
     rig.bring_up()
-    assert rig.wait_for(lambda: _pushing(rig))
+    assert rig.wait_for(lambda: pushing(rig))
     rig.sim.force = (0.0, 15.0, 20.0)
     assert rig.wait_for(lambda: rig.status_is("stopped", "above max_force 20.0 N"))
     assert rig.wait_for(lambda: not rig.sim.last_command().any())
@@ -228,7 +250,7 @@ def test_no_feedback_after_start_names_the_topic(rig_factory):
 def test_deactivate_sends_zero_wrench(rig_factory):
     rig = rig_factory()
     rig.bring_up()
-    assert rig.wait_for(lambda: _pushing(rig))
+    assert rig.wait_for(lambda: pushing(rig))
     assert rig.transition(Transition.TRANSITION_DEACTIVATE).success
     assert rig.wait_for(lambda: not rig.sim.last_command().any())
     n = len(rig.sim.commands)

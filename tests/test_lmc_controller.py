@@ -173,7 +173,7 @@ def test_execution_settings_precedence_and_errors():
 
 
 def test_late_tick_is_clipped():
-    c = lc.LMCController(valley_phase(), leash=1.0)
+    c = lc.LMCController(valley_phase(), leash=0.5)  # the longest leash allowed: the clip is what binds
     c.reset(Z3, Q0, 0.0)
     c.update(5.0, Z3, Q0, Z3, Z3, Z3, Z3)  # a 5 s stall between ticks
     assert -c.position_d[2] == pytest.approx(0.02 * lc.DEFAULT_EXECUTION["max_dt"])
@@ -189,3 +189,40 @@ def test_policy_runner_sequences_phases():
     assert runner.phase == 1 and runner.phase_name == "sideways"
     assert r["reason"] == "timeout" and r["position"][0] > 0.02  # moved along +x in phase 2
     assert r["position"][2] == pytest.approx(0.19, abs=0.002)
+
+
+@pytest.mark.parametrize("key, value", [("force_limit", 1e300), ("torque_limit", 1e6), ("leash", 3.0),
+                                        ("max_dt", -0.1), ("goal_along", 50.0), ("goal_position", [0, 0, 99.0]),
+                                        ("stall_time", float("inf")), ("timeout", "long")])
+def test_execution_settings_have_the_policy_files_bounds_and_messages(key, value):
+    """A phase's execution block, a keyword override and the node's ``execution`` parameter are held to the
+    bounds the policy validator holds a file to (lmc_msgs_py.policy.EXECUTION_BOUNDS), in the same words."""
+    from lmc_control.execution import parse_overrides
+    from lmc_msgs_py.policy import PolicyError
+
+    pol = valley_policy(**{key: value})
+    with pytest.raises(PolicyError) as file_error:
+        validate_policy(pol)
+    expected = str(file_error.value).split(f"phases[0].execution.{key}: ", 1)[1]
+    with pytest.raises(ValueError) as phase_error:
+        lc.LMCController(pol["phases"][0])
+    assert str(phase_error.value) == f"execution.{key}: {expected}"
+    with pytest.raises(ValueError) as override_error:
+        lc.LMCController(valley_phase(), **{key: value})
+    assert str(override_error.value) == f"override.{key}: {expected}"
+    text = "{" + f"{key}: {value!r}".replace("'", "") + "}" if not isinstance(value, float) or np.isfinite(value) \
+        else "{" + f"{key}: .inf" + "}"
+    with pytest.raises(ValueError) as node_error:
+        parse_overrides(text)
+    assert str(node_error.value).startswith(f"execution.{key}: expected"), str(node_error.value)
+
+
+def test_force_limit_override_at_its_bound_still_saturates():
+    """The highest force_limit allowed (200 N) is a saturation: a huge pose error gives 200 N, not more."""
+    from lmc_msgs_py.policy import EXECUTION_BOUNDS
+
+    top = EXECUTION_BOUNDS["force_limit"][1]
+    c = lc.LMCController(valley_phase(), force_limit=top, leash=EXECUTION_BOUNDS["leash"][1])
+    c.reset(Z3, Q0, 0.0)
+    w = _step(c, 1, np.array([0.0, 0.0, 5.0]))
+    assert np.linalg.norm(w[:3]) == pytest.approx(top)

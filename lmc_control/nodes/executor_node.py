@@ -1,14 +1,19 @@
 """lmc-executor: a lifecycle node that runs an LMC policy through Cartesian impedance control.
 
-configure: load + validate ``policy`` (refused with the reason: the node stays unconfigured, the reason is in
-``last_fault`` of the status); activate: publish ``wrench_command`` (zero until ``~/start``); deactivate:
-zero wrench. ``~/start`` / ``~/stop`` (std_srvs/Trigger) begin and end a run. Status on ``executor/status``
-(std_msgs/String, JSON) at 10 Hz. The logic is ``lmc_control.executor_core.ExecutorCore``; this is the shell.
+configure: load + validate ``policy`` on a thread (status ``configuring``: ``~/stop`` and the status answer
+meanwhile); a refusal names the file in ``last_fault`` of the status, the node stays unconfigured. activate:
+publish ``wrench_command`` (zero until ``~/start``); deactivate: zero wrench. A transition not possible from
+the state is refused (success=false, why in ``refused`` of the status; ``lifecycle_guard``). ``~/start`` /
+``~/stop`` (std_srvs/Trigger) begin and end a run; ``~/start`` during one is refused, an accepted one counts
+``run`` up (in the status; the answer is ``{"run": n}``). Status on ``executor/status`` (std_msgs/String,
+JSON) at 10 Hz. SIGINT / SIGTERM (``run_node``): a zero wrench, then exit 0. The logic is
+``lmc_control.executor_core.ExecutorCore``; this is the shell.
 
-Real time: a timer at ``rate`` commands the latest wrench. ``lockstep``: every complete feedback set (one new
-message on each of tcp_pose, tcp_twist, ft_wrench) triggers exactly one update and one wrench_command,
-stamped with the tcp_pose stamp, so a simulator waiting for the command advances deterministically
-(``~/stop`` then sends nothing extra; deactivate and shutdown still send one zero wrench).
+Real time: a timer at ``rate`` commands the latest wrench; feedback stamps are judged against the node's
+clock (``lmc_control.safety``; under ``use_sim_time`` that is ``/clock``). ``lockstep``: every complete
+feedback set (one new message on each of tcp_pose, tcp_twist, ft_wrench) triggers exactly one update and one
+wrench_command, stamped with the tcp_pose stamp, so a simulator waiting for the command advances
+deterministically (``~/stop`` then sends nothing extra; deactivate and shutdown still send one zero wrench).
 """
 from __future__ import annotations
 
@@ -16,31 +21,20 @@ import json
 import sys
 import time
 
-import yaml
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.duration import Duration
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from lmc_control.execution import parse_overrides
-from lmc_control.executor_core import ExecutorCore
+from lmc_control.executor_core import SETTINGS as PARAMS, ExecutorCore
+from lmc_control.nodes.lifecycle_guard import attempt, guard_transitions
 from lmc_msgs_py import convert as cv
 from lmc_msgs_py import names
-from lmc_msgs_py.policy import PolicyError, load_policy
 from lmc_msgs_py.ros_main import run_node
 
-PARAMS = {
-    "policy": ("", "path of the lmc-policy/1 YAML file"),
-    "rate": (500.0, "control rate in real time, Hz"),
-    "max_force": (50.0, "measured force norm that stops execution, N"),
-    "stale_timeout": (0.05, "feedback older than this -> zero wrench + fault, s"),
-    "startup_timeout": (1.0, "no message on a feedback topic this long after start -> fault, s"),
-    "frame": (names.WORLD_FRAME, "required header.frame_id of all feedback"),
-    "lockstep": (False, "one update and one wrench_command per complete feedback set"),
-    "execution": ("", "YAML mapping overriding the policy's execution settings, e.g. '{leash: 0.01}'"),
-}
 _QOS_CMD = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
 _QOS_FB = {False: QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),  # real time: newest wins
            True: QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)}  # lockstep: lose nothing
@@ -59,40 +53,36 @@ class ExecutorNode(LifecycleNode):
         super().__init__(node_name, **kwargs)
         for key, (default, text) in PARAMS.items():
             self.declare_parameter(key, default, ParameterDescriptor(description=text))
-        self.core, self.active, self.last_fault, self.lockstep = None, False, None, False
+        self.core, self.active, self.last_fault, self.lockstep, self.run = None, False, None, False, 0
         self._io, self._control_timer = [], None
         self._cmd = cv.new_wrench_stamped(names.WORLD_FRAME)
         self._status_pub = self.create_publisher(String, names.EXECUTOR_STATUS, 10)
         self.create_timer(0.1, self._status_tick)
         self.create_service(Trigger, names.SRV_START, self._srv_start)
         self.create_service(Trigger, names.SRV_STOP, self._srv_stop)
+        guard_transitions(self, self._load)  # configure loads on a thread; invalid transitions are refused
 
-    # ------------------------------------------------------------------------------------ lifecycle
+    def _load(self):
+        return ExecutorCore.from_settings({key: self.get_parameter(key).value for key in PARAMS})
+
     def on_configure(self, state):
-        p = {key: self.get_parameter(key).value for key in PARAMS}
-        try:
-            if not p["policy"]:
-                raise PolicyError("policy: parameter not set (path of an lmc-policy/1 file)")
-            if not p["rate"] > 0 or not p["max_force"] > 0 or p["stale_timeout"] < 0:
-                raise ValueError("rate and max_force must be > 0, stale_timeout >= 0")
-            overrides = parse_overrides(p["execution"])
-            self.core = ExecutorCore(load_policy(p["policy"]), max_force=p["max_force"],
-                                     stale_timeout=p["stale_timeout"], startup_timeout=p["startup_timeout"],
-                                     frame=p["frame"], lockstep=p["lockstep"], **overrides)
-        except (PolicyError, ValueError, TypeError, yaml.YAMLError) as exc:
+        core, exc = self.prepared or attempt(self._load)  # prepared on the guard's thread, if it came that way
+        if exc is not None:  # always a new text: it names the file of this attempt
             self.last_fault = f"configure refused: {exc}"
             self.get_logger().error(self.last_fault)
             return TransitionCallbackReturn.FAILURE
-        self.lockstep = bool(p["lockstep"])
+        self.core, self.lockstep = core, core.lockstep
         self._pub = self.create_publisher(WrenchStamped, names.WRENCH_COMMAND, _QOS_CMD)
         qos = _QOS_FB[self.lockstep]
         self._io = [self._pub] + [
             self.create_subscription(cls, topic, lambda m, t=topic: self._feedback(t, m), qos)
             for cls, topic in ((PoseStamped, names.TCP_POSE), (TwistStamped, names.TCP_TWIST),
                                (WrenchStamped, names.FT_WRENCH))]
-        self._control_timer = None if self.lockstep else self.create_timer(1.0 / p["rate"], self._control_tick)
+        rate = self.get_parameter("rate").value
+        self._control_timer = None if self.lockstep else self.create_timer(1.0 / rate, self._control_tick)
         self.last_fault = None
-        self.get_logger().info(f"configured: {p['policy']} ({len(self.core.runner.controllers)} phase(s))")
+        self.get_logger().info(f"configured: {self.get_parameter('policy').value} "
+                               f"({len(core.runner.controllers)} phase(s))")
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state):
@@ -108,10 +98,13 @@ class ExecutorNode(LifecycleNode):
         self._teardown()
         return TransitionCallbackReturn.SUCCESS
 
-    def on_shutdown(self, state):
-        self._halt()
-        self._teardown()
-        return TransitionCallbackReturn.SUCCESS
+    on_shutdown = on_cleanup
+
+    def on_signal(self):
+        """SIGINT / SIGTERM (run_node, the context still valid): zero wrench now, delivered before the exit."""
+        if self.core is not None:
+            self._halt()
+            self._pub.wait_for_all_acked(Duration(seconds=0.2))  # reliable: the subscribers have it
 
     def close(self):
         """Called by run_node before destroy_node: leave the robot with a zero wrench."""
@@ -134,12 +127,14 @@ class ExecutorNode(LifecycleNode):
             self.destroy_publisher(self._io[0])
         self._io, self._control_timer, self.core = [], None, None
 
-    # ------------------------------------------------------------------------------------ callbacks
     def _feedback(self, topic, msg):
         if self.core is None:
             return
         a, b = _unpack(topic, msg)
-        self.core.feed(topic, time.monotonic(), msg.header.frame_id, cv.stamp_to_sec(msg.header.stamp), a, b)
+        # real time: stamps are judged against the node's clock (0 = no /clock heard yet under sim time)
+        clock = None if self.lockstep else (self.get_clock().now().nanoseconds * 1e-9 or None)
+        self.core.feed(topic, time.monotonic(), msg.header.frame_id, cv.stamp_to_sec(msg.header.stamp), a, b,
+                       clock=clock)
         if self.lockstep and self.active and self.core.set_complete():
             self._send(self.core.step(time.monotonic()), self.core.feedback[names.TCP_POSE][0])
 
@@ -158,10 +153,17 @@ class ExecutorNode(LifecycleNode):
 
     def _srv_start(self, request, response):
         if not self.active:
-            response.success, response.message = False, "not active (configure and activate first)"
+            self.refused = "start refused: not active (configure and activate first)"
+        elif self.core.state in ("waiting", "running"):
+            self.refused = (f"start refused: run {self.run} already running (state {self.core.state}, phase "
+                            f"{self.core.runner.phase}); call ~/stop first")
         else:
+            self.run += 1
             self.core.start(time.monotonic())
-            response.success, response.message = True, "started"
+            response.success, response.message = True, json.dumps({"run": self.run})
+            return response
+        self.get_logger().warning(self.refused)
+        response.success, response.message = False, self.refused
         return response
 
     def _srv_stop(self, request, response):
@@ -174,12 +176,14 @@ class ExecutorNode(LifecycleNode):
 
     def _status_tick(self):
         if self.core is None:
-            status = {"state": "unconfigured", "phase": None, "time_in_phase": 0.0, "last_fault": self.last_fault}
+            state = "configuring" if self.transition_busy == "configure" else "unconfigured"
+            status = {"state": state, "phase": None, "time_in_phase": 0.0, "last_fault": self.last_fault}
         else:
             self.core.supervise(time.monotonic())
             status = self.core.status()
             if not self.active:
                 status["state"] = "inactive"
+        status.update(run=self.run, refused=self.refused)  # refused: the last refused request, with why
         self._status_pub.publish(String(data=json.dumps(status)))
 
 
