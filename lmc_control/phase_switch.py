@@ -80,10 +80,14 @@ class PhaseSwitcher:
         k = self.model.n_phases_
         n_pol = len(policy["phases"])
         online = block.get("online") or {}
+        if not isinstance(online, dict):
+            raise ValueError(f"hmm.online: expected a mapping, got {type(online).__name__}")
         mapping = online.get("phase_to_policy")
         if mapping is None:
             mapping = list(range(k))
-        mapping = [int(p) for p in mapping]
+        if not isinstance(mapping, list) or not all(isinstance(p, int) and not isinstance(p, bool)
+                                                    for p in mapping):
+            raise ValueError(f"hmm.online.phase_to_policy: expected a list of {k} policy phase indices")
         if len(mapping) != k:
             raise ValueError(f"hmm.online.phase_to_policy: {len(mapping)} entries for {k} HMM phases")
         bad = [p for p in mapping if not 0 <= p < n_pol]

@@ -92,6 +92,12 @@ def _first(mask):
     return int(idx[0]) if idx.size else None
 
 
+def _norms(a):
+    """Row norms; a huge finite value gives inf (beyond every bound) without numpy's overflow warning."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        return np.linalg.norm(a, axis=1)
+
+
 def check_pose_samples(stamps_ns, pose, topic, bounds=PLAUSIBLE):
     """Refuse implausible poses: far from the origin, a quaternion far from unit, a jump.
 
@@ -103,19 +109,20 @@ def check_pose_samples(stamps_ns, pose, topic, bounds=PLAUSIBLE):
         Position (m) then quaternion (x, y, z, w), world frame.
     """
     p, q = pose[:, :3], pose[:, 3:7]
-    r = np.linalg.norm(p, axis=1)
+    r = _norms(p)
     i = _first(r > bounds["position_m"])
     if i is not None:
         raise SampleError(f"{_at(topic, i, stamps_ns)}: the TCP is {r[i]:.4g} m from the world origin, beyond the "
                           f"plausible {bounds['position_m']:g} m")
-    qn = np.linalg.norm(q, axis=1)
+    qn = _norms(q)
     i = _first(np.abs(qn - 1.0) > bounds["quat_norm_tol"])
     if i is not None:
         raise SampleError(f"{_at(topic, i, stamps_ns)}: the orientation quaternion has norm {qn[i]:.4g}, expected "
                           f"1 within {bounds['quat_norm_tol']:g}")
     if len(p) > 1:
-        step = np.linalg.norm(np.diff(p, axis=0), axis=1)
-        speed = step / (np.diff(stamps_ns) / NS)
+        with np.errstate(over="ignore", invalid="ignore"):
+            step = _norms(np.diff(p, axis=0))
+            speed = step / (np.diff(stamps_ns) / NS)
         i = _first((speed > bounds["speed_m_s"]) & (step > bounds["jump_m"]))
         if i is not None:
             raise SampleError(f"{_at(topic, i + 1, stamps_ns)}: the TCP jumped {step[i]:.4g} m since the sample "
@@ -132,7 +139,7 @@ def check_wrench_samples(stamps_ns, wrench, topic, bounds=PLAUSIBLE):
         Force (N) then torque (N m).
     """
     for cols, key, unit, what in ((slice(0, 3), "force_N", "N", "|F|"), (slice(3, 6), "torque_Nm", "N m", "|T|")):
-        mag = np.linalg.norm(wrench[:, cols], axis=1)
+        mag = _norms(wrench[:, cols])
         i = _first(mag > bounds[key])
         if i is not None:
             raise SampleError(f"{_at(topic, i, stamps_ns)}: {what} = {mag[i]:.4g} {unit}, beyond the plausible "

@@ -96,7 +96,7 @@ def _is_numeric_list(value):
     try:
         np.asarray(value, dtype=float)
         return True
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):  # OverflowError: an int beyond float range (10**400)
         return False
 
 
@@ -123,13 +123,21 @@ def _psd3(value, where):
 def _number(value, where, minimum=None, allow_null=False, maximum=None):
     if value is None and allow_null:
         return None
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not _finite_scalar(value):
         raise PolicyError(f"{where}: expected a finite number, got {_describe(value)}")
     if minimum is not None and value < minimum:
         raise PolicyError(f"{where}: expected a number >= {minimum}, got {value}")
     if maximum is not None and value > maximum:
         raise PolicyError(f"{where}: expected a number <= {maximum:.6g}, got {value:.6g}")
     return float(value)
+
+
+def _finite_scalar(value):
+    """True for a number that is finite as a float (a Python int beyond float range is not)."""
+    try:
+        return bool(np.isfinite(float(value)))
+    except (OverflowError, TypeError, ValueError):
+        return False
 
 
 def _max_eig_at_most(arr, bound, where, unit):
@@ -204,6 +212,8 @@ def _number_array(value, where, shape=None, ndim=None):
         arr = np.asarray(value, dtype=float)
     except ValueError:
         raise PolicyError(f"{where}: expected a list of numbers ({want}), got a ragged list") from None
+    except OverflowError:
+        raise PolicyError(f"{where}: expected finite numbers, got an integer beyond float range") from None
     if shape is not None and arr.shape != tuple(shape):
         raise PolicyError(f"{where}: expected shape {tuple(shape)}, got {arr.shape}")
     if ndim is not None and arr.ndim != ndim:
@@ -406,11 +416,47 @@ def validate_policy(policy) -> dict:
             if "search" not in ph:
                 raise PolicyError(f"{where}.search: missing (SearchLearner.to_dict())")
             _check_search_block(ph["search"], f"{where}.search")
+            if ph.get("plan") is not None:
+                _mapping(ph["plan"], f"{where}.plan")
+            if ph.get("path") is not None:
+                _number_array(ph["path"], f"{where}.path", ndim=2)
         _check_execution(ph.get("execution", {}), f"{where}.execution")
-    if "hmm" in policy and not isinstance(policy["hmm"], dict):
-        raise PolicyError("hmm: expected a mapping")
+    if "hmm" in policy:
+        _check_hmm_block(policy["hmm"])
     _check_numbers(policy, "")
     return policy
+
+
+def _check_hmm_block(block):
+    """The ``hmm:`` block's structure: what the executor's phase filter reads (the shapes are checked
+    against each other when the model is built, ``lmc_learning.hmm.InputDrivenARHMM.from_dict``)."""
+    _mapping(block, "hmm")
+    _require(block, ("n_phases", "transitions", "state", "inputs", "startprob", "transition_weights",
+                     "dynamics"), "hmm")
+    k = _integer(block["n_phases"], "hmm.n_phases", minimum=1)
+    for key in ("state", "inputs"):
+        value = block[key]
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise PolicyError(f"hmm.{key}: expected a list of feature names, got {_type_of(value)}")
+    p = _number_array(block["startprob"], "hmm.startprob", shape=(k,))
+    if np.any(p < 0) or abs(p.sum() - 1.0) > 1e-6:
+        raise PolicyError(f"hmm.startprob: expected probabilities (>= 0, summing to 1), got {p.tolist()}")
+    _number_array(block["transition_weights"], "hmm.transition_weights", ndim=3)
+    dyn = block["dynamics"]
+    if not isinstance(dyn, list) or len(dyn) != k:
+        raise PolicyError(f"hmm.dynamics: expected a list of {k} mappings (one per phase), got {_type_of(dyn)}")
+    for i, entry in enumerate(dyn):
+        _mapping(entry, f"hmm.dynamics[{i}]")
+        _require(entry, ("A", "B", "covar"), f"hmm.dynamics[{i}]")
+        for key in ("A", "B", "covar"):
+            _number_array(entry[key], f"hmm.dynamics[{i}].{key}", ndim=2)
+    if "online" in block and block["online"] is not None:
+        online = _mapping(block["online"], "hmm.online")
+        mapping = online.get("phase_to_policy")
+        if mapping is not None and (not isinstance(mapping, list) or len(mapping) != k or not all(
+                isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in mapping)):
+            raise PolicyError(f"hmm.online.phase_to_policy: expected {k} policy phase indices, got "
+                              f"{_type_of(mapping)}")
 
 
 def _check_execution(block, where):
@@ -450,7 +496,7 @@ def _check_numbers(node, where):
     elif isinstance(node, (bool, str)) or node is None:
         return
     elif isinstance(node, (int, float, np.integer, np.floating)):
-        if not np.isfinite(node) or abs(node) > MAX_ABS:
+        if not _finite_scalar(node) or abs(node) > MAX_ABS:
             raise PolicyError(f"{where}: expected a finite number of magnitude <= {MAX_ABS:.0e}, got {node!r}")
     else:
         raise PolicyError(f"{where}: expected plain YAML types, got {type(node).__name__}")

@@ -46,6 +46,22 @@ def model_to_dict(model):
 
 
 def model_from_dict(d, cls):
+    """See :func:`_model_from_dict`; any malformed field (wrong type, missing key, nested garbage) is a
+    ValueError whose message names the ``hmm`` field, never another exception type."""
+    if not isinstance(d, dict):
+        raise ValueError(f"hmm: expected a mapping, got {type(d).__name__}")
+    try:
+        return _model_from_dict(d, cls)
+    except ValueError:
+        raise
+    except KeyError as exc:
+        raise ValueError(f"hmm: missing field {exc.args[0]!r}") from None
+    except (TypeError, AttributeError, IndexError, OverflowError) as exc:
+        raise ValueError(f"hmm: malformed block ({type(exc).__name__}: {' '.join(str(exc).split())[:120]})") \
+            from None
+
+
+def _model_from_dict(d, cls):
     """Inverse of :func:`model_to_dict`; checks shapes and says which field is wrong.
 
     Parameters
@@ -88,6 +104,9 @@ def model_from_dict(d, cls):
         return a
 
     model.startprob_ = arr(d["startprob"], (k,), "startprob")
+    if np.any(model.startprob_ < 0) or abs(model.startprob_.sum() - 1.0) > 1e-6:
+        raise ValueError(f"hmm.startprob: expected probabilities (>= 0, summing to 1), got "
+                         f"{model.startprob_.tolist()}")
     model.transition_weights_ = arr(d["transition_weights"], (k, k, p), "transition_weights")
     dyn = d["dynamics"]
     if len(dyn) != k:
