@@ -3,14 +3,76 @@
 Each subcommand's module is imported only when it runs, so ``lmc --help`` is fast and a missing optional
 part cannot break the others. Known errors (bad bags, bad policies, bad arguments) are printed as one
 clear line and exit with code 2; no traceback reaches the user.
+
+No command replaces or deletes a file it was not asked to write: an output file that exists, or a plot folder
+that holds a file of the names the command writes, is refused before any work starts unless ``--force`` asks
+to replace it (and then only those files are replaced). SIGINT (Ctrl-C) and SIGTERM stop a command the same
+way: every node it started is stopped, an open bag is closed, one line says so, exit code 130 / 143.
 """
 from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
+from pathlib import Path
 
 from lmc_msgs_py.ros_main import ensure_loopback_env
+
+
+class OutputFile:
+    """An option naming one file the command writes: not a folder; an existing file only with ``--force``."""
+
+    def __init__(self, dest, flag, example):
+        self.dest, self.flag, self.example = dest, flag, example
+
+    def check(self, value, force):
+        path = Path(value)
+        if path.is_dir():
+            raise ValueError(f"{self.flag}: {path} is a folder; expected the name of a file to write "
+                             f"(e.g. {path / self.example})")
+        for parent in path.parents:
+            if parent.exists():
+                if not parent.is_dir():
+                    raise ValueError(f"{self.flag}: {parent} is not a folder, so {path} cannot be written")
+                break
+        if path.exists() and not force:
+            raise FileExistsError(f"{self.flag}: refusing to overwrite {path}; pass --force to replace it, "
+                                  f"or choose a new name")
+
+
+class PlotDir:
+    """An option naming a folder the command writes PNGs named ``pattern`` into: refused when it is a file, or
+    when it holds files of those names already (unless ``--force``: then only those are replaced)."""
+
+    def __init__(self, dest, flag, pattern):
+        self.dest, self.flag, self.pattern = dest, flag, pattern
+
+    def check(self, value, force):
+        path = Path(value)
+        for p in (path, *path.parents):
+            if p.exists():
+                if not p.is_dir():
+                    raise ValueError(f"{self.flag}: {p} is not a folder; expected a folder for the plots")
+                break
+        taken = sorted(q.name for q in path.glob(self.pattern)) if path.is_dir() else []
+        if taken and not force:
+            more = f" and {len(taken) - 1} more" if len(taken) > 1 else ""
+            raise FileExistsError(f"{self.flag}: {path} holds {taken[0]}{more} already; pass --force to "
+                                  f"replace the {self.pattern} files, or choose a new folder")
+
+
+def _add_force(p, what):
+    p.add_argument("--force", action="store_true",
+                   help=f"replace {what} if they exist (no other file is touched)")
+
+
+def check_outputs(a):
+    """Refuse, before any work, outputs that would replace a file or are of the wrong kind (one line each)."""
+    for out in getattr(a, "outputs", ()):
+        value = getattr(a, out.dest, None)
+        if value:
+            out.check(value, getattr(a, "force", False))
 
 
 def _add_record(sub):
@@ -54,10 +116,12 @@ def _add_plot_demo(sub):
     p = sub.add_parser("plot-demo", help="plot a demonstration: tool path in 3-D with force arrows",
                        description="Write a PNG of the tool path in 3-D with the measured force as arrows.")
     p.add_argument("bag")
-    p.add_argument("-o", "--output", required=True, help="PNG file to write")
+    p.add_argument("-o", "--output", required=True,
+                   help="PNG file to write (an existing one only with --force)")
     p.add_argument("--pose-topic", default=None)
     p.add_argument("--wrench-topic", default=None)
-    p.set_defaults(func=_cmd_plot_demo)
+    _add_force(p, "the PNG file")
+    p.set_defaults(func=_cmd_plot_demo, outputs=[OutputFile("output", "-o", "demo.png")])
 
 
 def _cmd_plot_demo(a):
@@ -75,14 +139,18 @@ def _add_learn(sub):
                        description="Learn desired directions, compliant axes and stiffness from pose + wrench "
                                    "bags and write an lmc-policy/1 YAML file; prints a short summary.")
     p.add_argument("bags", nargs="+", metavar="BAG", help="bag directories (or a folder of bags)")
-    p.add_argument("-o", "--output", required=True, metavar="POLICY.yaml")
+    p.add_argument("-o", "--output", required=True, metavar="POLICY.yaml",
+                   help="policy file to write (an existing one only with --force)")
     p.add_argument("--phases", default="1", help="1 (default), K, or auto (segmentation first)")
     p.add_argument("--pose-topic", default=None, help="default: the topic ending in tcp_pose")
     p.add_argument("--wrench-topic", default=None, help="default: the topic ending in ft_wrench")
-    p.add_argument("--plot", default=None, metavar="DIR", help="write PNGs of what was learned")
+    p.add_argument("--plot", default=None, metavar="DIR",
+                   help="write PNGs of what was learned (lmc_*.png; existing ones only with --force)")
     p.add_argument("--stiffness", type=float, default=None, help="N/m on the non-compliant axes")
     p.add_argument("--rot-stiffness", type=float, default=None, help="N m/rad on the non-compliant axes")
-    p.set_defaults(func=_cmd_learn)
+    _add_force(p, "the policy file and the lmc_*.png plots")
+    p.set_defaults(func=_cmd_learn, outputs=[OutputFile("output", "-o", "policy.yaml"),
+                                             PlotDir("plot", "--plot", "lmc_*.png")])
 
 
 def _cmd_learn(a):
@@ -116,12 +184,19 @@ def _add_bench(sub):
     c.add_argument("--workers", type=int, default=None, help="parallel trials (default: the cores)")
     c.add_argument("--bags", nargs="*", default=None, help="learn from these bags instead of fresh demos")
     c.add_argument("--max-time", type=float, default=20.0, help="sim seconds per trial")
-    c.add_argument("--json", default=None, metavar="OUT")
-    c.add_argument("--plot", default=None, metavar="FILE.png")
-    c.set_defaults(func=_cmd_bench_convergence)
+    c.add_argument("--json", default=None, metavar="OUT",
+                   help="write the results (an existing file only with --force)")
+    c.add_argument("--plot", default=None, metavar="FILE.png",
+                   help="write a map of the trials (an existing file only with --force)")
+    _add_force(c, "the --json and --plot files")
+    c.set_defaults(func=_cmd_bench_convergence, outputs=[OutputFile("json", "--json", "convergence.json"),
+                                                         OutputFile("plot", "--plot", "convergence.png")])
     from lmc.bench.search import add_parser as add_bench_search
 
-    add_bench_search(bsub)
+    s = add_bench_search(bsub)
+    _add_force(s, "the --json file and the search_*.png plots")
+    s.set_defaults(outputs=[OutputFile("json", "--json", "search.json"),
+                            PlotDir("plot", "--plot", "search_*.png")])
     p.set_defaults(func=lambda a: p.print_help() or 2)
 
 
@@ -147,9 +222,13 @@ def _add_demo(sub):
     p = sub.add_parser("demo", help="the whole pipeline: record, learn, execute from unseen starts, plots",
                        description="Start sim, teacher and recorder; record demonstrations; learn an LMC "
                                    "policy; execute it through lmc-executor from start poses not used in the "
-                                   "demonstrations; print per start success, time and peak force; write plots.")
+                                   "demonstrations; print per start success, time and peak force; write "
+                                   "plots. Everything goes into one new or empty folder: the demo never "
+                                   "replaces or deletes a file.")
     p.add_argument("--world", default="valley", help="world (default: valley)")
-    p.add_argument("--out", default="lmc-demo-out", help="output folder (default: ./lmc-demo-out)")
+    p.add_argument("--out", default=None,
+                   help="a new or empty folder (a folder holding anything is refused); default: "
+                        "./lmc-demo-out, or ./lmc-demo-out-2, -3, ... when that holds a previous run")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--demos", type=int, default=2, help="number of demonstrations (default 2)")
     p.add_argument("--starts", type=int, default=5, help="number of unseen start poses (default 5)")
@@ -166,7 +245,9 @@ def _cmd_demo(a):
 def _add_segment(sub):
     from lmc.segment import add_parser
 
-    add_parser(sub)
+    p = add_parser(sub)
+    _add_force(p, "the segments_*.png plots")
+    p.set_defaults(outputs=[PlotDir("plot", "--plot", "segments_*.png")])
 
 
 SUBCOMMANDS = [_add_demo, _add_record, _add_bag_info, _add_plot_demo, _add_learn, _add_segment, _add_bench]
@@ -192,10 +273,107 @@ def known_errors():
     return user_error_types() + ORCHESTRATION_ERRORS
 
 
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM, raised in the main thread: it unwinds every ``with`` and ``finally`` of the command
+    (nodes stopped in order, bags closed), as Ctrl-C does. ``signum``: the signal."""
+
+    def __init__(self, signum):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = int(signum)
+
+
+_POOL_STOPPED = []  # set when an interrupt ended a process pool's workers
+
+
+def _stop_pool_workers():
+    """Terminate the worker processes of a benchmark's process pool: their trials are lost anyway, and a pool
+    left alone makes the interrupted command wait for every queued trial.
+
+    The pool's manager thread then finds its workers gone and fails on the futures the interrupted map had
+    cancelled (InvalidStateError): its traceback is not shown, the interrupt is the whole story. And its queue
+    feeder thread blocks for ever writing to workers that are gone, so :func:`main` leaves with ``os._exit``.
+    """
+    mp = sys.modules.get("multiprocessing")
+    children = mp.active_children() if mp is not None else []
+    for child in children:
+        child.terminate()
+    if children:
+        import threading
+
+        shown = threading.excepthook
+
+        def hook(args):
+            if "ExecutorManagerThread" not in type(args.thread).__name__:
+                shown(args)
+        threading.excepthook = hook
+        _POOL_STOPPED.append(len(children))
+
+
+def install_signal_handlers():
+    """SIGINT and SIGTERM raise :class:`Interrupted` once; a second signal while the command unwinds is
+    ignored (stopping the nodes is bounded, and must not be cut short). A process forked from this one (a
+    benchmark's pool worker inherits the handler) takes the signal's default action instead: it ends at once.
+    Returns a function restoring the previous handlers (a no-op outside the main thread, where Python cannot
+    set handlers)."""
+    hit, owner = [], os.getpid()
+
+    def handler(signum, frame):
+        if os.getpid() != owner:
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+            return
+        procs = sys.modules.get("lmc.procs")  # not imported: no node was started, nothing to defer for
+        if hit or (procs is not None and procs.defer_interrupt(signum)):
+            return
+        hit.append(signum)
+        _stop_pool_workers()
+        raise Interrupted(signum)
+    try:
+        previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    except ValueError:  # not the main thread
+        return lambda: None
+    return lambda: [signal.signal(s, h) for s, h in previous.items()]
+
+
+def _error_text(exc):
+    """The one line of a known error: a KeyError's key as given, an OSError's file and reason."""
+    if isinstance(exc, KeyError) and exc.args:
+        return exc.args[0]
+    if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
+        return f"{exc.filename}: {exc.strerror}"
+    return exc
+
+
 def main(argv=None):
     ensure_loopback_env()
     os.environ.setdefault("MPLBACKEND", "Agg")
     argv = sys.argv[1:] if argv is None else list(argv)
+    command = next((x for x in argv if not x.startswith("-")), "")
+    restore = install_signal_handlers()
+    interrupted = False
+    try:
+        return _dispatch(argv)
+    except KeyboardInterrupt as exc:
+        interrupted = True
+        signum = getattr(exc, "signum", signal.SIGINT)
+        name = signal.Signals(signum).name
+        print(f"lmc {command}: interrupted by {name}; every node it started was stopped", file=sys.stderr,
+              flush=True)
+        if _POOL_STOPPED:  # see _stop_pool_workers: everything of the command's own is done by now
+            sys.stdout.flush()
+            os._exit(128 + signum)
+        return 128 + signum
+    finally:
+        if interrupted:
+            # objects the interrupt left behind (a physics client) are freed now, while the modules they
+            # need are still there, not at interpreter exit (which prints a traceback from their __del__)
+            import gc
+
+            gc.collect()
+        restore()
+
+
+def _dispatch(argv):
     if argv and argv[0] == "bag-info":  # has its own parser (lmc_msgs_py.bag_cli.main), --help included
         from lmc_msgs_py.bag_cli import main as bag_info_main
 
@@ -206,13 +384,10 @@ def main(argv=None):
         parser.print_help()
         return 2
     try:
+        check_outputs(a)
         return a.func(a)
-    except KeyboardInterrupt:
-        print(f"lmc {a.command}: interrupted; every node was stopped", file=sys.stderr)
-        return 130
-    except known_errors() as exc:
-        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-        print(f"lmc {a.command}: error: {msg}", file=sys.stderr)
+    except known_errors() + (OSError,) as exc:
+        print(f"lmc {a.command}: error: {_error_text(exc)}", file=sys.stderr)
         return 2
 
 

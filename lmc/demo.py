@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import shutil
 import sys
 from pathlib import Path
 
@@ -53,8 +52,41 @@ def plot_executions(results, world, path):
     return path
 
 
-def run_demo(world="valley", out="lmc-demo-out", seed=0, n_demos=2, n_starts=5, object_offset=(0.0, 0.0, 0.0)):
-    """The whole pipeline on one world; returns the per-start results."""
+DEFAULT_OUT = "lmc-demo-out"
+"""The demo's output folder when none is given; when it holds files, the first new or empty one of
+``lmc-demo-out-2``, ``-3``, ..."""
+
+
+def _is_empty_dir(path):
+    return path.is_dir() and next(path.iterdir(), None) is None
+
+
+def demo_out_dir(out=None):
+    """The folder the demo writes into: ``out`` when it is new or an empty folder, else FileExistsError (the
+    demo never writes into a folder that holds anything, so it cannot replace or delete a user's file).
+    ``out`` None: :data:`DEFAULT_OUT` in the current folder, or the first of ``lmc-demo-out-2``, ``-3``, ...
+    that is new or empty, so a second run keeps the first run's output."""
+    if out is not None:
+        out = Path(out)
+        if out.exists() and not out.is_dir():
+            raise FileExistsError(f"--out: {out} is not a folder; expected a new or empty folder")
+        if out.exists() and not _is_empty_dir(out):
+            raise FileExistsError(f"--out: {out} is not empty; expected a new or empty folder (the demo "
+                                  f"writes bags/, logs/, policy.yaml, results.json and PNGs, and replaces "
+                                  f"nothing)")
+        return out
+    k = 1
+    while True:
+        out = Path(DEFAULT_OUT if k == 1 else f"{DEFAULT_OUT}-{k}")
+        if not out.exists() or _is_empty_dir(out):
+            return out
+        k += 1
+
+
+def run_demo(world="valley", out=None, seed=0, n_demos=2, n_starts=5, object_offset=(0.0, 0.0, 0.0)):
+    """The whole pipeline on one world; returns the per-start results.
+
+    ``out``: a new or empty folder (see :func:`demo_out_dir`; None picks a free ``lmc-demo-out*``)."""
     from lmc_learning.pipeline import learn_from_bags
     from lmc_msgs_py.bags import read_demo
     from lmc.execute import execute_over_dds
@@ -62,12 +94,11 @@ def run_demo(world="valley", out="lmc-demo-out", seed=0, n_demos=2, n_starts=5, 
     from lmc.record import record_demos
 
     get_world(world)
-    out = Path(out)
+    out = demo_out_dir(out)
     bag_dir = out / "bags"
-    if bag_dir.exists():
-        shutil.rmtree(bag_dir)  # the demo's own scratch output, re-made each run
     out.mkdir(parents=True, exist_ok=True)
     say = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
+    say(f"[demo] writing into {out}/")
     say(f"[demo] 1/3 recording {n_demos} demonstrations of {world!r} (sim, teacher, recorder over DDS)")
     bags = record_demos(world, n_demos, bag_dir, seed=seed, log_dir=out / "logs")
     for b in bags:

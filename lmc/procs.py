@@ -64,6 +64,20 @@ def _die_with_parent():
         pass
 
 
+_STOPPING = []  # the NodeGroups stopping their nodes right now
+_PENDING = []  # signals held until every NodeGroup has stopped its nodes
+
+
+def defer_interrupt(signum):
+    """For a SIGINT / SIGTERM handler: True (hold the signal) while a NodeGroup is stopping its nodes, so an
+    interrupt cannot cut that short and leave a node running; :meth:`NodeGroup.stop` raises the signal again
+    when it is done. False: handle it now."""
+    if _STOPPING:
+        _PENDING.append(signum)
+        return True
+    return False
+
+
 class NodeGroup:
     """A set of node processes; a context manager that always stops them (SIGINT, then TERM, then KILL)."""
 
@@ -82,7 +96,11 @@ class NodeGroup:
             cmd += ["-r", f"__ns:={namespace}"]
         if self.log_dir:
             self.log_dir.mkdir(parents=True, exist_ok=True)
-            out = open(self.log_dir / f"{key}.log", "w")
+            # appended to, never replaced: the log of an earlier run (or any file of that name) is kept
+            out = open(self.log_dir / f"{key}.log", "a")
+            if out.tell():
+                out.write(f"\n--- {time.strftime('%Y-%m-%d %H:%M:%S')}: {NODE_MODULES[node]} again ---\n")
+                out.flush()
             self._logs.append(out)
         else:
             out = subprocess.DEVNULL
@@ -97,10 +115,23 @@ class NodeGroup:
             if p.poll() is not None:
                 tail = ""
                 if self.log_dir and (self.log_dir / f"{key}.log").exists():
-                    tail = (self.log_dir / f"{key}.log").read_text()[-1500:]
+                    tail = (self.log_dir / f"{key}.log").read_text(errors="replace")[-1500:]
                 raise RuntimeError(f"node {key!r} exited with code {p.returncode}\n{tail}")
 
     def stop(self, timeout=5.0):
+        """Stop every node (SIGINT to its session, TERM after ``timeout`` s, KILL 2 s later). A signal that
+        :func:`defer_interrupt` holds meanwhile is raised again once every node is stopped."""
+        _STOPPING.append(self)
+        try:
+            self._stop(timeout)
+        finally:
+            _STOPPING.remove(self)
+            if not _STOPPING and _PENDING:
+                signum = _PENDING.pop(0)
+                _PENDING.clear()
+                signal.raise_signal(signum)
+
+    def _stop(self, timeout):
         for p in self.procs.values():
             if p.poll() is None:
                 try:

@@ -43,6 +43,8 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
     except ValueError as exc:
         raise ValueError(f"--max-rate: {exc}") from None
     out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out: {out} is not a folder; expected a folder for the bags")
     targets = [out / f"{world}_{i}" for i in range(count)]
     existing = [str(p) for p in targets if p.exists()]
     if existing:
@@ -69,6 +71,7 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
         group.start("recorder", "recorder", rec,
                     name="lmc_recorder")  # sim time for messages without a header (teacher/phase)
         client = RosClient()
+        current = None  # the bag open at the recorder
         try:
             client.subscribe_latest(Bool, "/" + names.TEACHER_DONE, latched=True)
             say(f"[record-demos] starting nodes (logs in {log_dir})")
@@ -79,11 +82,12 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
                 client.set_params("/lmc_sim", {"start_pose": [float(v) for v in (*position, *quat)]}, 30.0)
                 ok, msg = client.trigger("/lmc_sim/reset", 30.0)
                 if not ok:
-                    raise RuntimeError(f"sim reset failed: {msg}")
+                    raise RuntimeError(f"sim: {msg}")
                 client.set_params("/lmc_recorder", {"bag_name": target.name})
                 ok, msg = client.trigger("/lmc_recorder/start", 20.0)
                 if not ok:
                     raise RuntimeError(f"recorder refused to start: {msg}")
+                current = target
                 time.sleep(0.3)  # free-space samples at rest before the push
                 client.set_params("/lmc_teacher", {"demo_index": i})
                 t0 = time.monotonic()
@@ -96,10 +100,16 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
                 ok, msg = client.trigger("/lmc_recorder/stop", 20.0)
                 if not ok:
                     raise RuntimeError(f"recorder failed to close the bag: {msg}")
+                current = None
                 info = bag_info(target)
                 bags.append(target)
                 say(f"[record-demos] demonstration {i + 1}/{count} done in {time.monotonic() - t0:.1f} s")
                 print(summary_line(info), flush=True)
+        except KeyboardInterrupt:  # Ctrl-C or SIGTERM (lmc.cli): the recorder closes the open bag as it stops
+            if current is not None:
+                say(f"[record-demos] {current} holds the part of demonstration {len(bags) + 1} recorded so "
+                    f"far")
+            raise
         finally:
             client.close()
     return bags

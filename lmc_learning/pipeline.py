@@ -20,6 +20,39 @@ class LearnResult:
     plots: list = field(default_factory=list)
 
 
+def reading_summary(demos) -> str:
+    """One line on what reading the bags dropped: samples with NaN/inf values and repeated messages (same
+    stamp and values), in total and per topic, from each Demo's ``meta``
+    (:func:`lmc_msgs_py.bags.read_demo`)."""
+    def per_topic(key):
+        total = {}
+        for d in demos:
+            for topic, n in d.meta.get(key, {}).items():
+                total[topic] = total.get(topic, 0) + int(n)
+        return {t: n for t, n in total.items() if n}
+
+    parts = []
+    for key, what in (("dropped_nan_by_topic", "samples with NaN/inf values"),
+                      ("dropped_repeated_by_topic", "repeated messages")):
+        counts = per_topic(key)
+        detail = f" ({', '.join(f'{t} {n}' for t, n in counts.items())})" if counts else ""
+        parts.append(f"{sum(counts.values())} {what}{detail}")
+    return f"read {len(demos)} bag(s); dropped " + " and ".join(parts)
+
+
+def _count_read_drops(learner, demos):
+    """Add the NaN samples the bag reader dropped to the learner's own count (it only sees what was left),
+    so its summary line and the policy's ``diagnostics.dropped_nan`` count every NaN sample of the bags."""
+    extra = [int(d.meta.get("dropped_nan", 0)) for d in demos]
+    if any(extra):
+        learner.dropped_nan_per_demo_ = [a + b for a, b in zip(learner.dropped_nan_per_demo_, extra)]
+        learner.n_dropped_nan_ = int(sum(learner.dropped_nan_per_demo_))
+        # the learner's own line on NaN samples (if it dropped any) gives way to the one with every sample
+        kept = [w for w in learner.warnings_ if not (w.startswith("dropped ") and "with NaN values" in w)]
+        learner.warnings_ = [f"dropped {learner.n_dropped_nan_} samples with NaN values (per demonstration: "
+                             f"{learner.dropped_nan_per_demo_})"] + kept
+
+
 def learn_from_bags(bags, output, *, phases=1, pose_topic=None, wrench_topic=None, plot_dir=None,
                     stiffness=None, rot_stiffness=None, **learner_params) -> LearnResult:
     """Read bags, learn an LMC policy, validate and write it (YAML, ``lmc-policy/1``).
@@ -52,8 +85,10 @@ def learn_from_bags(bags, output, *, phases=1, pose_topic=None, wrench_topic=Non
         learner = None
     else:
         learner = LMCLearner(**learner_params).fit(demos)
+        _count_read_drops(learner, demos)
         policy = learner.to_policy(name="lmc", bags=[str(p) for p in paths])
         summary = learner.summary()
+    summary = f"{reading_summary(demos)}\n{summary}"
     path = save_policy(policy, output)
     plots = []
     if plot_dir is not None and learner is not None:

@@ -8,9 +8,11 @@ MCAP) and, with a ``max_rate_hz``, :class:`lmc_msgs_py.bag_writer.RateLimiter` f
 from __future__ import annotations
 
 import datetime
+import struct
 from pathlib import Path
 
-from lmc_msgs_py.bag_writer import RateLimiter, ThreadedBagWriter, check_compression, check_max_rate
+from lmc_msgs_py.bag_writer import (RateLimiter, ThreadedBagWriter, cdr_header_stamp_ns, check_compression,
+                                    check_max_rate)
 
 
 def make_limiter(max_rate_hz) -> RateLimiter:
@@ -21,11 +23,43 @@ def make_limiter(max_rate_hz) -> RateLimiter:
         raise ValueError(f"recorder: {exc}") from None
 
 
+MAX_BAG_NAME_BYTES = 255
+"""The longest file name Linux file systems take (NAME_MAX), in UTF-8 bytes."""
+
+
+def check_bag_name(bag_name) -> str:
+    """``bag_name`` without surrounding blanks, if it is a plain folder name: no ``/`` or ``\\``, not ``.``
+    or ``..``, no control character (NUL, newline, ...), at most :data:`MAX_BAG_NAME_BYTES` bytes; "" stays
+    "" (an automatic name). So a bag can only be made inside the output folder, whoever set the name.
+
+    Raises
+    ------
+    ValueError
+        One line naming what is wrong (the name shortened to 60 characters).
+    """
+    name = str(bag_name).strip()
+    why = None
+    if "/" in name or "\\" in name:
+        why = "has a path separator"
+    elif name in (".", ".."):
+        why = "is a relative folder"
+    elif any(ord(c) < 32 or ord(c) == 127 for c in name):
+        why = "has a control character"
+    elif len(name.encode("utf-8", "surrogatepass")) > MAX_BAG_NAME_BYTES:
+        why = f"is longer than {MAX_BAG_NAME_BYTES} bytes"
+    if why:
+        shown = repr(name[:60]) + ("..." if len(name) > 60 else "")
+        raise ValueError(f"bag_name {shown} {why}; expected a plain folder name (no '/', not '.' or '..', no "
+                         f"control characters, at most {MAX_BAG_NAME_BYTES} bytes), made inside output_dir")
+    return name
+
+
 def next_bag_path(output_dir, bag_name="", now=None) -> Path:
     """``output_dir/bag_name``, or for an empty name ``output_dir/demo_<date>_<time>`` (``_2``, ``_3``, ... if
-    that exists already); ``now`` (datetime) defaults to the current local time."""
+    that exists already); ``now`` (datetime) defaults to the current local time. ValueError for a name that
+    :func:`check_bag_name` refuses."""
     out = Path(output_dir).expanduser()
-    name = str(bag_name).strip()
+    name = check_bag_name(bag_name)
     if name:
         return out / name
     stem = "demo_" + (now or datetime.datetime.now()).strftime("%Y%m%d_%H%M%S")
@@ -35,10 +69,30 @@ def next_bag_path(output_dir, bag_name="", now=None) -> Path:
     return path
 
 
+def header_stamp_ns(data):
+    """The header stamp (ns) of a serialized message whose first field is a std_msgs/Header, or None when the
+    bytes cannot be one: not plain CDR (encapsulation 0x0000 / 0x0001), too short for the stamp and the
+    frame_id's length, or a frame_id running past the end."""
+    if len(data) < 16 or data[0] != 0 or data[1] not in (0, 1):
+        return None
+    (n,) = struct.unpack_from("<I" if data[1] else ">I", data, 12)  # frame_id length, NUL included
+    if n < 1 or 16 + n > len(data):
+        return None
+    return cdr_header_stamp_ns(data)
+
+
+def plain_cdr(data) -> bool:
+    """True when ``data`` starts with a plain CDR encapsulation header (what every ROS 2 message has)."""
+    return len(data) >= 4 and data[0] == 0 and data[1] in (0, 1)
+
+
 def describe_result(result: dict) -> str:
     """One log line for what :meth:`RecorderCore.stop` returned."""
     return (f"closed {result['bag']}: {result['total']} messages {result['counts']}"
-            + (f", dropped by max_rate_hz {result['decimated']}" if "decimated" in result else ""))
+            + (f", dropped by max_rate_hz {result['decimated']}" if "decimated" in result else "")
+            + (f", skipped for a negative stamp {result['negative_stamps']}" if "negative_stamps" in result
+               else "")
+            + (f", skipped as malformed {result['malformed']}" if "malformed" in result else ""))
 
 
 class RecorderCore:
@@ -56,6 +110,10 @@ class RecorderCore:
         One of :data:`lmc_msgs_py.bag_writer.COMPRESSIONS`.
     max_rate_hz : float
         Per topic, at most one message per ``1/max_rate_hz`` s of stamps; 0 = every message.
+    warn : callable (str) -> None, optional
+        Told the first time a topic has a message a bag cannot hold: a negative stamp (MCAP log times are
+        unsigned) or bytes that are no CDR message (:func:`header_stamp_ns`, :func:`plain_cdr`); such
+        messages are skipped and counted (``negative_stamps`` and ``malformed`` of :meth:`stop`).
 
     Raises
     ------
@@ -63,7 +121,7 @@ class RecorderCore:
         A setting out of range, with ``recorder:`` and its name in the message.
     """
 
-    def __init__(self, topics, queue_depth, flush_interval, compression, max_rate_hz=0.0):
+    def __init__(self, topics, queue_depth, flush_interval, compression, max_rate_hz=0.0, warn=None):
         self.flush_interval = float(flush_interval)
         if not topics or int(queue_depth) < 1 or self.flush_interval <= 0:
             raise ValueError("recorder: need topics, queue_depth >= 1 and flush_interval > 0")
@@ -73,6 +131,9 @@ class RecorderCore:
             raise ValueError(f"recorder: {exc}") from None
         self.limiter = make_limiter(max_rate_hz)
         self.writer: ThreadedBagWriter | None = None
+        self.warn = warn or (lambda text: None)
+        self.negative_stamps = {}  # topic -> messages of the open bag skipped for a negative stamp
+        self.malformed = {}  # topic -> messages of the open bag skipped as no CDR message
 
     @property
     def recording(self) -> bool:
@@ -101,12 +162,31 @@ class RecorderCore:
         self.writer = ThreadedBagWriter(path, flush_interval=self.flush_interval,
                                         compression=self.compression)
         self.limiter = limiter
+        self.negative_stamps, self.malformed = {}, {}
         return path
 
-    def write(self, topic, msgtype, data, stamp_ns):
-        """Queue one serialized message for the open bag (log time ``stamp_ns``), if the limiter keeps it."""
+    def _skip(self, counts, topic, text):
+        n = counts[topic] = counts.get(topic, 0) + 1
+        if n == 1:
+            self.warn(f"{topic}: {text}")
+
+    def write(self, topic, msgtype, data, stamp_ns=None):
+        """Queue one serialized message for the open bag, if the limiter keeps it; log time ``stamp_ns``, or
+        for None the message's header stamp. Skipped and counted: bytes that are no CDR message (a reader
+        could not decode them) and a negative stamp (written, it would stop the writer, and the rest of the
+        bag with it)."""
         writer = self.writer
-        if writer is not None and self.limiter.keep(topic, stamp_ns):
+        if writer is None:
+            return
+        if stamp_ns is None:
+            stamp_ns = header_stamp_ns(data)
+        if stamp_ns is None or not plain_cdr(data):
+            return self._skip(self.malformed, topic, f"skipping malformed messages ({len(data)} bytes that "
+                                                     f"are no CDR message of {msgtype})")
+        if stamp_ns < 0:
+            return self._skip(self.negative_stamps, topic, f"skipping messages stamped before 0 (first: "
+                                                           f"{stamp_ns / 1e9:.9g} s); bags hold stamps >= 0")
+        if self.limiter.keep(topic, stamp_ns):
             writer.put(topic, msgtype, data, stamp_ns)
 
     def stop(self) -> dict:
@@ -119,4 +199,8 @@ class RecorderCore:
         result = writer.close()
         if self.limiter.period_ns:
             result["decimated"] = dict(self.limiter.dropped)
+        if self.negative_stamps:
+            result["negative_stamps"] = dict(self.negative_stamps)
+        if self.malformed:
+            result["malformed"] = dict(self.malformed)
         return result

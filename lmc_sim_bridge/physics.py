@@ -36,6 +36,10 @@ ARM_JOINT_NAMES = [f"lbr_iiwa_joint_{i}" for i in range(1, 8)]
 _EYE7 = np.eye(7)
 _EPS_EYE6 = 1e-9 * np.eye(6)
 REST_Q = (0.0, 0.55, 0.0, -1.65, 0.0, 0.95, 0.0)  # elbow up, tool pointing down in front of the base
+MAX_REACH = 2.0  # m from the base: beyond every TCP pose of the iiwa (0.8 m flange reach) with any tool
+MAX_TOOL_MASS = 20.0  # kg: beyond the iiwa 14's payload (14 kg)
+MAX_TCP_OFFSET = 1.0  # m from the flange
+MAX_DT = 0.01  # s, the longest physics step (the control and the F/T sensor assume ~1 ms)
 
 
 @dataclass
@@ -54,6 +58,11 @@ class RobotSpec:
     lin_damping : damping on the TCP velocity, N s/m (robot side); 0 = pure FRI-like zero stiffness.
     rest_q : seed and null-space target of the IK in :meth:`Robot.reset`, rad.
     hold_stiffness, hold_damping : (translational N/m, rotational N m/rad), (N s/m, N m s/rad) of hold().
+    max_command_force, max_command_torque : the largest force norm (N) and torque norm (N m) of a wrench
+        command and of a teacher wrench; a larger one is scaled down to it, direction kept
+        (:func:`clamp_wrench`). 200 N / 30 N m: far above what a controller asks in a valid run (the executor
+        saturates at 30 N / 3 N m by default, a teacher pushes ~10 N), low enough that a wrong command
+        (1e9 N) cannot throw the arm.
     rotor_inertia : kg m^2 added about the joint axis of joints 1..7 (the motors' reflected inertia, which
         the URDF leaves out). The wrist matters: without it the last link and tool have ~3e-4 kg m^2 about
         the tool axis, so a 500 Hz controller's rotational damping of 2 N m s/rad (critical for 20 N m/rad at
@@ -73,6 +82,20 @@ class RobotSpec:
     hold_stiffness: tuple = (3000.0, 60.0)
     hold_damping: tuple = (150.0, 3.0)
     rotor_inertia: tuple = (0.0, 0.0, 0.0, 0.0, 0.02, 0.02, 0.02)
+    max_command_force: float = 200.0
+    max_command_torque: float = 30.0
+
+    def __post_init__(self):
+        """ValueError naming a setting no robot can have (refused in one line by the sim node)."""
+        checks = [("max_command_force", self.max_command_force, math.inf, "N"),
+                  ("max_command_torque", self.max_command_torque, math.inf, "N m"),
+                  ("tool_mass", self.tool_mass, MAX_TOOL_MASS, "kg")]
+        if self.tcp_offset is not None:
+            checks.append(("tcp_offset", self.tcp_offset, MAX_TCP_OFFSET, "m"))
+        for name, v, most, unit in checks:
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= most):
+                limit = f" and at most {most:g} {unit}" if most < math.inf else f" ({unit})"
+                raise ValueError(f"{name}: expected a number > 0{limit}, got {v!r}")
 
 
 @dataclass
@@ -94,6 +117,28 @@ class RobotState:
     @property
     def wrench_world(self) -> np.ndarray:
         return np.concatenate([self.force_world, self.torque_world])
+
+
+def _clamp3(v, limit):
+    """``v`` (3 floats) scaled down to norm ``limit`` if longer; (vector, clamped?). Exact for any finite
+    input: the norm is taken of ``v`` divided by its largest component (1e308 would overflow)."""
+    m = max(abs(v[0]), abs(v[1]), abs(v[2]))
+    if m == 0.0:
+        return v, False
+    u = (v[0] / m, v[1] / m, v[2] / m)
+    n = math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+    if m * n <= limit:
+        return v, False
+    k = limit / n
+    return [u[0] * k, u[1] * k, u[2] * k], True
+
+
+def clamp_wrench(w6, max_force, max_torque):
+    """A wrench (6 finite floats) with its force scaled down to norm ``max_force`` and its torque to
+    ``max_torque`` where longer (directions kept); returns (list of 6, clamped?)."""
+    f, cf = _clamp3(w6[:3], max_force)
+    t, ct = _clamp3(w6[3:], max_torque)
+    return list(f) + list(t), cf or ct
 
 
 # ------------------------------------------------------------------------------------------- URDF
@@ -283,20 +328,24 @@ class Robot:
         self._read(first=True)
 
     # -------------------------------------------------------------------------------- commands
-    def set_wrench_command(self, w6):
-        """Wrench to apply at the TCP, world frame (force N, torque N m), held until changed."""
+    def _limited(self, w6, what):
         w = [float(v) for v in w6]
         if len(w) != 6 or not all(math.isfinite(v) for v in w):
-            raise ValueError(f"wrench command: expected 6 finite numbers, got {w6!r}")
-        self._w_cmd = w
+            raise ValueError(f"{what}: expected 6 finite numbers, got {w6!r}")
+        return clamp_wrench(w, self.spec.max_command_force, self.spec.max_command_torque)
 
-    def set_teacher_wrench(self, w6):
+    def set_wrench_command(self, w6) -> bool:
+        """Wrench to apply at the TCP, world frame (force N, torque N m), held until changed; force and torque
+        clamped to ``spec.max_command_force`` / ``max_command_torque``. Returns True when it was clamped."""
+        self._w_cmd, clamped = self._limited(w6, "wrench command")
+        return clamped
+
+    def set_teacher_wrench(self, w6) -> bool:
         """Teacher's hand wrench, world frame: force N at the handle (flange, wrist side of the sensor), torque
-        N m; held until changed. The F/T sensor does not see it."""
-        w = [float(v) for v in w6]
-        if len(w) != 6 or not all(math.isfinite(v) for v in w):
-            raise ValueError(f"teacher wrench: expected 6 finite numbers, got {w6!r}")
-        self._w_teacher = w
+        N m; held until changed, clamped like :meth:`set_wrench_command` (True when it was). The F/T sensor
+        does not see it."""
+        self._w_teacher, clamped = self._limited(w6, "teacher wrench")
+        return clamped
 
     def hold(self, on: bool):
         """Hold the current TCP pose with a stiff Cartesian spring-damper (replaces the wrench command)."""
@@ -491,11 +540,31 @@ class Robot:
 
     def reset(self, position_world, quat_xyzw, settle_steps=20):
         """Move to the pose (IK), zero velocities, settle for ``settle_steps`` steps holding the pose, zero the
-        sensor bias. Clears the wrench command and the teacher wrench. The whole world steps while settling."""
+        sensor bias. Clears the wrench command and the teacher wrench. The whole world steps while settling.
+
+        ValueError, with the robot left as it was, for a pose that is not 3 + 4 finite numbers with a non-zero
+        quaternion or that the IK cannot reach."""
+        position = np.asarray(position_world, float)
         quat = np.asarray(quat_xyzw, float)
+        if position.shape != (3,) or quat.shape != (4,) or not (np.isfinite(position).all()
+                                                                and np.isfinite(quat).all()):
+            raise ValueError(f"reset: expected a position (3) and a quaternion (4) of finite numbers, got "
+                             f"{list(position_world)}, {list(quat_xyzw)}")
+        big = float(np.abs(quat).max())
+        if big == 0.0:
+            raise ValueError("reset: the quaternion is zero; expected a rotation (norm > 0)")
+        d = position - np.asarray(self.spec.base_position, float)
+        # no IK for a far target, it only overflows the iteration (the max first: the norm of 1e308 overflows)
+        if np.abs(d).max() > MAX_REACH or np.linalg.norm(d) > MAX_REACH:
+            raise ValueError(f"reset: pose {list(position_world)} unreachable (more than {MAX_REACH:g} m "
+                             f"from the robot's base)")
+        quat = quat / big  # first: the norm of a 1e308 quaternion would overflow
         quat = quat / np.linalg.norm(quat)
-        q, err = self.solve_ik(position_world, quat)
-        if err > 1e-4:
+        q_was, qd_was = list(self._q), list(self._qd)
+        q, err = self.solve_ik(position, quat)
+        if not err <= 1e-4:  # NaN (a far target overflows the IK) counts as unreachable
+            for j in range(7):  # the IK moved the joints: back to the state the robot was in
+                self.world.client.resetJointState(self.body, j, q_was[j], qd_was[j])
             raise ValueError(f"reset: pose {list(position_world)} unreachable (IK error {err * 1e3:.2f} mm)")
         self._w_cmd = [0.0] * 6
         self._w_teacher = [0.0] * 6
@@ -554,8 +623,20 @@ class World:
     def __init__(self, spec: WorldSpec | str, robots=(RobotSpec(),), *, gui=False, dt=1e-3, object_offset=None,
                  control_period=1, null_refresh=10, solver_iterations=50):
         spec = get_world(spec) if isinstance(spec, str) else spec
+        if not (math.isfinite(float(dt)) and 0 < float(dt) <= MAX_DT):
+            raise ValueError(f"dt: expected a physics step > 0 and at most {MAX_DT:g} s, got {dt!r}")
+        if int(control_period) < 1:
+            raise ValueError(f"control_period: expected an integer >= 1 (physics steps), got "
+                             f"{control_period!r}")
+        namespaces = [r.namespace for r in robots]
+        if not namespaces or len(set(namespaces)) != len(namespaces):
+            raise ValueError(f"robots: expected one or more distinct namespaces, got {namespaces}")
         if object_offset is not None:
-            spec = perturbed(spec, object_offset)
+            offset = [float(v) for v in object_offset]
+            if len(offset) != 3 or not all(math.isfinite(v) for v in offset):
+                raise ValueError(f"object_offset: expected 3 finite numbers dx dy (m) dyaw (rad), got "
+                                 f"{offset}")
+            spec = perturbed(spec, offset)
         self.spec = spec
         self.dt = float(dt)
         self.t = 0.0

@@ -10,8 +10,13 @@
   state (the answer carries that state's stamp), so exactly one step cycle circulates and a run is
   deterministic;
 * **the command-hold state machine**: a robot whose controller went silent for ``command_timeout`` s holds
-  its pose until the next command;
-* **the peak-force filter** (:class:`PeakForce`) and the status of every robot.
+  its pose until the next command; a teacher_wrench silent as long is let go (zeroed), so a teacher that
+  died mid-push leaves no force on the arm;
+* **the peak-force filter** (:class:`PeakForce`) and the status of every robot;
+* **the command limits**: a wrench_command or teacher_wrench beyond the robot's ``max_command_force`` /
+  ``max_command_torque`` (:class:`~lmc_sim_bridge.physics.RobotSpec`) is scaled down to them, counted per
+  robot in the status (``clamped_commands``, ``clamped_teacher_wrenches``) and warned about at most once a
+  second per robot and input.
 
 Publishing is the caller's: after every state update the core calls ``on_publish(sec, nsec)``, the stamp of
 the new state. The sim node turns that into messages; :func:`lmc.bench.trials.run_lockstep` runs the same
@@ -30,6 +35,8 @@ from lmc_msgs_py import names
 MAX_BACKLOG = 0.2
 #: s the real-time loop sleeps at most while it is ahead of the wall clock
 MAX_SLEEP = 0.005
+#: s of wall time between two warnings about clamped inputs of one robot and input
+CLAMP_WARN_INTERVAL = 1.0
 
 
 class PeakForce:
@@ -63,13 +70,29 @@ class RobotChannel:
         self.prefix = f"{ns}/" if ns else ""  # of the robot's topics
         self.active = self.holding = False  # a controller is commanding; the robot holds its pose
         self.last_cmd_wall = 0.0  # perf_counter of the latest wrench_command or teacher_wrench
+        self.last_teacher_wall = 0.0  # perf_counter of the latest teacher_wrench
+        self.teacher_pushing = False  # the latest teacher_wrench was not zero
         self.dropped = 0
+        self.clamped = {names.WRENCH_COMMAND: 0, names.TEACHER_WRENCH: 0}  # inputs beyond the robot's limits
+        self._clamp_warned = {}  # input -> monotonic time of its last warning
         self.peak = PeakForce()  # of |ft_wrench force| since the last reset
         self.last_position = self.last_quat = None
 
     @property
     def peak_force(self):
         return self.peak.peak
+
+    def count_clamp(self, topic, wrench6, warn):
+        """Count one ``topic`` input that was clamped; ``warn`` at most every CLAMP_WARN_INTERVAL s."""
+        self.clamped[topic] += 1
+        now = time.monotonic()
+        if now - self._clamp_warned.get(topic, -math.inf) >= CLAMP_WARN_INTERVAL:
+            self._clamp_warned[topic] = now
+            spec = self.robot.spec
+            f, t = (math.hypot(*(float(v) for v in part)) for part in (wrench6[:3], wrench6[3:]))
+            warn(f"{self.prefix}{topic}: |force| {f:.4g} N, |torque| {t:.4g} N m beyond the robot's limits "
+                 f"({spec.max_command_force:g} N, {spec.max_command_torque:g} N m): clamped to them "
+                 f"({self.clamped[topic]} clamped so far)")
 
     def observe(self, state):
         """Track a state about to be published."""
@@ -80,15 +103,33 @@ class RobotChannel:
 
 def parse_start_pose(values):
     """The ``start_pose`` parameter as a pose: None for all zeros (each robot's default start), else
-    ``[x, y, z, qx, qy, qz, qw]`` with the quaternion normalised. ValueError when not finite or the
-    quaternion is zero."""
-    pose = list(values)
-    if not any(abs(v) > 0 for v in pose):
+    ``[x, y, z, qx, qy, qz, qw]`` with the quaternion normalised. ValueError when not 7 finite numbers or the
+    quaternion's norm is below 1e-6."""
+    pose = [float(v) for v in values]
+    if len(pose) == 7 and not any(abs(v) > 0 for v in pose):
         return None
-    n = math.sqrt(sum(q * q for q in pose[3:]))
-    if not all(math.isfinite(v) for v in pose) or n < 1e-6:
-        raise ValueError(f"start_pose: expected x y z qx qy qz qw (finite, quaternion norm > 0), got {pose}")
-    return pose[:3] + [q / n for q in pose[3:]]
+    big = max((abs(q) for q in pose[3:]), default=0.0)
+    # scaled by the largest component first: the norm of a 1e308 quaternion would overflow
+    n = big * math.sqrt(sum((q / big) ** 2 for q in pose[3:])) if 0 < big < math.inf else big
+    if len(pose) != 7 or not all(math.isfinite(v) for v in pose) or n < 1e-6:
+        raise ValueError(f"start_pose: expected 7 numbers x y z qx qy qz qw (finite, quaternion norm > 0), "
+                         f"got {pose}")
+    return pose[:3] + [q / big / (n / big) for q in pose[3:]]
+
+
+def _check_settings(steps_per_command, lockstep_topic, command_timeout, real_time_factor, publish_rate):
+    """ValueError naming the first setting of :class:`SimCore` that cannot work."""
+    def finite(v):
+        return isinstance(v, (int, float)) and math.isfinite(v)
+    if not (isinstance(steps_per_command, int) and steps_per_command >= 1):
+        raise ValueError(f"steps_per_command: expected an integer >= 1, got {steps_per_command!r}")
+    if lockstep_topic not in (names.WRENCH_COMMAND, names.TEACHER_WRENCH):
+        raise ValueError(f"lockstep_topic: expected {names.WRENCH_COMMAND!r} or {names.TEACHER_WRENCH!r}, "
+                         f"got {lockstep_topic!r}")
+    for name, v, least in (("command_timeout", command_timeout, "> 0"), ("publish_rate", publish_rate, "> 0"),
+                           ("real_time_factor", real_time_factor, ">= 0")):
+        if not (finite(v) and (v >= 0 if least == ">= 0" else v > 0)):
+            raise ValueError(f"{name}: expected a finite number {least}, got {v!r}")
 
 
 class SimCore:
@@ -106,8 +147,8 @@ class SimCore:
         Which input advances the world in lockstep: ``names.WRENCH_COMMAND`` (a controller) or
         ``names.TEACHER_WRENCH`` (the teacher, for recording).
     command_timeout : float
-        s without a wrench_command (while a controller was active) before the robot holds its pose
-        (real time).
+        s without a wrench_command (while a controller was active) before the robot holds its pose, and
+        without a teacher_wrench (while it was not zero) before it is zeroed (real time).
     real_time_factor : float
         Sim seconds per wall second in real time; 0 = as fast as possible.
     publish_rate : float
@@ -115,11 +156,12 @@ class SimCore:
     on_publish : callable (sec, nsec) -> None
         Called after every state update with the state's stamp.
     warn : callable (str) -> None
-        Told when a robot starts holding.
+        Told when a robot starts holding, and (throttled) when an input is clamped.
     """
 
     def __init__(self, world, *, lockstep=False, steps_per_command=2, lockstep_topic=names.WRENCH_COMMAND,
                  command_timeout=0.1, real_time_factor=1.0, publish_rate=500.0, on_publish=None, warn=None):
+        _check_settings(steps_per_command, lockstep_topic, command_timeout, real_time_factor, publish_rate)
         self.world = world
         self.channels = [RobotChannel(r) for r in world.robots]
         self.lockstep = bool(lockstep)
@@ -195,9 +237,10 @@ class SimCore:
     # --- inputs -----------------------------------------------------------------------------------------
     def command(self, i, wrench6, stamp_ns):
         """A wrench_command (world frame, checked finite) for robot ``i``, answering the state stamped
-        ``stamp_ns`` (None: answers no state); held until the next one."""
+        ``stamp_ns`` (None: answers no state); held until the next one, clamped to the robot's limits."""
         ch = self.channels[i]
-        ch.robot.set_wrench_command(wrench6)
+        if ch.robot.set_wrench_command(wrench6):
+            ch.count_clamp(names.WRENCH_COMMAND, wrench6, self.warn)
         ch.last_cmd_wall = time.perf_counter()
         ch.active = True
         if ch.holding:
@@ -207,10 +250,12 @@ class SimCore:
 
     def teacher(self, i, wrench6, stamp_ns):
         """A teacher_wrench (world frame, checked finite) for robot ``i``, answering the state
-        ``stamp_ns``; held until the next one."""
+        ``stamp_ns``; held until the next one, clamped to the robot's limits."""
         ch = self.channels[i]
-        ch.robot.set_teacher_wrench(wrench6)
-        ch.last_cmd_wall = time.perf_counter()
+        if ch.robot.set_teacher_wrench(wrench6):
+            ch.count_clamp(names.TEACHER_WRENCH, wrench6, self.warn)
+        ch.last_cmd_wall = ch.last_teacher_wall = time.perf_counter()
+        ch.teacher_pushing = any(wrench6)
         self._lockstep_tick(names.TEACHER_WRENCH, stamp_ns)
 
     def _lockstep_tick(self, topic, stamp_ns):
@@ -230,6 +275,11 @@ class SimCore:
                 ch.active = False
                 self.warn(f"{ch.prefix}wrench_command silent for > {self.command_timeout} s: "
                           "holding the pose")
+            if ch.teacher_pushing and now - ch.last_teacher_wall > self.command_timeout:
+                ch.robot.set_teacher_wrench([0.0] * 6)
+                ch.teacher_pushing = False
+                self.warn(f"{ch.prefix}teacher_wrench silent for > {self.command_timeout} s: let go (zero "
+                          "wrench) until the next one")
 
     def publish_if_idle(self, idle=0.2):
         """Re-publish the state when no robot got an input for ``idle`` s (lockstep: a controller can start
@@ -254,15 +304,15 @@ class SimCore:
     def status(self):
         """The ``sim_status`` dict: sim time, the wall clock it was read at (``wall_time``, s since the epoch:
         a subscriber judges the pacing without its own delivery delays), world, and per robot (namespace,
-        "/" for none) its state."""
+        "/" for none) its state, its dropped messages and its clamped inputs."""
+        def robot(ch):
+            return {"controller_active": ch.active, "holding": ch.holding, "dropped_messages": ch.dropped,
+                    "clamped_commands": ch.clamped[names.WRENCH_COMMAND],
+                    "clamped_teacher_wrenches": ch.clamped[names.TEACHER_WRENCH],
+                    "peak_force": ch.peak_force, "tcp_position": ch.last_position,
+                    "tcp_quat_xyzw": ch.last_quat}
         return {"t": self.world.t, "wall_time": time.time(), "world": self.world.spec.name,
-                "robots": {ch.prefix.rstrip("/") or "/": {"controller_active": ch.active,
-                                                          "holding": ch.holding,
-                                                          "dropped_messages": ch.dropped,
-                                                          "peak_force": ch.peak_force,
-                                                          "tcp_position": ch.last_position,
-                                                          "tcp_quat_xyzw": ch.last_quat}
-                           for ch in self.channels}}
+                "robots": {ch.prefix.rstrip("/") or "/": robot(ch) for ch in self.channels}}
 
     def reset(self, pose=None):
         """Every robot to ``pose`` (see :func:`parse_start_pose`; None: each robot's default start), commands
@@ -274,7 +324,7 @@ class SimCore:
                 ch.robot.set_wrench_command([0.0] * 6)
                 ch.robot.set_teacher_wrench([0.0] * 6)
                 ch.robot.hold(False)
-                ch.active = ch.holding = False
+                ch.active = ch.holding = ch.teacher_pushing = False
                 ch.peak.reset()
                 ch.robot.reset(position, quat)
             self.publish_all()

@@ -13,7 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lmc_msgs_py.bag_checks import PLAUSIBLE
 from lmc_msgs_py.demo import Demo
+from lmc_msgs_py.names import WORLD_FRAME
 from lmc_msgs_py.rotations import quat_to_matrix_tuple
 from lmc_sim_bridge.worlds import get_world
 
@@ -46,6 +48,32 @@ def step_inputs(teacher, t, state):
     return (dt, np.asarray(state.position_world, float), np.asarray(state.linear_velocity_world, float),
             np.asarray(state.angular_velocity_world, float), np.asarray(state.force_world, float),
             rotation_matrix(np.asarray(state.quat_xyzw, float)))
+
+
+SAMPLE_LIMITS = {
+    "tcp_pose": [(slice(0, 3), PLAUSIBLE["position_m"], "m")],
+    "tcp_twist": [(slice(0, 3), 100.0, "m/s"), (slice(3, 6), 100.0, "rad/s")],  # no arm moves so fast
+    "ft_wrench": [(slice(0, 3), PLAUSIBLE["force_N"], "N"), (slice(3, 6), PLAUSIBLE["torque_Nm"], "N m")],
+}
+"""Per input of a teacher, the largest plausible norm of each part (the bounds of a demonstration bag)."""
+
+
+def unusable_sample(kind, values, frame_id, frame=WORLD_FRAME):
+    """Why a teacher cannot use an input sample, or None: ``kind`` a key of :data:`SAMPLE_LIMITS`,
+    ``values`` its numbers (a pose: position then quaternion, which must be a unit one), ``frame_id`` its
+    header's frame (a leading '/' is ignored)."""
+    values = np.asarray(values, float)
+    if not np.all(np.isfinite(values)):
+        return f"{kind} with a NaN/inf value"
+    if frame_id.lstrip("/") != frame:
+        return f"{kind} in frame {frame_id[:40]!r}, expected {frame!r}"
+    for part, bound, unit in SAMPLE_LIMITS[kind]:
+        v = values[part]
+        if np.abs(v).max() > bound or np.linalg.norm(v) > bound:  # (the max first: a norm of 1e308 overflows)
+            return f"{kind} beyond the plausible {bound:g} {unit}"
+    if kind == "tcp_pose" and abs(float(np.dot(values[3:], values[3:])) - 1.0) > 1e-3:
+        return f"tcp_pose with a quaternion of norm {np.linalg.norm(values[3:]):.3g}, expected 1"
+    return None
 
 
 def demo_rng(seed, demo_index):

@@ -95,3 +95,83 @@ def test_learner_node_learns_on_request_and_latches_the_path(valley_bags, tmp_pa
             group.check_alive()
     finally:
         client.close()
+
+
+def _bag_with_bad_samples(demo, bag, nan_pose, nan_wrench, repeat_pose):
+    """``demo`` as a recorder bag with NaN in the pose rows ``nan_pose`` and the wrench rows ``nan_wrench``,
+    and the pose messages ``repeat_pose`` sent twice (same stamp and values)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from lmc_msgs_py import bags as B
+
+    ts = B._typestore()
+    pose = np.hstack([demo.position_world, demo.quat_xyzw])
+    wrench = np.hstack([demo.force_world, demo.torque_world])
+    pose[nan_pose, 0] = np.nan
+    wrench[nan_wrench, 4] = np.nan
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        cp = w.add_connection("/tcp_pose", B.T_POSE, typestore=ts)
+        cw = w.add_connection("/ft_wrench", B.T_WRENCH, typestore=ts)
+        for i, t in enumerate(demo.t):
+            st = 10**12 + round(t * 1e9)
+            for _ in range(2 if i in repeat_pose else 1):
+                w.write(cp, st, B.encode_stamped(st, "world", pose[i].tolist()))
+            w.write(cw, st, B.encode_stamped(st, "world", wrench[i].tolist()))
+    return bag
+
+
+def test_learn_summary_counts_the_samples_dropped_while_reading(tmp_path):
+    """The summary and the policy say how many NaN samples the bags held (they once said 0: read_demo drops
+    them before the learner sees them) and how many repeated messages were dropped."""
+    from lmc_msgs_py.bags import read_demo
+
+    demos = synthetic.valley(seed=4)
+    b0 = _bag_with_bad_samples(demos[0], tmp_path / "bad_0", [3, 50], [7, 8, 9], [20, 21, 22, 23])
+    b1 = _bag_with_bad_samples(demos[1], tmp_path / "bad_1", [11], [], [5])
+    meta = [read_demo(b).meta for b in (b0, b1)]
+    assert [m["dropped_nan"] for m in meta] == [5, 1] and [m["dropped_repeated"] for m in meta] == [4, 1]
+    out = tmp_path / "p.yaml"
+    res = _lmc("learn", b0, b1, "-o", out)
+    assert res.returncode == 0, res.stderr
+    assert "(6 NaN samples dropped)" in res.stdout, res.stdout
+    assert "6 samples with NaN/inf" in res.stdout and "/tcp_pose 3" in res.stdout and "/ft_wrench 3" in res.stdout
+    assert "5 repeated messages" in res.stdout, res.stdout
+    diag = load_policy(out)["phases"][0]["diagnostics"]
+    assert diag["dropped_nan"] == 6
+    res = _lmc("learn", b0, b1, "-o", tmp_path / "p2.yaml", "--phases", "2")  # the multi-phase summary too
+    assert res.returncode == 0, res.stderr
+    assert "6 samples with NaN/inf" in res.stdout and "5 repeated messages" in res.stdout, res.stdout
+
+
+@pytest.mark.ros
+def test_learner_node_refuses_a_second_learn_while_one_runs(tmp_path):
+    """Two ~/learn calls at once: one learns, the other is refused at once with a clear message (it was
+    queued behind the first instead, and the guard never fired)."""
+    from std_srvs.srv import Trigger
+
+    from _helpers import wait_until
+    from lmc.procs import NodeGroup
+    from lmc.ros_client import RosClient
+
+    # 16 demonstrations (and the learning stack's first import): seconds, long enough for a second call
+    demos = synthetic.valley(seed=7, n_demos=16)
+    bags = [write_demo_bag(d, tmp_path / f"v_{i}") for i, d in enumerate(demos)]
+    client = RosClient("test_learner_busy")
+    try:
+        with NodeGroup(log_dir=tmp_path) as group:
+            group.start("learner", "learner", {"bags": [str(b) for b in bags], "output": str(tmp_path / "p.yaml")})
+            cli = client.node.create_client(Trigger, "/lmc_learner/learn")
+            assert cli.wait_for_service(timeout_sec=30)
+            first = cli.call_async(Trigger.Request())
+            second = cli.call_async(Trigger.Request())
+            wait_until(lambda: second.done() or first.done(), 300, "an answer from the learner")
+            assert second.done() and not first.done(), "the second call waited for the first to finish"
+            assert not second.result().success and "already learning" in second.result().message
+            wait_until(first.done, 300, "the first learning to finish")
+            assert first.result().success, first.result().message
+            third = cli.call_async(Trigger.Request())  # after it finished: learning again is fine
+            wait_until(third.done, 300, "the third call")
+            assert third.result().success, third.result().message
+            group.check_alive()
+    finally:
+        client.close()

@@ -1,15 +1,16 @@
 """``lmc-learner``: bags -> policy file on request.
 
 ``~/learn`` (std_srvs/Trigger) reads the bags named by the ``bags`` parameter, learns, writes ``output`` and
-answers with success and the human summary (or the error). The work runs in its own callback group on a
-multi-threaded executor, so the node keeps answering (parameters, other services) while it learns. The path
+answers with success and the human summary (or the error). The work runs in a reentrant callback group on
+a multi-threaded executor, so the node keeps answering (parameters, other services) while it learns, and a
+second ``~/learn`` meanwhile is answered at once: refused, "already learning". The path
 of each new policy is published on ``learner/policy`` (std_msgs/String, transient local: late joiners get it).
 """
 from __future__ import annotations
 
 import threading
 
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
@@ -39,8 +40,9 @@ class LearnerNode(Node):
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.policy_pub = self.create_publisher(String, names.LEARNER_POLICY, latched)
         self.busy = threading.Lock()
-        self.create_service(Trigger, names.SRV_LEARN, self.on_learn,
-                            callback_group=MutuallyExclusiveCallbackGroup())
+        # reentrant: a second request runs beside the first and meets the busy lock (in a mutually exclusive
+        # group it would wait its turn, then learn again)
+        self.create_service(Trigger, names.SRV_LEARN, self.on_learn, callback_group=ReentrantCallbackGroup())
 
     def on_learn(self, request, response):
         if not self.busy.acquire(blocking=False):

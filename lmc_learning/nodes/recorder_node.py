@@ -10,9 +10,12 @@ time (use ``use_sim_time:=true`` with the simulator).
 ``output_dir`` and ``bag_name`` ("" gives ``demo_<date>_<time>``) are read at every ``~/start``, so they can
 be changed between bags, and so is ``max_rate_hz`` (0.0 = every message; else, per topic, a message is
 written only if its header stamp, or receive time without a header, is at least 1/``max_rate_hz`` after the
-last one written on that topic). ``flush_interval`` bounds what a SIGKILL loses (see ``lmc bag-info
---repair``) and sets the MCAP chunk length; with ``compression`` "zstd" use ~1 s (short chunks compress
-poorly).
+last one written on that topic). Anyone on the DDS domain can set them: a ``bag_name`` that is not a plain
+folder name (``../x``, ``/tmp/x``; :func:`lmc_learning.recorder.check_bag_name`) or a bad ``max_rate_hz``
+is refused by the parameter set, so every bag is made inside ``output_dir``. A message stamped before 0
+(MCAP log times are unsigned) is skipped and counted in the ``~/stop`` answer. ``flush_interval`` bounds
+what a SIGKILL loses (see ``lmc bag-info --repair``) and sets the MCAP chunk length; with ``compression``
+"zstd" use ~1 s (short chunks compress poorly).
 
 Run: ``python -m lmc_learning.nodes.recorder_node --ros-args -p output_dir:=bags``
 """
@@ -22,14 +25,14 @@ import importlib
 import json
 import sys
 
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
-from lmc_learning.recorder import RecorderCore, describe_result, next_bag_path
+from lmc_learning.recorder import RecorderCore, check_bag_name, describe_result, next_bag_path
 from lmc_msgs_py import names
-from lmc_msgs_py.bag_writer import COMPRESSIONS, cdr_header_stamp_ns, has_header, known_type
+from lmc_msgs_py.bag_writer import COMPRESSIONS, check_max_rate, has_header, known_type
 from lmc_msgs_py.ros_main import run_node
 
 PARAMS = [  # name, default, description, dynamic typing
@@ -60,10 +63,12 @@ class RecorderNode(Node):
         for name, default, text, dynamic in PARAMS:
             self.declare_parameter(name, default,
                                    ParameterDescriptor(description=text, dynamic_typing=dynamic))
+        check_bag_name(self._param("bag_name"))  # ValueError: refused at start-up in one line
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         topics = list(self._param("topics"))
         depth = int(self._param("queue_depth"))
         self.core = RecorderCore(topics, depth, self._param("flush_interval"), self._param("compression"),
-                                 self._param("max_rate_hz"))
+                                 self._param("max_rate_hz"), warn=self.get_logger().warn)
         self._qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                                reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
         self._subs = {}
@@ -85,6 +90,18 @@ class RecorderNode(Node):
     def _param(self, name):
         return self.get_parameter(name).value
 
+    def _on_set_parameters(self, params):
+        """Refuse a ``bag_name`` outside ``output_dir`` and a bad ``max_rate_hz`` when they are set."""
+        checks = {"bag_name": check_bag_name, "max_rate_hz": check_max_rate}
+        for p in params:
+            try:
+                if p.name in checks:
+                    checks[p.name](p.value)
+            except ValueError as exc:  # the message starts with the parameter's name
+                self.get_logger().warn(f"refused: {exc}")
+                return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
     # ------------------------------------------------------------------------------ subscriptions
     def _subscribe(self, topic: str, msgtype: str):
         try:
@@ -96,9 +113,8 @@ class RecorderNode(Node):
         clock, core = self.get_clock(), self.core
 
         def callback(data, topic=topic, msgtype=msgtype, stamped=stamped):
-            if core.writer is not None:  # the stamp only costs while recording
-                stamp = cdr_header_stamp_ns(data) if stamped else clock.now().nanoseconds
-                core.write(topic, msgtype, data, stamp)
+            if core.writer is not None:  # the stamp only costs while recording; None: the header's
+                core.write(topic, msgtype, data, None if stamped else clock.now().nanoseconds)
 
         self._subs[topic] = self.create_subscription(cls, topic, callback, self._qos, raw=True)
 
@@ -117,8 +133,8 @@ class RecorderNode(Node):
         if self.core.recording:
             response.success, response.message = False, f"already recording to {self.core.writer.path}"
             return response
-        path = next_bag_path(self._param("output_dir"), self._param("bag_name"))
         try:
+            path = next_bag_path(self._param("output_dir"), self._param("bag_name"))
             self.core.start(path, self._param("max_rate_hz"))
         except (OSError, ValueError) as exc:  # FileExistsError: refuse to overwrite
             response.success, response.message = False, f"cannot start: {exc}"
@@ -137,12 +153,16 @@ class RecorderNode(Node):
         response.success, response.message = True, json.dumps(result)
         return response
 
-    def destroy_node(self):
+    def close(self):
+        """Close the open bag, if any (on Ctrl-C / SIGTERM, while the context is still valid)."""
         if self.core.recording:
             try:
                 self.get_logger().info(describe_result(self.core.stop()))
             except RuntimeError as exc:
                 self.get_logger().error(str(exc))
+
+    def destroy_node(self):
+        self.close()  # a no-op when run_node closed it already
         return super().destroy_node()
 
 

@@ -36,7 +36,8 @@ PARAMS = [
     ("steps_per_command", 2, "physics steps per wrench_command in lockstep"),
     ("lockstep_topic", "wrench_command", "in lockstep, which input advances the world: wrench_command "
                                          "(a controller) or teacher_wrench (the teacher, for recording)"),
-    ("command_timeout", 0.1, "s without wrench_command (while a controller was active) before holding"),
+    ("command_timeout", 0.1, "s without wrench_command (while a controller was active) before holding, "
+                             "and without teacher_wrench before letting go of it (real time)"),
     ("tcp_offset", 0.0, "TCP offset from the flange along the tool, m (0 = the world's tool default)"),
     ("tool_mass", 0.0, "tool mass, kg (0 = the world's tool default)"),
     ("start_pose", [0.0] * 7, "x y z qx qy qz qw for ~/reset (all zeros = the world's default start)"),
@@ -44,6 +45,9 @@ PARAMS = [
     ("joint_states_every", 5, "publish joint_states with every N-th feedback set (5: 100 Hz at 500 Hz)"),
     ("control_period", 1, "physics steps per FRI torque update (1: 1 kHz; 2: 500 Hz, ~2x faster, F/T "
                           "accuracy measured at 1)"),
+    ("max_command_force", 200.0, "N; a wrench_command or teacher_wrench force beyond it is scaled down to it "
+                                 "(counted in sim_status, warned)"),
+    ("max_command_torque", 30.0, "N m; the same for the torque"),
 ]
 
 
@@ -54,11 +58,10 @@ class SimNode(Node):
         super().__init__("lmc_sim")
         p = {name: self.declare_parameter(name, default).value for name, default, _ in PARAMS}
         spec = get_world(p["world"])
-        robot_kw = {}
-        if p["tcp_offset"] > 0:
-            robot_kw["tcp_offset"] = p["tcp_offset"]
-        if p["tool_mass"] > 0:
-            robot_kw["tool_mass"] = p["tool_mass"]
+        robot_kw = {k: p[k] for k in ("max_command_force", "max_command_torque")}
+        for k in ("tcp_offset", "tool_mass"):  # 0: the world's default; RobotSpec refuses a bad value
+            if p[k] != 0:
+                robot_kw[k] = p[k]
         namespaces = list(p["robots"]) or [""]
         world = World(spec, robots=[RobotSpec(namespace=ns, **robot_kw) for ns in namespaces],
                       gui=p["gui"], dt=p["dt"], object_offset=tuple(p["object_offset"]),
@@ -93,14 +96,10 @@ class SimNode(Node):
     def on_reset(self, request, response):
         response.success = False
         try:
-            pose = parse_start_pose(self.get_parameter("start_pose").value)
-        except ValueError as exc:
-            response.message = str(exc)
-            return response
-        try:
-            t = self.core.reset(pose)
-        except (ValueError, RuntimeError, TimeoutError) as exc:
-            response.message = f"reset failed: {exc}"
+            t = self.core.reset(parse_start_pose(self.get_parameter("start_pose").value))
+        except (ValueError, RuntimeError, TimeoutError) as exc:  # the robot stays where it was
+            response.message = f"reset refused: {exc}"
+            self.get_logger().warn(response.message)
             return response
         response.success = True
         response.message = json.dumps({"t": t})
@@ -133,19 +132,21 @@ class _RobotPort:
 
     def on_wrench(self, msg, deliver):
         """A wrench_command or teacher_wrench: to the core (``deliver``) if finite and in the world frame."""
-        if not (convert.is_finite_wrench(msg) and convert.has_frame(msg, names.WORLD_FRAME)):
-            self.count_drop(msg)
-            return
+        if not convert.is_finite_wrench(msg):
+            return self.count_drop("a NaN/inf value")
+        if not convert.has_frame(msg, names.WORLD_FRAME):
+            frame = msg.header.frame_id
+            return self.count_drop(f"frame {frame[:40]!r}" + (f" ({len(frame)} characters)" if len(frame) > 40
+                                                              else ""))
         deliver(self.ch.index, convert.wrench_to_numpy(msg), convert.stamp_to_ns(msg.header.stamp))
 
-    def count_drop(self, msg):
+    def count_drop(self, why):
         self.ch.dropped += 1
         now = time.perf_counter()
         if now - self._last_drop_log > 1.0:
             self._last_drop_log = now
-            self.node.get_logger().warn(
-                f"{self.pre}: dropped {self.ch.dropped} wrench message(s) so far (NaN/inf or frame "
-                f"{msg.header.frame_id!r}; expected finite values in frame 'world')")
+            self.node.get_logger().warn(f"{self.pre or '/'}: dropped {self.ch.dropped} wrench message(s) so "
+                                        f"far, the last for {why}; expected finite values in frame 'world'")
 
     def publish(self, sec, nsec):
         s = self.ch.robot.state()

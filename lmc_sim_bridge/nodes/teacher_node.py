@@ -5,10 +5,18 @@ lockstep on ``teacher_wrench`` runs the demonstration deterministically, free of
 On ``~/start`` it builds the scenario of ``world`` for demonstration ``demo_index`` (seeded by ``seed``)
 and, at every ``ft_wrench`` sample, pushes the handle (``teacher_wrench``) toward its intention. It
 publishes its ground truth, ``teacher/intent`` and ``teacher/phase``, and latches ``teacher/done`` when the
-scenario's goal is reached (then it lets go). ``~/stop`` lets go at once.
+scenario's goal is reached (then it lets go). ``~/stop`` lets go at once; ``~/start`` while a demonstration
+runs is refused.
+
+Inputs it cannot use (:func:`lmc_sim_bridge.teaching.unusable_sample`: not finite, not in frame ``world``,
+implausible, a quaternion that is not a unit one; or a sample stamped before the previous one or more than
+``MAX_STAMP_JUMP`` s after it) are skipped, counted and named in a warning at most once a second. Every
+``ft_wrench`` is answered all the same (the last wrench again): a simulator in lockstep never waits.
 """
 from __future__ import annotations
 
+import math
+import time
 import types
 
 import numpy as np
@@ -21,7 +29,7 @@ from std_srvs.srv import Trigger
 from lmc_msgs_py import convert, names
 from lmc_msgs_py.ros_main import run_node
 from lmc_sim_bridge.teacher import make_teacher
-from lmc_sim_bridge.teaching import demo_rng
+from lmc_sim_bridge.teaching import demo_rng, unusable_sample
 from lmc_sim_bridge.worlds import get_world
 
 PARAMS = [
@@ -30,6 +38,7 @@ PARAMS = [
     ("seed", 0, "seed of the teacher's noise; (seed, demo_index) fixes a demonstration"),
     ("max_time", 30.0, "give up a demonstration after this many sim seconds"),
 ]
+MAX_STAMP_JUMP = 1.0  # s between two ft_wrench samples of one demonstration (the simulator sends 2 ms)
 
 
 class TeacherNode(Node):
@@ -37,6 +46,8 @@ class TeacherNode(Node):
         super().__init__("lmc_teacher")
         self.p = {name: self.declare_parameter(name, default).value for name, default, _ in PARAMS}
         get_world(self.p["world"])  # unknown world -> error at start
+        if not (math.isfinite(self.p["max_time"]) and self.p["max_time"] > 0):
+            raise ValueError(f"max_time: expected a finite number of seconds > 0, got {self.p['max_time']!r}")
         qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -50,57 +61,96 @@ class TeacherNode(Node):
         self.create_service(Trigger, names.SRV_START, self.on_start)
         self.create_service(Trigger, names.SRV_STOP, self.on_stop)
         self.teacher = None
-        self.t0 = None
-        self.state = types.SimpleNamespace(position_world=None, quat_xyzw=None,
-                                           linear_velocity_world=np.zeros(3),
-                                           angular_velocity_world=np.zeros(3),
-                                           force_world=np.zeros(3), torque_world=np.zeros(3))
+        self.t0 = self.t_last = None
+        self.skipped, self._warned = 0, -math.inf
+        self.state = types.SimpleNamespace(position_world=None, quat_xyzw=None, **{
+            k: np.zeros(3) for k in ("linear_velocity_world", "angular_velocity_world", "force_world",
+                                     "torque_world")})
         self.wmsg, self.imsg, self.phmsg = WrenchStamped(), Vector3Stamped(), Int32()
         self.wmsg.header.frame_id = self.imsg.header.frame_id = names.WORLD_FRAME
         self.done_pub.publish(Bool(data=False))
 
     def on_start(self, request, response):
-        self.p["demo_index"] = self.get_parameter("demo_index").value
-        self.p["seed"] = self.get_parameter("seed").value
-        # the same call as the CLI's, which asks it for the start pose
-        self.teacher = make_teacher(self.p["world"], int(self.p["demo_index"]),
-                                    demo_rng(self.p["seed"], self.p["demo_index"]))
-        self.t0 = None
+        response.success = False
+        if self.teacher is not None:
+            response.message = f"already demonstrating {self.p['demo_index']}; call ~/stop first"
+            return response
+        index, seed = self.get_parameter("demo_index").value, self.get_parameter("seed").value
+        try:  # the same call as the CLI's, which asks it for the start pose
+            teacher = make_teacher(self.p["world"], int(index), demo_rng(seed, index))
+        except (ValueError, TypeError) as exc:  # a negative seed or index
+            response.message = (f"cannot start: demo_index {index}, seed {seed}: {exc} "
+                                "(expected integers >= 0)")
+            self.get_logger().warn(response.message)
+            return response
+        self.p["demo_index"], self.p["seed"], self.teacher = index, seed, teacher
+        self.t0 = self.t_last = None
         self.done_pub.publish(Bool(data=False))
         response.success = True
         response.message = f"demonstration {self.p['demo_index']} of {self.p['world']!r} started"
         return response
 
     def on_stop(self, request, response):
+        was = self.teacher is not None
         self.let_go(done=False)
-        response.success, response.message = True, "stopped"
+        response.success, response.message = True, "stopped" if was else "was not demonstrating"
         return response
 
+    def skip(self, why):
+        """Count an input that cannot be used; warn at most once a second."""
+        self.skipped += 1
+        if time.monotonic() - self._warned >= 1.0:
+            self._warned = time.monotonic()
+            self.get_logger().warn(f"skipped {self.skipped} input(s) so far, the last: {why}")
+
+    def usable(self, msg, values, kind):
+        """True when the sample can be used, else it is counted as skipped."""
+        why = unusable_sample(kind, values, msg.header.frame_id)
+        if why is not None:
+            self.skip(why)
+        return why is None
+
     def on_pose(self, msg):
-        self.state.position_world, self.state.quat_xyzw = convert.pose_to_numpy(msg)
+        position, quat = convert.pose_to_numpy(msg)
+        if self.usable(msg, np.concatenate([position, quat]), "tcp_pose"):
+            self.state.position_world, self.state.quat_xyzw = position, quat
 
     def on_twist(self, msg):
         tw = convert.twist_to_numpy(msg)
-        self.state.linear_velocity_world, self.state.angular_velocity_world = tw[:3], tw[3:]
+        if self.usable(msg, tw, "tcp_twist"):
+            self.state.linear_velocity_world, self.state.angular_velocity_world = tw[:3], tw[3:]
 
     def on_wrench(self, msg):
-        if self.teacher is None:
-            # hands off, but answer every sample: a simulator in lockstep on teacher_wrench keeps running
-            self.wmsg.header.stamp = msg.header.stamp
+        self.wmsg.header.stamp = msg.header.stamp  # every sample is answered: lockstep goes on
+        if self.teacher is None or self.state.position_world is None:  # hands off
             self.wrench_pub.publish(self.wmsg)
             return
-        if self.state.position_world is None:
-            return
-        w = convert.wrench_to_numpy(msg)
-        if not np.all(np.isfinite(w)):
-            return
+        w, t = convert.wrench_to_numpy(msg), convert.stamp_to_sec(msg.header.stamp)
+        if self.usable(msg, w, "ft_wrench"):
+            if self.t_last is not None and not 0.0 <= t - self.t_last <= MAX_STAMP_JUMP:
+                self.skip(f"ft_wrench stamped {t - self.t_last:+.6g} s after the previous one "
+                          f"(expected 0 to {MAX_STAMP_JUMP:g} s)")
+            else:
+                return self.step(w, t, msg.header.stamp)
+        self.wrench_pub.publish(self.wmsg)
+
+    def step(self, w, t, stamp):
+        """One teacher step on the F/T sample ``w`` at ``t`` (s); publishes wrench, intent and phase."""
         self.state.force_world, self.state.torque_world = w[:3], w[3:]
-        t = convert.stamp_to_sec(msg.header.stamp)
         if self.t0 is None:
             self.t0 = t
-        out = self.teacher.step(t - self.t0, self.state)
-        for m in (self.wmsg, self.imsg):
-            m.header.stamp = msg.header.stamp
+        self.t_last = t
+        try:
+            out = self.teacher.step(t - self.t0, self.state)
+            if not (np.all(np.isfinite(out.wrench6)) and np.all(np.isfinite(out.intent3))):
+                raise FloatingPointError("its wrench or intent is not finite")
+        except Exception as exc:  # noqa: BLE001 -- a scenario that cannot go on must not end the node
+            self.get_logger().error(f"demonstration {self.p['demo_index']} stopped at t = "
+                                    f"{t - self.t0:.3f} s: {exc}; letting go")
+            self.let_go(done=False)
+            self.wrench_pub.publish(self.wmsg)
+            return
+        self.imsg.header.stamp = stamp
         convert.fill_wrench(self.wmsg, out.wrench6[:3], out.wrench6[3:])
         convert.fill_vector3(self.imsg, out.intent3)
         self.phmsg.data = int(out.phase)
@@ -112,6 +162,12 @@ class TeacherNode(Node):
                 self.get_logger().warn(f"demonstration {self.p['demo_index']}: goal not reached in "
                                        f"{self.p['max_time']} s")
             self.let_go(done=True)
+
+    def close(self):
+        """Let go on the way out: a zero teacher_wrench, so no push is left held by the simulator."""
+        if self.teacher is not None:
+            self.let_go(done=False)
+            self.wrench_pub.publish(self.wmsg)
 
     def let_go(self, done):
         self.teacher = None
