@@ -84,7 +84,7 @@ def _numbers(value):
 
 def _describe(value):
     """A value in a message, as the policy validator describes it."""
-    if _numbers(value):
+    if _numbers(value) and np.ndim(value) > 0:
         return f"shape {np.asarray(value, dtype=float).shape}"
     return f"{type(value).__name__} {value!r}"[:80]
 
