@@ -35,15 +35,7 @@ def bag_fuzz(per_kind, workers, root):
     with ProcessPoolExecutor(workers, mp_context=ctx, initializer=B._warm) as ex:
         futures = [ex.submit(B.run_cases, kind, idx, str(root)) for kind, idx in jobs]
         for fut in futures:
-            counts, failures, seconds, examples = fut.result()
-            for k, v in examples.items():
-                tally.examples.setdefault(k, v)
-            for (k, c), d in counts.items():
-                for outcome, n in d.items():
-                    tally.counts[(k, c)][outcome] += n
-            for c, sec in seconds.items():
-                tally.seconds[c] += sec
-            tally.failures += failures
+            tally.merge(fut.result())
     return tally
 
 

@@ -44,6 +44,18 @@ class Tally:
         if failure is not None:
             self.failures.append(failure)
 
+    def merge(self, result):
+        """Add a worker's ``(counts, failures, seconds, examples)`` (what ``run_cases`` returns)."""
+        counts, failures, seconds, examples = result
+        for k, v in examples.items():
+            self.examples.setdefault(k, v)
+        for (k, c), d in counts.items():
+            for outcome, n in d.items():
+                self.counts[(k, c)][outcome] += n
+        for c, sec in seconds.items():
+            self.seconds[c] += sec
+        self.failures += failures
+
     def total(self, command=None, kind=None):
         return sum(n for (k, c), d in self.counts.items() for n in d.values()
                    if (command is None or c == command) and (kind is None or k == kind))

@@ -218,15 +218,8 @@ def test_corrupted_bags_in_process(kind, tmp_path, tally, pool):
         results = [run_cases(kind, chunks[0], tmp_path)]
     else:
         results = [f.result() for f in [pool.submit(run_cases, kind, c, str(tmp_path)) for c in chunks]]
-    for counts, failures, seconds, examples in results:
-        for k, v in examples.items():
-            tally.examples.setdefault(k, v)
-        for (k, c), d in counts.items():
-            for outcome, n in d.items():
-                tally.counts[(k, c)][outcome] += n
-        for c, sec in seconds.items():
-            tally.seconds[c] += sec
-        tally.failures += failures
+    for result in results:
+        tally.merge(result)
     tally.failures.sort(key=lambda f: int(f.split(", ")[2].split(")")[0]) if f.startswith("seed (") else 0)
     ran = {c: tally.total(command=c, kind=kind) - before[c] for c in COMMANDS}
     # every case went through the four commands (and a successful repair through learn once more)
