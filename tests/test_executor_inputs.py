@@ -86,7 +86,9 @@ def test_frozen_stamp_holds_zero(rig_factory):  # noqa: F811
     _running(rig)
     rig.sim.freeze = True
     _zero_and_status(rig, "running", "frozen")
-    assert rig.sim.status["holding"]
+    # status and command are separate topics: the status saying so may arrive a tick after the zero
+    wait_until(lambda: rig.sim.status["holding"] and "frozen" in (rig.sim.status["last_fault"] or ""), 3.0,
+               lambda: f"holding reported while the stamps are frozen; status {rig.sim.status}")
     rig.sim.freeze = False
     wait_until(lambda: pushing(rig), 5.0, "control resuming when the stamps move again")
 
