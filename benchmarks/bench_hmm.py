@@ -1,5 +1,6 @@
-"""Benchmark: EM with a BIC sweep K = 1..6 over 10 valley_slide demos x 10 s at 500 Hz (goal < 30 s), and
-the online phase filter's step time (goal < 50 µs).
+"""Benchmark: EM and model selection with K <= 6 (K = 6 fitted, then merged down by the information
+criterion) over 10 valley_slide demos x 10 s at 500 Hz (goal < 30 s), and the online phase filter's step
+time (goal < 50 µs). ``--start bic`` fits K = 1..6 first (the sweep) and merges from the best.
 
     /work/venv/bin/python benchmarks/bench_hmm.py [--k-max 6] [--demos 10] [--steps 20000]
         [--input-gain shared|phase] [--ridge 0.1]      (defaults: the segmentation's, multiphase.DEFAULTS)
@@ -31,6 +32,8 @@ def main(argv=None):
     ap.add_argument("--input-gain", choices=("phase", "shared"), default="shared",
                     help="force gain per phase (the core's default) or shared (the segmentation's default)")
     ap.add_argument("--ridge", type=float, default=0.1)
+    ap.add_argument("--start", choices=("k_max", "bic"), default="k_max",
+                    help="merge down from K = k_max (default) or from the best of a sweep K = 1..k_max")
     args = ap.parse_args(argv)
 
     demos = valley_slide_demos(args.demos, seed=0, duration=args.duration)
@@ -39,12 +42,13 @@ def main(argv=None):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", hmm.HMMConvergenceWarning)
         model = hmm.select_n_phases(demos, k_max=args.k_max, random_state=0, input_gain=args.input_gain,
-                                    ridge=args.ridge)
+                                    ridge=args.ridge, start=args.start)
     wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
     sel = model.selection_
-    print(f"EM + BIC sweep K=1..{args.k_max}: {args.demos} demos x {args.duration:g} s at 500 Hz "
+    print(f"EM + selection K<={args.k_max} (start {args.start}): {args.demos} demos x {args.duration:g} s at 500 Hz "
           f"({n} samples, {model.n_samples_} at {model.rate_hz:g} Hz): wall {wall:.2f} s, cpu {cpu:.2f} s "
-          f"(goal < 30 s) -> K_bic={sel['k_best']}, after merging K={model.n_phases_}")
+          f"(goal < 30 s) -> start K={sel['k_start']}, after {len(sel['merged'])} merge(s) K={model.n_phases_} "
+          f"(tau {sel['tau']:.1f}, n_eff {sel['n_eff']:.0f} of {sel['n_samples']} transitions)")
 
     filt = hmm.OnlinePhaseFilter(model)
     s, a, _ = model.features(demos[0])

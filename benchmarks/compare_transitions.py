@@ -1,7 +1,7 @@
 """Input-driven vs state-driven vs fixed transitions on the same synthetic valley_slide demos.
 
 For each seed: two demos (left and right plate). Reports, per transition model,
-  * auto  : BIC sweep K = 1..4 + merging (what `select_n_phases` does),
+  * auto  : `select_n_phases` (K = 4 fitted, merged down by the information criterion),
   * K = 3 : plain EM with the true number of phases, no selection, no merging,
 and, for the input-driven model, which K each criterion picks before merging (BIC with our full
 parameter count, BIC with the thesis' p = K^2 + 2K - 1, AIC). Prints Markdown tables (docs/SEGMENTATION.md).
@@ -121,7 +121,8 @@ def main(argv=None):
     print(f"{args.seeds} seeds x 2 demos (left, right), {src}, input_gain={args.input_gain}, ridge={args.ridge:g}; "
           f"boundary = plate -> bottom "
           f"(the intention change); tolerance {TOL} s\n")
-    for title, idx in (("Auto (BIC K=1..%d + merging)" % args.k_max, 0), ("K = 3, no selection, no merging", 1)):
+    for title, idx in (("Auto (select_n_phases: K = %d merged down by the criterion)" % args.k_max, 0),
+                       ("K = 3, no selection, no merging", 1)):
         print(f"**{title}**\n")
         print("| transitions | K chosen | segments / demo | boundary error median / max (ms) | within 0.1 s "
               "| contact boundary found | spurious boundaries | demos over-segmented | same labels both sides "

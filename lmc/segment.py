@@ -17,7 +17,14 @@ def add_parser(subparsers):
                     "id = same phase in every bag) and print the segments, in s from each bag's first pose "
                     "message.")
     p.add_argument("bags", nargs="+", metavar="BAG", help="bag directories (or a folder of bags)")
-    p.add_argument("--phases", default="auto", help="K (1..10) or auto (BIC + merging; default)")
+    p.add_argument("--phases", default="auto",
+                   help="K (1..10, exactly that many HMM phases) or auto (default: the information criterion on "
+                        "the effective sample count decides every merge)")
+    p.add_argument("--criterion", default="bic", choices=("bic", "aic"),
+                   help="information criterion of --phases auto (default bic)")
+    p.add_argument("--contact", action="store_true",
+                   help="--phases auto: never merge a phase mostly in contact with one mostly in free space "
+                        "(free descent, contact, ... as their own segments)")
     p.add_argument("--transitions", default="input", choices=("input", "state", "fixed"),
                    help="what drives phase changes: the wrench (default), the pose, or nothing")
     p.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
@@ -36,6 +43,15 @@ def format_table(result):
              + (f" (scores: {', '.join(f'K={k} {v:.0f}' for k, v in c.get('scores', {}).items())})"
                 if c.get("scores") else "")
              + ("" if c.get("converged", True) else "  -- EM DID NOT CONVERGE")]
+    if c.get("rule"):
+        lines.append(f"rule: {c['rule']}")
+    for m in c.get("merged", []):
+        lines.append(f"  merged phases {m['phases']} of {m['k_before']}: statistic {m['statistic']:.1f} <= "
+                     f"threshold {m['threshold']:.1f} (dof {m['dof']}, tau {m['tau']:.1f}, n_eff {m['n_eff']:.0f})")
+    if c.get("stop"):
+        m = c["stop"]
+        lines.append(f"  kept phases {m['phases']} apart: statistic {m['statistic']:.1f} > threshold "
+                     f"{m['threshold']:.1f} (dof {m['dof']}, tau {m['tau']:.1f}, n_eff {m['n_eff']:.0f})")
     lines.append(f"{'bag':<40} {'phase':>5} {'t_start (s)':>11} {'t_end (s)':>10}")
     for bag, segs in result["bags"].items():
         for i, s in enumerate(segs):
@@ -54,7 +70,7 @@ def run(a):
         warnings.simplefilter("always", HMMConvergenceWarning)
         result, details = segment_bags(a.bags, phases=phases, transitions=a.transitions, seed=a.seed,
                                        pose_topic=a.pose_topic, wrench_topic=a.wrench_topic, plot_dir=a.plot,
-                                       return_details=True)
+                                       return_details=True, criterion=a.criterion, contact=a.contact)
     for w in rec:
         if issubclass(w.category, HMMConvergenceWarning):
             print(f"lmc segment: warning: {w.message}", file=sys.stderr)

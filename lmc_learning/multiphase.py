@@ -3,8 +3,13 @@
 Pipeline (pure numpy, no rclpy)::
 
     demos --check topics--> active window (idle start/end cut) --select_n_phases / fit--> Viterbi labels
-          --min-duration clean-up--> phases with the same LMC merged (HMM refitted) --> segments
+          --min-duration clean-up--> phases with the same LMC mapped to one policy phase --> segments
           --slice per phase--> one LMCLearner per phase --> lmc-policy/1 with an ``hmm:`` block
+
+``--phases auto`` is decided by one information criterion (:func:`lmc_learning.hmm.select_n_phases`): fit
+``K = k_max``, then merge the pair of phases whose pooled force-to-motion law is best while the BIC on the
+effective sample count does not get worse (``criterion["merged"]`` / ``["stop"]`` record each decision);
+``--phases K`` fits exactly K.
 
 * :func:`segment_demos` — labels and segments of every demo (same phase id = same phase in every demo);
 * :func:`segment_bags` — the same for bags, in the JSON form of ``lmc segment --json``;
@@ -14,7 +19,8 @@ Why the extra steps around the AR-HMM (``lmc_learning.hmm``):
 
 * *Active window.* Before the teacher starts and after it lets go the tool stands still (or coasts to a
   stop with no push); such stretches carry no force-to-motion law of the task and would become a phase of
-  their own. Samples before the first and after the last model-rate step faster than ``idle_speed`` are
+  their own. Samples before the first and after the last model-rate step that moves (faster than
+  ``idle_speed`` and ``idle_fraction`` of the median speed, and by more than the pose noise explains) are
   left out of the fit and then given to the first / last segment.
 * *Minimum duration.* Viterbi runs shorter than ``min_segment_s`` are given to the longer neighbour (a
   compliant phase of the task lasts longer than 0.2 s; shorter runs are flicker at boundaries).
@@ -32,7 +38,7 @@ import warnings
 import numpy as np
 
 from lmc_learning.hmm import (MAX_PHASES, HMMConvergenceWarning, InputDrivenARHMM, SequenceData, block_factor,
-                              contact_fractions, demo_features, segments, select_n_phases)
+                              contact_fractions, demo_features, effective_samples, segments, select_n_phases)
 from lmc_learning.lmc import LMCLearner
 from lmc_learning.preprocess import DemoError, LearningError
 from lmc_learning.segment_plots import save_segment_plots
@@ -45,7 +51,7 @@ __all__ = ["SegmentationError", "check_phases", "check_topic_sets", "slice_demo"
 
 #: Segmentation settings (see the module docstring); override any of them through ``seg_params``.
 DEFAULTS = {
-    "k_max": 6,              # BIC sweep K = 1..k_max (capped by what the data supports)
+    "k_max": 6,              # --phases auto starts from K = k_max (capped by what the data supports)
     "min_segment_s": 0.2,    # s; shorter Viterbi runs are absorbed; shorter segments skipped for LMCs
     "idle_speed": 0.005,     # m/s; slower leading / trailing samples are outside the active window
     "idle_fraction": 0.5,    # ... and so are those slower than this fraction of the demo's median speed
@@ -53,9 +59,19 @@ DEFAULTS = {
     "lmc_merge_refit": False,  # False: keep the HMM, map its phases to LMC phases; True: rerun EM merged
     "n_restarts": 3,
     "lmc_lead_in_s": 0.4,    # s of each later segment's entry also given to its policy LMC (learn_multiphase)
-    "contact_force": None,   # N: phases mostly in contact and mostly free are never merged; None: off (docs)
+    "contact": False,        # True: phases mostly in contact and mostly free are never merged (docs)
+    "criterion": "bic",      # information criterion of the number of phases and of every merge ('aic')
     "input_gain": "shared",  # one force -> motion gain for all phases: the arm's, not the task's (see docs)
-    "ridge": 0.1,            # on the force gain; 0.03..0.1 are perfect on the sim and synthetic demos (docs)
+    "ridge": 0.1,            # on the force gain; 0.03..0.3 reach every boundary on the sim and synthetic demos
+}
+
+
+#: how ``criterion["merged"]`` / ``["stop"]`` records decide (selection.pair_test); printed into the JSON
+_RULE = {
+    "bic": "merge phases i, j when statistic = 2 (log L_separate - log L_pooled) / tau <= dof * ln(n_eff) "
+           "(bic_pooled <= bic_separate); tau = autocorrelation time of the residuals, n_eff = N / tau",
+    "aic": "merge phases i, j when statistic = 2 (log L_separate - log L_pooled) / tau <= 2 dof "
+           "(aic_pooled <= aic_separate); tau = autocorrelation time of the residuals",
 }
 
 
@@ -166,13 +182,43 @@ def slice_demo(demo, t_start, t_end, t_zero=True):
 
 
 # ---------------------------------------------------------------------------------------- helpers
-def active_window(demo, idle_speed, rate_hz, idle_fraction=0.0, idle_angular_speed=None):
+def _white_noise_std(x):
+    """Std of white measurement noise per axis of a sampled signal, robust to the motion in it.
+
+    From second differences at the source rate (``x_{t+1} - 2 x_t + x_{t-1}`` has variance ``6 σ²`` for white
+    noise, while a smooth or slowly wandering motion adds little to it), by their median absolute deviation.
+
+    Parameters
+    ----------
+    x : array, shape (n, d)
+
+    Returns
+    -------
+    sigma : array, shape (d,)
+        Same unit as ``x``; zeros with fewer than 3 samples.
+    """
+    if len(x) < 3:
+        return np.zeros(x.shape[1])
+    d2 = x[2:] - 2.0 * x[1:-1] + x[:-2]
+    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
+    return 1.4826 * mad / np.sqrt(6.0)
+
+
+# χ²_3 quantile at 1 - 1e-3: a still tool's displacement (3 axes of pose noise) exceeds it once in 1000 steps
+_CHI2_3_999 = 16.27
+
+
+def active_window(demo, idle_speed, rate_hz, idle_fraction=0.0, idle_angular_speed=None, baseline_s=0.1):
     """The moving part of a demonstration: from the first to the last model-rate step that moves.
 
-    A step moves when its speed exceeds ``max(idle_speed, idle_fraction * median moving speed)`` or its
-    angular speed exceeds ``max(idle_angular_speed, idle_fraction * median moving angular speed)``.
-    The relative part cuts the coast after the teacher lets go (the tool rolls out at a fraction of the
-    task's speed, pushed by nobody: it shows no intention) as well as the standstill.
+    A step moves when (a) its speed exceeds ``max(idle_speed, idle_fraction * median moving speed)`` or its
+    angular speed exceeds ``max(idle_angular_speed, idle_fraction * median moving angular speed)``, and
+    (b) the displacement over ``baseline_s`` around it is larger than the pose noise explains: with the
+    white noise ``σ`` per axis (:func:`_white_noise_std`) and ``c_a, c_b`` samples in the blocks at the
+    baseline's ends, ``Σ_axes Δ² / (σ² (1/c_a + 1/c_b)) > χ²_3(0.999)``. The relative part of (a) cuts the
+    coast after the teacher lets go (the tool rolls out at a fraction of the task's speed, pushed by nobody:
+    it shows no intention) as well as the standstill; (b) keeps noisy poses of a still tool (a short last
+    block, a low source rate) from extending the window, whatever the noise level.
 
     Parameters
     ----------
@@ -187,6 +233,8 @@ def active_window(demo, idle_speed, rate_hz, idle_fraction=0.0, idle_angular_spe
     idle_angular_speed : float or None
         rad/s, the same for the rotation (rotation vector from the first pose); None: rotation is not
         looked at (the segmentation passes it when its state includes rotation).
+    baseline_s : float
+        s, the span of the noise test (b), centred on the step.
 
     Returns
     -------
@@ -196,14 +244,27 @@ def active_window(demo, idle_speed, rate_hz, idle_fraction=0.0, idle_angular_spe
     s, _, t = demo_features(demo, state=("position", "rotation"), rate_hz=rate_hz)
     if len(t) < 3:
         return float(demo.t[0]), float(demo.t[-1])
+    raw, _, _ = demo_features(demo, state=("position", "rotation"), rate_hz=None)
+    f = block_factor(np.asarray(demo.t, float), rate_hz)
+    counts = np.diff(np.append(np.arange(0, len(demo.t), f), len(demo.t))).astype(float)
     dt = np.diff(t)
-    moving = np.zeros(len(dt), bool)
-    parts = [(s[:, :3], idle_speed)] + ([] if idle_angular_speed is None else [(s[:, 3:], idle_angular_speed)])
-    for part, floor in parts:
+    n_step = len(dt)
+    half = max(1, int(round(0.5 * baseline_s / float(np.median(dt)))))
+    lo = np.clip(np.arange(n_step) - half, 0, n_step)      # blocks at the baseline's ends (2 half + 1 steps)
+    hi = np.clip(np.arange(n_step) + 1 + half, 0, n_step)
+    moving = np.zeros(n_step, bool)
+    parts = [(slice(0, 3), idle_speed)] + ([] if idle_angular_speed is None else [(slice(3, 6), idle_angular_speed)])
+    for cols, floor in parts:
+        part = s[:, cols]
         speed = np.linalg.norm(np.diff(part, axis=0), axis=1) / dt
         fast = speed[speed > floor]
         thr = max(floor, idle_fraction * float(np.median(fast))) if len(fast) else floor
-        moving |= speed > thr
+        var = _white_noise_std(raw[:, cols]) ** 2
+        disp = part[hi] - part[lo]
+        noise = var[None, :] * (1.0 / counts[lo] + 1.0 / counts[hi])[:, None]
+        z2 = np.sum(disp ** 2 / np.where(noise > 0, noise, 1.0), axis=1)
+        beyond_noise = np.where(np.all(noise > 0, axis=1), z2 > _CHI2_3_999, np.any(disp != 0, axis=1))
+        moving |= (speed > thr) & beyond_noise
     moving = np.flatnonzero(moving)
     if len(moving) == 0:
         return float(demo.t[0]), float(demo.t[-1])
@@ -320,13 +381,11 @@ def _direction(learner):
     return None if d is None else np.asarray(d, float)
 
 
-def _policy_contact(model, active, phase_map, k, contact_force):
-    """Per policy phase (0..k-1): mostly in contact? (None if ``contact_force`` is None or no force input.)"""
-    if contact_force is None:
+def _policy_contact(model, active, phase_map, k, contact):
+    """Per policy phase (0..k-1): mostly in contact? (None if ``contact`` is off or no force input.)"""
+    if not contact:
         return None
-    feats = [model.features(d) for d in active]
-    frac = contact_fractions(model, SequenceData([f[0] for f in feats], [f[1] for f in feats]),
-                             float(contact_force))
+    frac = contact_fractions(model, [model.features(d)[1] for d in active])
     if frac is None:
         return None
     g = model.train_gamma_
@@ -378,7 +437,8 @@ def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_par
     demos : sequence of Demo
         World frame, SI units, from the same topics.
     phases : int or "auto"
-        K (1..10), or ``"auto"``: BIC sweep K = 1..k_max with merging (:func:`lmc_learning.hmm.select_n_phases`).
+        K (1..10), or ``"auto"``: ``K = k_max`` merged down by the information criterion
+        (:func:`lmc_learning.hmm.select_n_phases`).
     transitions : {'input', 'state', 'fixed'}
     seed : int
         Seeds EM's k-means restarts.
@@ -386,14 +446,16 @@ def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_par
         For the per-phase LMCs used by the LMC merge (see :class:`LMCLearner`).
     **seg_params
         Override :data:`DEFAULTS` (``k_max``, ``min_segment_s``, ``idle_speed``, ``lmc_merge_deg`` (None: no
-        LMC merge), ``n_restarts``) or pass further :class:`~lmc_learning.hmm.InputDrivenARHMM` arguments.
+        LMC merge), ``n_restarts``, ``criterion``, ``contact``) or pass further
+        :class:`~lmc_learning.hmm.InputDrivenARHMM` arguments.
 
     Returns
     -------
     dict
         ``model`` (fitted InputDrivenARHMM), ``n_phases``, ``segments`` (per demo, list of ``{"phase",
         "t_start", "t_end"}`` in the demo's t, s), ``labels`` (per demo, array (n,)), ``windows`` (active
-        window per demo, s), ``criterion`` (plain dict: how K was chosen, convergence, warnings),
+        window per demo, s), ``criterion`` (plain dict: how K was chosen — ``rule``, ``tau``, ``n_eff``,
+        ``merged`` and ``stop`` with each pair's statistic, threshold and BICs —, convergence, warnings),
         ``learners`` (per phase LMCLearner or None), ``used`` / ``skipped`` (segment records per phase).
     """
     demos = list(demos)
@@ -409,7 +471,8 @@ def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_par
     opts_refit = opts.pop("lmc_merge_refit")
     lead_in = float(opts.pop("lmc_lead_in_s"))
     idle_frac = float(opts.pop("idle_fraction"))
-    contact_force = opts.pop("contact_force")
+    contact = bool(opts.pop("contact"))
+    crit_name = opts.pop("criterion")
     hmm_kw = {"transitions": transitions, "random_state": seed, **opts}
     rate = hmm_kw.get("rate_hz", 50.0)
     learner_params = dict(learner_params or {})
@@ -429,11 +492,14 @@ def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_par
             per = InputDrivenARHMM(n_phases=1).per_phase_min_samples()
             n_tr = sum(_counts(active, rate)[0])
             k_hi = max(1, min(k_max, MAX_PHASES, n_tr // per))
-            model = select_n_phases(active, k_max=k_hi, merge_contact_force=contact_force, **hmm_kw)
+            model = select_n_phases(active, k_max=k_hi, criterion=crit_name, contact=contact, **hmm_kw)
             sel = model.selection_
-            criterion = {"name": sel["criterion"], "convention": sel["convention"], "k_range": [1, k_hi],
-                         "scores": {str(k): v for k, v in sel["scores"].items()}, "k_best": sel["k_best"],
-                         "merged": sel["merged"], "skipped": {str(k): v for k, v in sel["skipped"].items()},
+            criterion = {"name": sel["criterion"], "convention": sel["convention"], "start": sel["start"],
+                         "k_range": [1, k_hi], "k_start": sel["k_start"], "k_best": sel["k_best"],
+                         "scores": {str(k): v for k, v in sel["scores"].items()},
+                         "tau": sel["tau"], "n_eff": sel["n_eff"], "merged": sel["merged"], "stop": sel["stop"],
+                         "rule": _RULE[crit_name], "contact": contact,
+                         "skipped": {str(k): v for k, v in sel["skipped"].items()},
                          "converged_per_k": {str(k): v for k, v in sel["converged"].items()}}
         else:
             model = InputDrivenARHMM(n_phases=k_req, **hmm_kw).fit(active)
@@ -468,17 +534,25 @@ def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_par
                 alive = [p for p in range(k) if learners[p] is not None]
                 if not alive:
                     break
+                in_contact = _policy_contact(model, active, phase_map, k, contact)
                 if merge_deg is None:
                     groups = [[p] for p in alive]
                 else:
-                    contact = _policy_contact(model, active, phase_map, k, contact_force)
                     groups = _lmc_groups([learners[p] for p in alive], merge_deg,
-                                         None if contact is None else [contact[p] for p in alive])
+                                         None if in_contact is None else [in_contact[p] for p in alive])
                     groups = [[alive[i] for i in g] for g in groups]
                 dead = [p for p in range(k) if learners[p] is None]
-                for p in dead:  # no usable (moving, >= min_segment_s) segment: join its most frequent neighbour
+                present = {sg["phase"] for sg_d in segs for sg in sg_d}
+                for p in dead:
+                    if p in present:
+                        # the criterion kept it apart and it has segments; that no LMC could be learned from
+                        # them (too little motion for LMCLearner's thresholds) does not erase its boundaries
+                        groups.append([p])
+                        continue
+                    # no segment left after the minimum-duration clean-up: join its most frequent neighbour
                     votes = np.zeros(len(groups))
-                    where = {q: gi for gi, g in enumerate(groups) for q in g}
+                    where = {q: gi for gi, g in enumerate(groups) for q in g
+                             if in_contact is None or in_contact[q] == in_contact[p]}  # the contact rule holds too
                     for sg in segs:
                         for a, b in zip(sg[:-1], sg[1:]):
                             for x, y in ((a, b), (b, a)):
@@ -486,6 +560,7 @@ def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_par
                                     votes[where[y["phase"]]] += 1
                     gi = int(np.argmax(votes)) if votes.any() else 0
                     groups[gi] = sorted(groups[gi] + [p])
+                groups.sort(key=min)
                 if len(groups) == k:
                     break
                 lmc_merges.append({"groups": groups, "k_before": int(k)})
@@ -511,11 +586,17 @@ def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_par
         warnings.warn(msg, HMMConvergenceWarning, stacklevel=2)
         caught.append(msg)
     k_final = n_pol()
+    tau = getattr(model, "tau_", None)
+    if tau is None:  # a fixed K: the effective sample count of its own residuals, for the record
+        feats = [model.features(d) for d in active]
+        tau = effective_samples(model, SequenceData([f[0] for f in feats], [f[1] for f in feats]))["tau"]
+    tau = float(tau)
     phase_map = list(range(model.n_phases_)) if phase_map is None else [int(p) for p in phase_map]
     criterion.update({"n_phases": int(k_final), "n_hmm_phases": int(model.n_phases_),
                       "phase_map": phase_map, "lmc_merges": lmc_merges, "converged": converged,
                       "log_likelihood": float(model.log_likelihood_), "n_samples": int(model.n_samples_),
                       "bic": float(model.bic(active)), "aic": float(model.aic(active)),
+                      "tau": tau, "bic_effective": float(model.bic(active, tau=tau)),
                       "transitions": transitions, "seed": int(seed), "warnings": caught,
                       "min_segment_s": min_s, "idle_speed": idle, "lmc_merge_deg": merge_deg,
                       "lmc_lead_in_s": lead_in})

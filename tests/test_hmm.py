@@ -179,7 +179,18 @@ def test_valley_segmentation(valley_fits):
 def test_selection_record_and_round_trip(valley_fits, tmp_path):
     model, demos = valley_fits[0]
     sel = model.selection_
-    assert sel["criterion"] == "bic" and set(sel["scores"]) == {1, 2, 3, 4}
+    assert sel["criterion"] == "bic" and sel["start"] == "k_max" and sel["k_start"] == 4
+    # the scores of the start model and of every model the merges reached
+    assert set(sel["scores"]) == set(range(model.n_phases_, 5))
+    assert len(sel["merged"]) == 4 - model.n_phases_
+    for rec in sel["merged"]:  # each merge: the pooled law's BIC not worse, i.e. statistic <= dof ln n_eff
+        assert rec["bic_pooled"] <= rec["bic_separate"]
+        assert rec["statistic"] <= rec["threshold"] == pytest.approx(rec["dof"] * np.log(rec["n_eff"]))
+        # the pair's law: a symmetric 3x3 gain (6) and an offset (3); plus where its boundaries are
+        assert rec["law_parameters"] == 9 and rec["dof"] == 9 + rec["boundaries"] and rec["boundaries"] >= 0
+    assert sel["stop"]["statistic"] > sel["stop"]["threshold"]
+    assert sel["stop"]["boundaries"] == 2  # plate -> bottom, once per demo
+    assert sel["tau"] > 1.0 and sel["n_eff"] == pytest.approx(sel["n_samples"] / sel["tau"])
     d = model.to_dict()
     path = tmp_path / "hmm.yaml"
     path.write_text(yaml.safe_dump(d))
@@ -188,6 +199,9 @@ def test_selection_record_and_round_trip(valley_fits, tmp_path):
     assert abs(back.score(demos) - model.score(demos)) < 1e-6
     assert model.bic(demos) > model.bic(demos, convention="thesis")
     assert np.isfinite(model.aic(demos))
+    n, tau = model._n_obs(demos), sel["tau"]
+    assert model.bic(demos, tau=tau) == pytest.approx(-2 * model.score(demos) / tau
+                                                      + model.n_parameters() * np.log(n / tau))
     proba = model.predict_proba(demos[0])
     assert proba.shape == (len(demos[0]), model.n_phases_)
     np.testing.assert_allclose(proba.sum(1), 1.0)
@@ -200,6 +214,66 @@ def test_parameter_counts():
     assert hmm.n_parameters(2, 3, 3, "fixed", "full", "full") == 1 + 2 + 2 * (9 + 12 + 6)
     # shared force gain: ds*da once, the constant column and the diagonal noise per phase
     assert hmm.n_parameters(3, 3, 3, input_gain="shared") == 2 + 3 * 2 * 4 + 9 + 3 * (3 + 3)
+
+
+def test_autocorrelation_time():
+    """τ = 1 + 2 Σ ρ(l): (1 + φ)/(1 - φ) for AR(1); 1 for white and for differenced (anti-correlated) noise."""
+    rng = np.random.default_rng(2)
+    for phi in (0.5, 0.9):
+        seqs = []
+        for _ in range(4):
+            e = rng.standard_normal((5000, 3))
+            z = np.empty_like(e)
+            z[0] = e[0]
+            for t in range(1, len(e)):
+                z[t] = phi * z[t - 1] + np.sqrt(1 - phi ** 2) * e[t]
+            seqs.append(z)
+        assert hmm.autocorrelation_time(seqs) == pytest.approx((1 + phi) / (1 - phi), rel=0.15)
+    white = rng.standard_normal((4000, 3))
+    assert hmm.autocorrelation_time([white]) == pytest.approx(1.0, abs=0.15)
+    assert hmm.autocorrelation_time([np.diff(white, axis=0)]) == 1.0
+
+
+def test_passive_ridge_keeps_the_gain_symmetric_positive():
+    """A passive admittance: G = Gᵀ ⪰ 0, recovered when the data have one, projected when they do not."""
+    from lmc_learning.hmm.em import passive_ridge
+
+    rng = np.random.default_rng(4)
+    G = np.array([[2.0, 0.5, 0.0], [0.5, 1.0, 0.0], [0.0, 0.0, 0.1]])
+    F = rng.normal(size=(600, 3))
+    X = np.hstack([F, np.ones((600, 1))])
+    Y = F @ G.T + np.array([0.3, -0.1, 0.2]) + 0.01 * rng.normal(size=(600, 3))
+    theta = passive_ridge(X, Y, np.ones(600), np.zeros(4))
+    np.testing.assert_allclose(theta[:3], G, atol=5e-3)
+    np.testing.assert_allclose(theta[3], [0.3, -0.1, 0.2], atol=5e-3)
+    # friction-like data (motion against the force along x): no passive gain maps it, that part is 0
+    Y2 = F @ np.diag([-1.0, 0.5, 0.5]) + 0.01 * rng.normal(size=(600, 3))
+    th2 = passive_ridge(X, Y2, np.ones(600), np.zeros(4))
+    np.testing.assert_allclose(th2[:3], th2[:3].T, atol=1e-12)
+    assert np.linalg.eigvalsh(th2[:3]).min() > -1e-9
+    np.testing.assert_allclose(th2[:3], np.diag([0.0, 0.5, 0.5]), atol=3e-2)  # sample covariance couples axes
+    assert abs(th2[0, 0]) < 5e-3
+
+
+def test_boundary_counts():
+    """Switches of the most probable phase between each pair, inside sequences only."""
+    gamma = np.eye(3)[[0, 0, 1, 1, 0, 2, 2, 1, 1, 2]]
+    model = InputDrivenARHMM(n_phases=3)
+    model.train_gamma_, model.n_phases_ = gamma, 3
+    data = hmm.SequenceData([np.zeros((6, 3))] * 2, [np.zeros((6, 3))] * 2)
+    counts = hmm.boundary_counts(model, data)  # sequences: 0 0 1 1 0 | 2 2 1 1 2 (no switch across them)
+    np.testing.assert_array_equal(counts, [[0, 2, 0], [2, 0, 2], [0, 2, 0]])
+
+
+def test_contact_threshold_is_scale_free():
+    """Otsu's split of log |F|: between sensor noise and the load, and it scales with the forces."""
+    rng = np.random.default_rng(5)
+    free = 0.05 * rng.standard_normal((300, 3))
+    load = np.array([0.0, 0.0, 6.0]) + 0.3 * rng.standard_normal((500, 3))
+    thr = hmm.contact_threshold([free, load])
+    assert np.linalg.norm(free, axis=1).max() < thr < np.linalg.norm(load, axis=1).min()
+    assert hmm.contact_threshold([0.5 * free, 0.5 * load]) == pytest.approx(0.5 * thr)
+    assert hmm.contact_threshold([np.zeros((5, 3))]) == np.inf
 
 
 def test_shared_input_gain_recovers_one_gain_and_per_phase_offsets():

@@ -66,6 +66,11 @@ def test_segment_bags_json_form(synth_bags, synth):
         assert segs[0]["t_start"] == 0.0  # from the bag's first pose message
         assert _boundary_error(segs, _bottom_time(d)) < TOL_S
     crit = out["criterion"]
+    # why each merge was made: the pair's statistic against the criterion's threshold, and the two BICs
+    assert crit["name"] == "bic" and "dof * ln(n_eff)" in crit["rule"]
+    for rec in crit["merged"]:
+        assert rec["statistic"] <= rec["threshold"] and rec["bic_pooled"] <= rec["bic_separate"]
+    assert crit["stop"]["statistic"] > crit["stop"]["threshold"]
     # clean synthetic demos: EM converges for every K tried and the final model; a False would come with
     # an "EM did not converge" entry in the warnings
     assert crit["converged"] is True and crit["warnings"] == []
@@ -147,11 +152,11 @@ def test_active_window_cuts_the_coast_after_the_teacher_lets_go():
 
 @pytest.mark.parametrize("seed", [0, 3])
 def test_contact_rule_gives_three_segments_on_synthetic_demos(seed):
-    """contact_force: the free descent is not merged with the plate slide (same law, other contact state)."""
+    """contact: the free descent is not merged with the plate slide (same law, other contact state)."""
     demos = valley_slide_demos(2, seed=seed)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = segment_demos(demos, "auto", seed=0, contact_force=1.5)
+        res = segment_demos(demos, "auto", seed=0, contact=True)
     assert [[s["phase"] for s in sg] for sg in res["segments"]] == [[0, 1, 2], [0, 1, 2]]
     for d, sg in zip(demos, res["segments"]):
         for s, t_true in zip(sg[1:], d.meta["t_switch"]):  # first contact, then the intention change

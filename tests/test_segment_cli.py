@@ -75,6 +75,8 @@ def test_segment_table_and_plots(capsys, tmp_path, synth_bags):
     rc, out, err = _run(capsys, ["segment", *bags, "--plot", str(tmp_path / "plots"), "--seed", "1"])
     assert rc == 0, err
     assert "t_start" in out and bags[0] in out
+    # why K is what it is: the rule, each merge's statistic <= threshold, the split kept
+    assert "rule: merge phases i, j when" in out and "kept phases" in out
     pngs = sorted((tmp_path / "plots").glob("*.png"))
     assert len(pngs) == 2 and all(p.stat().st_size > 1000 for p in pngs)
 

@@ -38,8 +38,9 @@ Modules (everything public is re-exported here):
 * :mod:`~lmc_learning.hmm.serialise` -- its dict form, the policy file's ``hmm:`` block;
 * :mod:`~lmc_learning.hmm.online` -- :class:`OnlinePhaseFilter`, which steps the very functions the batch
   forward pass uses (:func:`predict_step`, :func:`condition_step`);
-* :mod:`~lmc_learning.hmm.selection` -- :func:`select_n_phases` (BIC / AIC over K), :func:`merge_phases`,
-  :func:`contact_fractions`.
+* :mod:`~lmc_learning.hmm.selection` -- :func:`select_n_phases` and :func:`merge_phases` (one information
+  criterion on the effective sample count for K and for every merge), :func:`pair_test`,
+  :func:`effective_samples`, :func:`contact_fractions`.
 
 Everything here is numpy/scipy.
 """
@@ -51,11 +52,13 @@ from lmc_learning.hmm.features import (INPUT_FEATURES, STATE_FEATURES, SequenceD
 from lmc_learning.hmm.inference import backward_pass, condition_step, forward_filter, predict_step, viterbi
 from lmc_learning.hmm.model import MAX_PHASES, HMMConvergenceWarning, InputDrivenARHMM, InsufficientDataError
 from lmc_learning.hmm.online import OnlinePhaseFilter
-from lmc_learning.hmm.selection import contact_fractions, merge_phases, select_n_phases
+from lmc_learning.hmm.selection import (autocorrelation_time, boundary_counts, contact_fractions, contact_threshold,
+                                       effective_samples, merge_phases, pair_test, select_n_phases)
 
 __all__ = [
     "MAX_PHASES", "HMMConvergenceWarning", "InsufficientDataError", "demo_features", "predict_step",
     "condition_step", "forward_filter", "backward_pass", "viterbi", "n_parameters", "InputDrivenARHMM",
     "OnlinePhaseFilter", "merge_phases", "select_n_phases", "segments", "block_factor", "SequenceData",
-    "contact_fractions", "STATE_FEATURES", "INPUT_FEATURES",
+    "contact_fractions", "contact_threshold", "pair_test", "boundary_counts", "effective_samples",
+    "autocorrelation_time", "STATE_FEATURES", "INPUT_FEATURES",
 ]

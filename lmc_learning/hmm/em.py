@@ -2,6 +2,8 @@
 
 * :func:`weighted_ridge`, :func:`solve_shared`, :func:`m_step_dynamics` -- the dynamics ``A_k, B_k, Σ_k``
   by weighted ridge regression of ``Δs`` on the regressors (force gain per phase or shared by all);
+* :func:`passive_ridge` -- the same regression with the gain constrained to a passive admittance (symmetric,
+  positive semi-definite), for the merge test of :mod:`lmc_learning.hmm.selection`;
 * :func:`m_step_transitions` -- the transition weights ``W`` by damped Newton steps on a weighted softmax;
 * :func:`kmeans_init` -- starting responsibilities from k-means on smoothed velocity and force, and
   :func:`grouped_responsibilities` -- from a fit whose phases are being merged;
@@ -19,8 +21,8 @@ from scipy.cluster.vq import kmeans2
 
 from lmc_learning.hmm.inference import logsumexp
 
-__all__ = ["n_parameters", "weighted_ridge", "solve_shared", "m_step_dynamics", "m_step_transitions",
-           "kmeans_init", "grouped_responsibilities"]
+__all__ = ["n_parameters", "weighted_ridge", "passive_ridge", "solve_shared", "m_step_dynamics",
+           "m_step_transitions", "kmeans_init", "grouped_responsibilities"]
 
 
 # ----------------------------------------------------------------------------------- parameter counting
@@ -88,6 +90,73 @@ def weighted_ridge(X, Y, w, lam):
     Xw = X * w[:, None]
     G = X.T @ Xw + np.diag(lam * sw + 1e-12)
     return np.linalg.solve(G, Xw.T @ Y)
+
+
+def _psd_part(S):
+    """Nearest symmetric positive semi-definite matrix (Frobenius norm): eigenvalues of ``sym(S)`` clipped at 0."""
+    w, V = np.linalg.eigh(0.5 * (S + S.T))
+    return (V * np.maximum(w, 0.0)) @ V.T
+
+
+def passive_ridge(X, Y, w, lam, n_iter=300):
+    """Weighted ridge regression ``Y ~ X θ`` whose gain block is a passive admittance.
+
+    ``X = [F, 1]`` with ``F`` the inputs (forces, torques) paired with the outputs ``Y`` (displacements, rotations
+    per step) axis by axis, so the gain ``G`` (``Y ≈ G f + c``) is square. A passive, reciprocal mechanism — an
+    arm held in gravity compensation, a tool on a surface — cannot move against the force that drives it
+    (``fᵀ G f >= 0``) and its admittance is symmetric, so ``G`` is constrained to be symmetric positive
+    semi-definite. Without the constraint a fitted gain can "explain" a slide by the friction it causes
+    (friction opposes the motion, so a negative gain maps it onto any slide).
+
+    Minimises ``Σ_t w_t |Y_t - G F_t - c|² + Σ_w Σ_c lam_c |G[:, c]|²`` over ``c`` (free, eliminated by the
+    weighted means) and ``G = Gᵀ ⪰ 0`` by accelerated projected gradient steps (FISTA; the problem is convex).
+
+    Parameters
+    ----------
+    X : array, shape (n, d + 1)
+        Inputs ``F`` (n, d) and a last column of ones.
+    Y : array, shape (n, d)
+    w : array, shape (n,)
+        Sample weights.
+    lam : array, shape (d + 1,)
+        Ridge weight per column of ``X`` (the last, constant, one is not used).
+    n_iter : int
+        Most projected-gradient steps.
+
+    Returns
+    -------
+    theta : array, shape (d + 1, d)
+        As :func:`weighted_ridge`: ``theta[:d] = Gᵀ = G`` and ``theta[d] = c``.
+    """
+    d = Y.shape[1]
+    F = X[:, :d]
+    sw = max(float(w.sum()), 1e-12)
+    fm, ym = (w @ F) / sw, (w @ Y) / sw
+    Fc, Yc = F - fm, Y - ym
+    H = (Fc * w[:, None]).T @ Fc + np.diag(lam[:d] * sw + 1e-12)
+    b = (Fc * w[:, None]).T @ Yc
+    # objective tr(Gᵀ H G) - 2 tr(Gᵀ b) on symmetric G. Its unconstrained minimiser solves the Lyapunov
+    # equation H G + G H = b + bᵀ, in closed form in the eigenbasis of H; when that is positive
+    # semi-definite it is the answer, else accelerated projected-gradient steps start from its projection.
+    lam_h, U = np.linalg.eigh(H)
+    C = U.T @ (b + b.T) @ U
+    G = U @ (C / (lam_h[:, None] + lam_h[None, :])) @ U.T
+    if np.linalg.eigvalsh(G)[0] < 0.0:
+        step = 1.0 / (2.0 * float(lam_h[-1]))
+        G = _psd_part(G)
+        Z, t = G.copy(), 1.0
+        for _ in range(int(n_iter)):
+            G_new = _psd_part(Z - step * (H @ Z + Z @ H - b - b.T))
+            t_new = 0.5 * (1.0 + np.sqrt(1.0 + 4.0 * t * t))
+            Z = G_new + ((t - 1.0) / t_new) * (G_new - G)
+            done = float(np.max(np.abs(G_new - G))) <= 1e-7 * float(np.max(np.abs(G_new)))
+            G, t = G_new, t_new
+            if done:
+                break
+    theta = np.empty((d + 1, d))
+    theta[:d] = G
+    theta[d] = ym - G @ fm
+    return theta
 
 
 def solve_shared(X, Y, gamma, lam, sh, inv_var):

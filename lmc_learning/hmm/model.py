@@ -534,18 +534,21 @@ class InputDrivenARHMM:
         return n_parameters(self.n_phases_, self._n_state, self._n_input, self.transitions,
                             self.autoregression, self.covariance_type, convention, self.input_gain)
 
-    def bic(self, demos, convention="full"):
-        """Bayesian information criterion, ``-2 log L + p log N`` (lower is better).
+    def bic(self, demos, convention="full", tau=1.0):
+        """Bayesian information criterion, ``-2 log L / τ + p log(N / τ)`` (lower is better).
 
         ``N`` is the number of transitions at the model's rate and ``p`` is :meth:`n_parameters` —
         by default ``p = (K-1) + K(K-1) dim(ξ) + K [ds (da+1) + ds(ds+1)/2 (+ ds² if A is learned)]``;
-        ``convention='thesis'`` uses the thesis' ``p = K² + 2K - 1``.
+        ``convention='thesis'`` uses the thesis' ``p = K² + 2K - 1``. ``τ`` (transitions per independent
+        sample, :func:`~lmc_learning.hmm.selection.effective_samples`) counts autocorrelated residuals as
+        ``N / τ`` samples; 1 is the plain BIC.
         """
-        return -2.0 * self.score(demos) + self.n_parameters(convention) * np.log(self._n_obs(demos))
+        n_eff = max(self._n_obs(demos) / float(tau), 1.0)
+        return -2.0 * self.score(demos) / float(tau) + self.n_parameters(convention) * np.log(n_eff)
 
-    def aic(self, demos, convention="full"):
-        """Akaike information criterion, ``-2 log L + 2 p`` (lower is better); ``p`` as in :meth:`bic`."""
-        return -2.0 * self.score(demos) + 2.0 * self.n_parameters(convention)
+    def aic(self, demos, convention="full", tau=1.0):
+        """Akaike information criterion, ``-2 log L / τ + 2 p`` (lower is better); ``p``, ``τ`` as in :meth:`bic`."""
+        return -2.0 * self.score(demos) / float(tau) + 2.0 * self.n_parameters(convention)
 
     def sample(self, inputs, s0, rng=None):
         """Draw one sequence from the model for a given input sequence.
