@@ -11,7 +11,7 @@ gravity-compensated robot; unlike it, it does not use where the hole is. Per dem
   contact force passes ``contact_force``;
 * **search** (phase 1): presses down with ``press`` N (varying ~15 %, slowly) while the hand follows a
   wandering target: underdamped Langevin dynamics whose stationary distribution is ``N(belief, Σ)``
-  (Σ = the world's offset covariance), RMS speed ``speed_rms`` -- a person sweeping back and forth over the
+  (Σ = the covariance of the world's ``prior``, about the belief plus its mean), RMS speed ``speed_rms`` -- a person sweeping back and forth over the
   region they believe holds the hole. Hand lateral force ``K_h (x_target - x) - D_h v``;
 * **insert** (phase 2): once the tool has sunk ``drop_depth`` below the contact height, the target stops
   moving and the press goes on until the world's success test holds for ``settle_time`` (``done``).
@@ -35,7 +35,7 @@ import numpy as np
 from lmc_msgs_py.rotations import cross, quat_multiply_tuple
 from lmc_sim_bridge.teaching import TeacherOutput, rotation_matrix, run_demo, step_inputs
 from lmc_sim_bridge.worlds import (TOOL_DOWN, WorldSpec, draw_plug_offset, draw_search_offset, get_world,
-                                   search_offset_cov)
+                                   search_offset_cov, search_offset_mean)
 
 SEARCH_KINDS = ("peg_hole_search", "plug_socket")
 
@@ -103,7 +103,8 @@ class SearchTeacher:
         self.kind = g["kind"]
         nominal = np.asarray(g.get("nominal_hole", g["hole_center"]), float)
         self.plug = self.kind == "plug_socket"
-        e = np.asarray(draw_plug_offset(rng) if self.plug else draw_search_offset(rng))
+        prior = g.get("prior", "default")
+        e = np.asarray(draw_plug_offset(rng, prior=prior) if self.plug else draw_search_offset(rng, prior=prior))
         # the teacher's belief: the nominal hole minus the belief error (the sim puts the hole at nominal)
         self.belief = nominal[:2] - e[:2]
         self.rotating = False
@@ -112,7 +113,9 @@ class SearchTeacher:
         self.yaw_std = float(yaw_std if yaw_std is not None else g.get("yaw_std", 0.2))
         self.k_yaw, self.d_yaw, self.yaw_rate_rms = float(yaw_stiffness), float(yaw_damping), float(yaw_rate_rms)
         self._yv = 0.0
-        self.cov = np.asarray(search_offset_cov(), float)
+        # a person sweeps the whole region they are unsure of: the prior's covariance, about its mean
+        self.cov = np.asarray(search_offset_cov(prior), float)
+        self.sweep_centre = self.belief + np.asarray(search_offset_mean(prior), float)
         self._chol = np.linalg.cholesky(self.cov)
         self._sigma = math.sqrt(np.trace(self.cov) / 2.0)
         self.q_start = np.asarray(spec.start.quat_xyzw if self.plug else TOOL_DOWN, float)
@@ -157,7 +160,7 @@ class SearchTeacher:
 
     # ------------------------------------------------------------------------------------------ wander
     def _wander(self, dt):
-        """Advance the target by underdamped Langevin dynamics with stationary N(belief, cov)."""
+        """Advance the target by underdamped Langevin dynamics with stationary N(belief + prior mean, cov)."""
         omega = self.speed_rms / self._sigma
         g = self.damping
         n = max(1, int(math.ceil(dt / 0.01)))
@@ -166,7 +169,7 @@ class SearchTeacher:
             self._zv += (-omega * omega * self._z - g * self._zv) * h + math.sqrt(2 * g * h) * omega * \
                 self.rng.standard_normal(2)
             self._z += self._zv * h
-        self.target = self.belief + self._chol @ self._z
+        self.target = self.sweep_centre + self._chol @ self._z
 
     # ------------------------------------------------------------------------------------------ step
     def step(self, t, state) -> TeacherOutput:

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lmc.bench.stats import rate_with_ci
 from lmc_learning.search import DEFAULT_SPEED, METHODS, SearchLearner, check_in_workspace
 from lmc_msgs_py.policy import new_policy, validate_policy
 from lmc_msgs_py.rotations import tool_yaw
@@ -41,13 +42,14 @@ START_HEIGHT = 0.003  # m above the plate's top face
 
 
 # --------------------------------------------------------------------------------------------- learning
-def search_demos(world, count, seed, bags=None, workers=1):
-    """The search demonstrations: the given bags, or ``count`` in-process blindfolded teacher runs."""
+def search_demos(world, count, seed, bags=None, workers=1, prior="default"):
+    """The search demonstrations: the given bags, or ``count`` in-process blindfolded teacher runs with the
+    hole offsets drawn from ``prior`` (:data:`lmc_sim_bridge.worlds.SEARCH_PRIORS`)."""
     if bags:
         from lmc_msgs_py.bags import expand_bag_paths, read_demos
 
         return read_demos(expand_bag_paths(bags))
-    jobs = [(world, i, seed) for i in range(count)]
+    jobs = [(world, i, seed, prior) for i in range(count)]
     if workers > 1 and count > 1:
         with ProcessPoolExecutor(max_workers=workers) as pool:
             return list(pool.map(_demo_job, jobs))
@@ -57,7 +59,8 @@ def search_demos(world, count, seed, bags=None, workers=1):
 def _demo_job(args):
     from lmc_sim_bridge.search_teacher import run_search_demo
 
-    return run_search_demo(*args)
+    world, i, seed, prior = args
+    return run_search_demo(world, i, seed, world_overrides={"prior": prior})
 
 
 def learn_search(demos, dim=2, drop_depth=2e-3):
@@ -104,18 +107,18 @@ def workspace_of(spec):
     return c - half, c + half
 
 
-def draw_holes(world, n, seed):
+def draw_holes(world, n, seed, prior="default"):
     """``n`` hole offsets (dx, dy) from the nominal position (m), or (dx, dy, dyaw) (m, m, rad) in a 3-D
-    world, seeded (the same for every method)."""
+    world, seeded (the same for every method), drawn from ``prior``."""
     from lmc_sim_bridge.worlds import draw_plug_offset, draw_search_offset
 
     rng = np.random.default_rng(seed)
     draw = draw_plug_offset if WORLD_DIM.get(world, 2) == 3 else draw_search_offset
-    return [draw(rng) for _ in range(n)]
+    return [draw(rng, prior=prior) for _ in range(n)]
 
 
 def run_search_trial(world, policy, hole_offset, *, max_time=None, steps_per_command=2, max_force=80.0,
-                     path_every=10, settle_time=0.2):
+                     path_every=10, settle_time=0.2, prior="default"):
     """One search from above the nominal hole with the hole moved by ``hole_offset`` (dx, dy, m), or
     (dx, dy, dyaw) (the socket also turned by dyaw, rad, about its axis) in a 3-D world.
 
@@ -136,7 +139,7 @@ def run_search_trial(world, policy, hole_offset, *, max_time=None, steps_per_com
     hole = nominal[:2] + np.asarray(hole_offset, float)[:2]
     check_in_workspace(hole, workspace_of(base), "hole")
     dyaw = float(hole_offset[2]) if len(hole_offset) > 2 else 0.0
-    spec = get_world(world, object_offset=(float(hole_offset[0]), float(hole_offset[1]), dyaw))
+    spec = get_world(world, prior=prior, object_offset=(float(hole_offset[0]), float(hole_offset[1]), dyaw))
     budget = float(policy["phases"][0].get("execution", {}).get("timeout", 30.0))
     max_time = budget + 5.0 if max_time is None else float(max_time)
     start = np.array([nominal[0], nominal[1], base.geometry["top_z"] + START_HEIGHT])
@@ -170,8 +173,8 @@ def run_search_trial(world, policy, hole_offset, *, max_time=None, steps_per_com
 
 
 def _trial_job(args):
-    world, policy, offset, label = args
-    return label, run_search_trial(world, policy, offset)
+    world, policy, offset, label, prior = args
+    return label, run_search_trial(world, policy, offset, prior=prior)
 
 
 def _run_jobs(jobs, workers, say):
@@ -180,24 +183,68 @@ def _run_jobs(jobs, workers, say):
     return run_jobs(_trial_job, jobs, workers, say, "bench search")
 
 
-def _summary(rs, note=None):
+def budget_curve(results, budgets, key="time"):
+    """Anytime success: per budget B, the trials that succeeded with ``result[key] <= B``.
+
+    Parameters
+    ----------
+    results : list of dict
+        Trial results (``success``, ``time`` s, ``path_length`` m).
+    budgets : sequence of float
+        Budgets, in the unit of ``key``.
+
+    Returns
+    -------
+    dict
+        ``{str(B): {"successes": k, "success_rate": k/n, "ci95": [lo, hi]}}`` (Wilson 95 %).
+    """
+    out = {}
+    for b in budgets:
+        k = sum(1 for r in results if r["success"] and r[key] <= b + 1e-9)
+        out[_budget_key(b)] = {"successes": k, **rate_with_ci(k, len(results))}
+    return out
+
+
+def _budget_key(b):
+    return f"{b:g}"
+
+
+def _summary(rs, note=None, budgets=(), speed=DEFAULT_SPEED):
     if note is not None:
-        return {"success_rate": None, "trials": 0, "mean_time_success": None, "results": [], "note": note}
+        return {"success_rate": None, "ci95": None, "trials": 0, "mean_time_success": None, "results": [],
+                "note": note}
     ok = [r for r in rs if r["success"]]
-    return {"success_rate": len(ok) / len(rs) if rs else 0.0, "trials": len(rs),
-            "mean_time_success": round(float(np.mean([r["time"] for r in ok])), 3) if ok else None,
-            "results": rs}
+    out = {"success_rate": len(ok) / len(rs) if rs else 0.0, "ci95": rate_with_ci(len(ok), len(rs))["ci95"],
+           "trials": len(rs),
+           "mean_time_success": round(float(np.mean([r["time"] for r in ok])), 3) if ok else None}
+    if budgets:
+        out["by_budget"] = budget_curve(rs, budgets)
+        # the same budgets as path length at the search speed: a method that moves faster gains nothing here
+        out["by_path_m"] = budget_curve(rs, [b * speed for b in budgets], key="path_length")
+    out["results"] = rs
+    return out
 
 
 def bench_search(world="peg_hole_search", trials=30, samples=TSHIX_SAMPLES, methods=METHODS, seed=0, workers=None,
-                 bags=None, n_demos=12, budget=30.0, sweep_samples=(), holes=None, progress=True, staged=False):
-    """Run the benchmark; returns the JSON-ready dict ``{"world", "methods": {NAME: {...}}, ...}``.
+                 bags=None, n_demos=12, budget=30.0, sweep_samples=(), holes=None, progress=True, staged=False,
+                 prior="default", budgets=()):
+    """Run the benchmark; returns the JSON-ready dict ``{"world", "scenario", "methods": {NAME: {...}}, ...}``.
 
-    ``holes`` (list of (dx, dy), m) replaces the seeded draw (tests, bad input). Raises ValueError for an
-    unknown world or method, fewer than 2 search demonstrations, a degenerate distribution or a hole
-    outside the workspace.
+    ``holes`` (list of (dx, dy), m) replaces the seeded draw (tests, bad input). ``prior`` names the
+    hole-position prior (:data:`lmc_sim_bridge.worlds.SEARCH_PRIORS`) of the demonstrations and the trials.
+    ``budgets`` (s): the anytime curve, from the same trials run once with the largest of them (or
+    ``budget``) -- per method ``by_budget`` and ``by_path_m``, with Wilson 95 % intervals. Raises ValueError
+    for an unknown world, prior or method, fewer than 2 search demonstrations, a degenerate distribution, a
+    budget that is not positive or a hole outside the workspace.
     """
-    from lmc_sim_bridge.worlds import get_world
+    from lmc_sim_bridge.worlds import check_prior, get_world
+
+    check_prior(prior)
+    budgets = sorted({float(b) for b in budgets})
+    if any(not math.isfinite(b) or b <= 0 for b in budgets):
+        raise ValueError(f"--budgets: expected positive seconds, got {budgets}")
+    if budgets:
+        budget = budgets[-1]
 
     if world not in SEARCH_WORLDS:
         raise ValueError(f"unknown search world {world!r}; valid: {', '.join(SEARCH_WORLDS)}")
@@ -213,14 +260,14 @@ def bench_search(world="peg_hole_search", trials=30, samples=TSHIX_SAMPLES, meth
     t_start = time.perf_counter()
     spec = get_world(world)
     if holes is None:
-        holes = draw_holes(world, trials, seed + 1)
+        holes = draw_holes(world, trials, seed + 1, prior)
     else:
         holes = [tuple(float(v) for v in h) for h in holes]
     nominal = np.asarray(spec.geometry["nominal_hole"], float)[:2]
     for h in holes:  # before any demonstration or trial runs
         check_in_workspace(nominal + np.asarray(h)[:2], workspace_of(spec), "hole")
     dim = WORLD_DIM.get(world, 2)
-    demos = search_demos(world, n_demos, seed, bags, workers)
+    demos = search_demos(world, n_demos, seed, bags, workers, prior)
     found = sum(bool(d.meta.get("done", True)) for d in demos)
     learner = learn_search(demos, dim, LEARN_DROP_DEPTH.get(world, 2e-3))
     say(f"[bench search] learned from {learner.n_demos_} search demonstrations ({found} found the hole): "
@@ -233,20 +280,20 @@ def bench_search(world="peg_hole_search", trials=30, samples=TSHIX_SAMPLES, meth
             continue
         for i, h in enumerate(holes):
             pol = search_policy(learner, m, samples, seed=seed * 1000 + i, budget=budget, staged=staged)
-            jobs.append((world, pol, h, m))
+            jobs.append((world, pol, h, m, prior))
     for n in sweep_samples:
         for i, h in enumerate(holes):
             pol = search_policy(learner, "tshix", n, seed=seed * 1000 + i, budget=budget, one_tour=True)
-            jobs.append((world, pol, h, f"sweep{int(n)}"))
+            jobs.append((world, pol, h, f"sweep{int(n)}", prior))
     results = _run_jobs(jobs, workers, say)
-    out = {"world": world, "seed": seed, "samples": int(samples), "budget_s": budget, "staged": bool(staged),
+    out = {"world": world, "scenario": prior, "seed": seed, "samples": int(samples), "budget_s": budget, "staged": bool(staged),
            "speed_m_s": DEFAULT_SPEED, "n_demos": int(learner.n_demos_),
            "demos_found": int(found), "distribution": learner.distribution_.to_dict(),
            "start": nominal.tolist(), "methods": {}}
     out["dim"] = int(dim)
     for m in methods:
         out["methods"][m] = (_summary([], note=f"n/a: {m} is a 2-D search, {world} is 3-D (x, y, yaw)")
-                             if m in skipped else _summary(results.get(m, [])))
+                             if m in skipped else _summary(results.get(m, []), budgets=budgets))
     if sweep_samples:
         out["sweep"] = {str(int(n)): {k: v for k, v in _summary(results.get(f"sweep{int(n)}", [])).items()
                                       if k != "results"} for n in sweep_samples}
@@ -257,24 +304,35 @@ def bench_search(world="peg_hole_search", trials=30, samples=TSHIX_SAMPLES, meth
 
 
 # ----------------------------------------------------------------------------------------------- output
+def _pct_ci(r):
+    lo, hi = r["ci95"]
+    return f"{100 * r['success_rate']:.0f}% [{100 * lo:.0f}, {100 * hi:.0f}]"
+
+
 def format_table(result):
     n_holes = max(r["trials"] for r in result["methods"].values())
-    lines = [f"world {result['world']}: {n_holes} holes, "
+    lines = [f"world {result['world']} (prior {result.get('scenario', 'default')}): {n_holes} holes, "
              f"N = {result['samples']} samples, budget {result['budget_s']:.0f} s at 10 mm/s, "
-             f"{result['wall_time_s']:.0f} s wall",
-             f"{'method':<8} {'success':>12} {'mean time s':>12} {'mean path m':>12}"]
+             f"{result['wall_time_s']:.0f} s wall; success with a Wilson 95 % interval",
+             f"{'method':<8} {'success':>22} {'mean time s':>12} {'mean path m':>12}"]
     for m, r in result["methods"].items():
         if r.get("note"):
-            lines.append(f"{m:<8} {'n/a':>12} ({r['note']})")
+            lines.append(f"{m:<8} {'n/a':>22} ({r['note']})")
             continue
         ok = [x for x in r["results"] if x["success"]]
         mean_t = np.mean([x["time"] for x in ok]) if ok else float("nan")
         mean_l = np.mean([x["path_length"] for x in ok]) if ok else float("nan")
-        n_ok = len(ok)
-        lines.append(f"{m:<8} {n_ok:>3}/{r['trials']:<3} {100 * r['success_rate']:>4.0f}% {mean_t:>12.2f} "
-                     f"{mean_l:>12.3f}")
+        cell = f"{len(ok)}/{r['trials']} {_pct_ci(r)}"
+        lines.append(f"{m:<8} {cell:>22} {mean_t:>12.2f} {mean_l:>12.3f}")
+    curves = {m: r["by_budget"] for m, r in result["methods"].items() if r.get("by_budget")}
+    if curves:
+        budgets = list(next(iter(curves.values())))
+        lines.append("success within a time budget (s):")
+        lines.append(f"{'method':<8} " + " ".join(f"{b + ' s':>16}" for b in budgets))
+        for m, c in curves.items():
+            lines.append(f"{m:<8} " + " ".join(f"{_pct_ci(c[b]):>16}" for b in budgets))
     for n, r in result.get("sweep", {}).items():
-        lines.append(f"tshix one tour, N = {n:>4}: {100 * r['success_rate']:.0f}% of {r['trials']}")
+        lines.append(f"tshix one tour, N = {n:>4}: {_pct_ci(r)} of {r['trials']}")
     return "\n".join(lines)
 
 
@@ -313,11 +371,12 @@ def plot_paths(result, out_dir, trials=None):
 
 
 # ---------------------------------------------------------------------------------------------- the CLI
-def _parse_list(text):
+def _parse_list(text, kind=int, option="--sweep-samples"):
     try:
-        return [int(v) for v in text.split(",") if v.strip()]
+        return [kind(v) for v in text.split(",") if v.strip()]
     except ValueError:
-        raise ValueError(f"--sweep-samples: expected comma-separated integers, got {text!r}") from None
+        what = "integers" if kind is int else "numbers"
+        raise ValueError(f"{option}: expected comma-separated {what}, got {text!r}") from None
 
 
 def add_parser(bench_subparsers):
@@ -337,6 +396,11 @@ def add_parser(bench_subparsers):
     c.add_argument("--demos", type=int, default=12, help="search demonstrations to learn from (default 12)")
     c.add_argument("--bags", nargs="*", default=None, help="learn from these bags instead of fresh demos")
     c.add_argument("--budget", type=float, default=30.0, help="search time budget per trial, s (default 30)")
+    c.add_argument("--budgets", default="", metavar="B1,B2,...",
+                   help="anytime curve, e.g. 5,10,15,20,30: success within each budget (s) from one run at the "
+                        "largest; replaces --budget")
+    c.add_argument("--prior", default="default",
+                   help="hole-position prior of demos and trials: default, anisotropic, bimodal or wide")
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--workers", type=int, default=None, help="parallel trials (default: the cores)")
     c.add_argument("--json", default=None, metavar="OUT")
@@ -349,7 +413,7 @@ def _cmd(a):
     res = bench_search(a.world, trials=a.trials, samples=a.samples,
                        methods=[m for m in a.methods.split(",") if m], seed=a.seed, workers=a.workers,
                        bags=a.bags, n_demos=a.demos, budget=a.budget, sweep_samples=_parse_list(a.sweep_samples),
-                       staged=a.staged)
+                       staged=a.staged, prior=a.prior, budgets=_parse_list(a.budgets, float, "--budgets"))
     print(format_table(res))
     if a.json:
         write_json(res, a.json)

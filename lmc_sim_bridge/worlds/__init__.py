@@ -25,13 +25,14 @@ from lmc_sim_bridge.worlds.bores import LugToolSpec, make_coupler, make_peg_hole
 from lmc_sim_bridge.worlds.catalog import BUILDERS, WORLDS, get_world
 from lmc_sim_bridge.worlds.plates import make_funnel, make_valley, make_valley_slide
 from lmc_sim_bridge.worlds.search import (PLUG_YAW_STD, SEARCH_OFFSET_CORR, SEARCH_OFFSET_MAX_SIGMA,
-                                          SEARCH_OFFSET_STD, KeyedPegSpec, draw_plug_offset,
+                                          SEARCH_OFFSET_STD, SEARCH_PRIORS, KeyedPegSpec, check_prior,
+                                          draw_plug_offset, search_offset_mean,
                                           draw_search_offset, make_peg_hole_search, make_plug_socket,
                                           search_offset_cov)
 
 __all__ = [
     "BUILDERS", "Body", "DIR_KEYS", "DIR_LIST_KEYS", "KeyedPegSpec", "LugToolSpec", "PLUG_YAW_STD",
-    "POINT_KEYS", "SEARCH_OFFSET_CORR", "SEARCH_OFFSET_MAX_SIGMA", "SEARCH_OFFSET_STD", "SQRT1_2",
+    "POINT_KEYS", "SEARCH_OFFSET_CORR", "SEARCH_OFFSET_MAX_SIGMA", "SEARCH_OFFSET_STD", "SEARCH_PRIORS", "check_prior", "search_offset_mean", "SQRT1_2",
     "SUCCESS_TESTS", "StartRegion", "TASK_X", "TOOL_DOWN", "ToolSpec", "WORLDS", "WorldSpec",
     "draw_plug_offset", "draw_search_offset", "get_world", "goal_test", "make_coupler", "make_free",
     "make_funnel", "make_peg_hole", "make_peg_hole_search", "make_plug_socket", "make_table", "make_valley",

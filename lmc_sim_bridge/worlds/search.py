@@ -35,21 +35,80 @@ class _SearchWorldSpec(WorldSpec):
         return math.hypot(rel[0], rel[1]) < g["hole_radius"] and -rel[2] > g["goal_depth"]
 
 
-def search_offset_cov():
-    """array-like 2x2 (nested tuples): covariance of the true hole around the nominal one, m^2."""
+def _rotated_cov(std, angle_deg):
+    """2x2 covariance (nested tuples, m^2) with principal stds ``std`` (m), its first axis ``angle_deg`` from
+    world x."""
+    a = math.radians(angle_deg)
+    c, s = math.cos(a), math.sin(a)
+    r = np.array([[c, -s], [s, c]])
+    cov = r @ np.diag(np.square(std)) @ r.T
+    return tuple(tuple(float(v) for v in row) for row in cov)
+
+
+def _default_cov():
     sx, sy = SEARCH_OFFSET_STD
     c = SEARCH_OFFSET_CORR * sx * sy
     return ((sx * sx, c), (c, sy * sy))
 
 
-def draw_search_offset(rng, max_sigma=SEARCH_OFFSET_MAX_SIGMA):
-    """One (dx, dy) hole (or belief) offset from N(0, :func:`search_offset_cov`) within ``max_sigma``, m."""
-    cov = np.asarray(search_offset_cov())
+#: hole-position priors of the search worlds (the ``prior`` world option): a Gaussian mixture of the hole
+#: offset from the nominal hole, ``((weight, mean (m), cov (m^2)), ...)``, each component cut off at
+#: ``SEARCH_OFFSET_MAX_SIGMA`` of its own Mahalanobis radius.
+#:
+#: * ``default`` -- std 8 mm along x, 6 mm along y, correlation 0.3;
+#: * ``anisotropic`` -- std 16 mm and 4 mm (ratio 4) along axes turned 30 degrees from x: a hole known well
+#:   across a slot and poorly along it;
+#: * ``bimodal`` -- two candidate positions 24 mm apart along x, std 3 mm each: demonstrations made on two
+#:   fixtures;
+#: * ``wide`` -- the default's stds doubled (four times the area to cover in the same budget).
+SEARCH_PRIORS = {
+    "default": ((1.0, (0.0, 0.0), _default_cov()),),
+    "anisotropic": ((1.0, (0.0, 0.0), _rotated_cov((0.016, 0.004), 30.0)),),
+    "bimodal": ((0.5, (-0.012, 0.0), _rotated_cov((0.003, 0.003), 0.0)),
+                (0.5, (0.012, 0.0), _rotated_cov((0.003, 0.003), 0.0))),
+    "wide": ((1.0, (0.0, 0.0), tuple(tuple(4.0 * v for v in row) for row in _default_cov())),),
+}
+
+
+def check_prior(prior):
+    """``prior`` if it names a :data:`SEARCH_PRIORS` entry, else ValueError listing them."""
+    if prior not in SEARCH_PRIORS:
+        raise ValueError(f"unknown search prior {prior!r}; priors: {', '.join(SEARCH_PRIORS)}")
+    return prior
+
+
+def search_offset_cov(prior="default"):
+    """array-like 2x2 (nested tuples): covariance of the true hole around the nominal one, m^2 (of the whole
+    mixture for a multi-modal ``prior``, its moments matched)."""
+    comps = SEARCH_PRIORS[check_prior(prior)]
+    if len(comps) == 1:
+        return comps[0][2]
+    w = np.array([c[0] for c in comps])
+    mu = np.array([c[1] for c in comps])
+    m = w @ mu
+    cov = sum(wk * (np.asarray(ck) + np.outer(mk - m, mk - m)) for wk, mk, ck in zip(w, mu, (c[2] for c in comps)))
+    return tuple(tuple(float(v) for v in row) for row in cov)
+
+
+def search_offset_mean(prior="default"):
+    """(dx, dy) mean of the hole offset under ``prior``, m."""
+    comps = SEARCH_PRIORS[check_prior(prior)]
+    return tuple(float(v) for v in sum(c[0] * np.asarray(c[1], float) for c in comps))
+
+
+def draw_search_offset(rng, max_sigma=SEARCH_OFFSET_MAX_SIGMA, prior="default"):
+    """One (dx, dy) hole (or belief) offset from the ``prior`` mixture (:data:`SEARCH_PRIORS`), each component
+    cut off at ``max_sigma`` of its Mahalanobis radius, m."""
+    comps = SEARCH_PRIORS[check_prior(prior)]
+    # one component draws no index: the default's random stream stays what it always was
+    k = 0 if len(comps) == 1 else int(rng.choice(len(comps), p=[c[0] for c in comps]))
+    _, mean, cov = comps[k]
+    mean, cov = np.asarray(mean, float), np.asarray(cov, float)
     inv = np.linalg.inv(cov)
     while True:
         d = rng.multivariate_normal(np.zeros(2), cov)
         if d @ inv @ d <= max_sigma ** 2:
-            return float(d[0]), float(d[1])
+            return float(mean[0] + d[0]), float(mean[1] + d[1])
 
 
 def _plate_frame(c, r_in, wall, plate_half, depth, rgba):
@@ -70,14 +129,17 @@ def _plate_frame(c, r_in, wall, plate_half, depth, rgba):
 
 @records_params
 def make_peg_hole_search(mu=0.2, top_z=0.10, peg_radius=0.0165, peg_length=0.080, clearance=0.00025,
-                         depth=0.035, n_segments=32, wall=0.015, plate_half=0.09, goal_depth=0.005):
+                         depth=0.035, n_segments=32, wall=0.015, plate_half=0.09, goal_depth=0.005,
+                         prior="default"):
     """A plate with a round hole and **no chamfer** (radius peg_radius + clearance, ``depth`` deep), for the
     blindfolded search: ``n_segments`` wall boxes tangent to the hole circle reaching the top face, a square
     plate (``plate_half`` m half size) framing them, a floor. Tool: a flat-ended cylinder peg of the same
     radius as in ``peg_hole`` (the capsule's round tip would centre itself from 16 mm away, no search
     needed); TCP = the centre of its end face. Success: the end face more than ``goal_depth`` below the top
     face, inside the hole. The true hole position of a trial is an ``object_offset`` (see
-    :func:`draw_search_offset`)."""
+    :func:`draw_search_offset`), drawn from ``prior`` (:data:`SEARCH_PRIORS`), which the search teacher's
+    demonstrations follow too."""
+    check_prior(prior)
     tool = ToolSpec(kind="flat_peg", tcp_offset=peg_length, radius=peg_radius)
     c = (TASK_X, 0.0, top_z)
     r_in = peg_radius + clearance
@@ -92,7 +154,7 @@ def make_peg_hole_search(mu=0.2, top_z=0.10, peg_radius=0.0165, peg_length=0.080
         geometry={"kind": "peg_hole_search", "hole_center": c, "hole_axis": (0.0, 0.0, -1.0),
                   "hole_radius": r_in, "peg_radius": peg_radius, "clearance": clearance, "depth": depth,
                   "goal_depth": goal_depth, "pivot": c, "n_segments": n_segments, "top_z": top_z,
-                  "nominal_hole": c, "plate_half": plate_half,
+                  "nominal_hole": c, "plate_half": plate_half, "prior": prior,
                   "offset_std": SEARCH_OFFSET_STD, "offset_corr": SEARCH_OFFSET_CORR},
         start=StartRegion((TASK_X, 0.0, top_z + 0.01), (0.0, 0.0, 0.0)),
         success="peg end face inside the hole, more than goal_depth below the plate's top face",
@@ -122,10 +184,10 @@ class KeyedPegSpec(ToolSpec):
     key_low: float = 0.003
 
 
-def draw_plug_offset(rng, max_sigma=SEARCH_OFFSET_MAX_SIGMA, yaw_std=PLUG_YAW_STD):
+def draw_plug_offset(rng, max_sigma=SEARCH_OFFSET_MAX_SIGMA, yaw_std=PLUG_YAW_STD, prior="default"):
     """One (dx, dy, dyaw) socket (or belief) offset: (dx, dy) as :func:`draw_search_offset`, dyaw from
     N(0, yaw_std^2) within ``max_sigma`` std (m, m, rad)."""
-    dx, dy = draw_search_offset(rng, max_sigma)
+    dx, dy = draw_search_offset(rng, max_sigma, prior)
     while True:
         a = float(rng.normal(0.0, yaw_std))
         if abs(a) <= max_sigma * yaw_std:
@@ -149,7 +211,7 @@ class _PlugSocketWorldSpec(WorldSpec):
 def make_plug_socket(mu=0.2, top_z=0.10, peg_radius=0.0165, peg_length=0.080, clearance=0.00025,
                      depth=0.035, n_segments=32, wall=0.015, plate_half=0.09, goal_depth=0.005,
                      key_low=0.003, key_length=0.004, key_half_width=0.001, key_half_height=0.002,
-                     slot_segments=3, slot_yaw_deg=180.0):
+                     slot_segments=3, slot_yaw_deg=180.0, prior="default"):
     """A keyed plug and socket, no chamfer, for the 3-D (x, y, yaw) blindfolded search.
 
     The socket is ``peg_hole_search``'s plate and bore (radius peg_radius + clearance, ``depth`` deep) with a
@@ -160,7 +222,9 @@ def make_plug_socket(mu=0.2, top_z=0.10, peg_radius=0.0165, peg_length=0.080, cl
     the key stands on the top face ("a pin touches"); only turning the key over the keyway (1 rotation)
     lets it go deeper than ``goal_depth``. Success: end face inside the bore, more than ``goal_depth`` below
     the top face. A trial's socket pose is an ``object_offset`` (dx, dy, dyaw) (:func:`draw_plug_offset`);
-    the key is aligned at a tool yaw of ``slot_yaw`` + dyaw (``geometry["slot_half_yaw"]``: the tolerance)."""
+    the key is aligned at a tool yaw of ``slot_yaw`` + dyaw (``geometry["slot_half_yaw"]``: the tolerance);
+    (dx, dy) follow ``prior`` (:data:`SEARCH_PRIORS`)."""
+    check_prior(prior)
     tool = KeyedPegSpec(tcp_offset=peg_length, radius=peg_radius, key_length=key_length,
                         key_half_width=key_half_width, key_half_height=key_half_height, key_low=key_low)
     assert key_low + 0.0015 <= goal_depth, "the key must stop the plug above goal_depth"
@@ -191,7 +255,7 @@ def make_plug_socket(mu=0.2, top_z=0.10, peg_radius=0.0165, peg_length=0.080, cl
         geometry={"kind": "plug_socket", "hole_center": c, "hole_axis": (0.0, 0.0, -1.0),
                   "hole_radius": r_in, "peg_radius": peg_radius, "clearance": clearance, "depth": depth,
                   "goal_depth": goal_depth, "pivot": c, "n_segments": n_segments, "top_z": top_z,
-                  "nominal_hole": c, "plate_half": plate_half, "slot_yaw": slot_yaw,
+                  "nominal_hole": c, "plate_half": plate_half, "slot_yaw": slot_yaw, "prior": prior,
                   "slot_half_yaw": slot_half_yaw, "keyway_depth": keyway_depth, "key_low": key_low,
                   "offset_std": SEARCH_OFFSET_STD, "offset_corr": SEARCH_OFFSET_CORR,
                   "yaw_std": PLUG_YAW_STD, "rotation_axis": (0.0, 0.0, 1.0)},
