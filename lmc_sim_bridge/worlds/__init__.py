@@ -32,7 +32,8 @@ from lmc_sim_bridge.worlds.search import (PLUG_YAW_STD, SEARCH_OFFSET_CORR, SEAR
 
 __all__ = [
     "BUILDERS", "Body", "DIR_KEYS", "DIR_LIST_KEYS", "KeyedPegSpec", "LugToolSpec", "PLUG_YAW_STD",
-    "POINT_KEYS", "SEARCH_OFFSET_CORR", "SEARCH_OFFSET_MAX_SIGMA", "SEARCH_OFFSET_STD", "SEARCH_PRIORS", "check_prior", "search_offset_mean", "SQRT1_2",
+    "POINT_KEYS", "SEARCH_OFFSET_CORR", "SEARCH_OFFSET_MAX_SIGMA", "SEARCH_OFFSET_STD", "SEARCH_PRIORS", "SQRT1_2",
+    "check_prior", "search_offset_mean",
     "SUCCESS_TESTS", "StartRegion", "TASK_X", "TOOL_DOWN", "ToolSpec", "WORLDS", "WorldSpec",
     "draw_plug_offset", "draw_search_offset", "get_world", "goal_test", "make_coupler", "make_free",
     "make_funnel", "make_peg_hole", "make_peg_hole_search", "make_plug_socket", "make_table", "make_valley",
