@@ -7,9 +7,16 @@
   open loop from the new start as the equilibrium trajectory (:class:`DMPController`).
 * ``stiff`` -- the LMC's directions and speeds with stiffness on every axis (:func:`stiffen_phase`,
   :class:`StiffController`): what compliance buys.
+* ``replay+compliance``, ``dmp+compliance`` -- the same references tracked with the policy phase's *learned*
+  stiffness and damping (soft along its compliant axes) instead of stiff gains: the strongest fair version
+  of a trajectory method, given the compliance LMC learned; what remains of LMC's advantage is its learned
+  direction (the equilibrium moves along the intended direction from wherever the tool is).
+* ``dmp-oracle`` -- ``dmp+compliance`` whose goal is moved with the task object (the trial's perturbation,
+  which no real method knows): a ceiling, labelled as an oracle.
 
 The trajectory baselines use the stiffened gains of the policy phase (a trajectory needs stiffness on every
-axis to be followed), its damping and its ``force_limit`` / ``torque_limit`` / ``timeout`` / stall settings.
+axis to be followed) unless ``compliance`` is set, its damping and its ``force_limit`` / ``torque_limit`` /
+``timeout`` / stall settings.
 They end with ``goal`` when the trajectory is over and the TCP has settled (slower than the stall speeds for
 ``stall_time``), ``stalled`` when stuck in contact before that, or ``timeout``.
 """
@@ -94,16 +101,17 @@ def interpolate_pose(t_query, t, position, quat_xyzw):
 class TrajectoryController:
     """A time-indexed equilibrium trajectory under the impedance law (base of the replay and DMP baselines).
 
-    Subclasses implement ``_plan(position, quat_xyzw) -> (t, position (n, 3), quat_xyzw (n, 4))`` with ``t``
+    ``compliance=True`` tracks it with the policy phase's own (learned) stiffness and damping, else with
+    :func:`stiffen_phase` of it. Subclasses implement ``_plan(position, quat_xyzw) -> (t, position (n, 3), quat_xyzw (n, 4))`` with ``t``
     from 0, called by :meth:`reset`. The API is that of :class:`~lmc_control.lmc_controller.LMCController`.
     """
 
-    def __init__(self, policy_phase, **overrides):
+    def __init__(self, policy_phase, compliance=False, **overrides):
         self.phase = policy_phase
         self.params = execution_params(policy_phase, **overrides)
-        stiff = stiffen_phase(policy_phase)
-        self.trans = motion_gains(stiff["translation"], "translation")
-        self.rot = motion_gains(stiff["rotation"], "rotation")
+        gains = policy_phase if compliance else stiffen_phase(policy_phase)
+        self.trans = motion_gains(gains["translation"], "translation")
+        self.rot = motion_gains(gains["rotation"], "rotation")
         self.done, self.reason, self.saturated, self.phase_time = False, None, False, 0.0
         self.position_d = self.quat_d_xyzw = None
 
@@ -163,8 +171,8 @@ class ReplayController(TrajectoryController):
         Execution settings (``lmc_control.execution.DEFAULT_EXECUTION`` keys).
     """
 
-    def __init__(self, demos, policy_phase, demo_index=0, **overrides):
-        super().__init__(policy_phase, **overrides)
+    def __init__(self, demos, policy_phase, demo_index=0, compliance=False, **overrides):
+        super().__init__(policy_phase, compliance, **overrides)
         d = demos[demo_index]
         self.demo_t = d.t - d.t[0]
         self.demo_dp = d.position_world - d.position_world[0]
@@ -199,6 +207,8 @@ class DMPController(TrajectoryController):
         s, step of the open-loop rollout (the equilibrium is interpolated between steps).
     goal_position, goal_quat_xyzw : array, optional
         Override the goal (default: mean end position of the demos; end orientation of the first demo).
+    compliance : bool
+        Track with the policy phase's learned gains (see :class:`TrajectoryController`).
     **overrides
         Execution settings (``lmc_control.execution.DEFAULT_EXECUTION`` keys).
 
@@ -209,14 +219,14 @@ class DMPController(TrajectoryController):
     """
 
     def __init__(self, demos, policy_phase, n_weights_per_dim=10, dt=0.01, goal_position=None,
-                 goal_quat_xyzw=None, **overrides):
+                 goal_quat_xyzw=None, compliance=False, **overrides):
         try:
             from movement_primitives.dmp import CartesianDMP
         except ImportError as exc:  # movement-primitives declares pytransform3d only under its "all" extra
             raise ImportError(f"the dmp baseline needs movement-primitives and pytransform3d ({exc}); "
                               "pip install movement-primitives pytransform3d") from exc
 
-        super().__init__(policy_phase, **overrides)
+        super().__init__(policy_phase, compliance, **overrides)
         self.execution_time_ = float(np.mean([d.t[-1] - d.t[0] for d in demos]))
         self.dmp = CartesianDMP(execution_time=self.execution_time_, dt=dt, n_weights_per_dim=n_weights_per_dim)
         weights = []
@@ -241,22 +251,69 @@ class DMPController(TrajectoryController):
         return np.asarray(t, float), y[:, :3], continuous_quaternions(_wxyz_to_xyzw(y[:, 3:]))
 
 
-METHODS = ("lmc", "replay", "dmp", "stiff")
-"""Methods of the convergence benchmark."""
+METHODS = ("lmc", "replay", "dmp", "stiff", "replay+compliance", "dmp+compliance")
+"""Methods of the convergence benchmark (its default set)."""
+
+ORACLES = ("dmp-oracle",)
+"""Methods that know what no real method knows (the trial's object perturbation): ceilings, not baselines."""
+
+ALL_METHODS = METHODS + ORACLES
 
 
-def make_controller(method, policy_phase, demos=None, **overrides):
-    """A controller for one benchmark method: ``lmc``, ``replay``, ``dmp`` or ``stiff``.
+def moved_with_object(position, quat_xyzw, object_offset, pivot):
+    """A pose carried along with the task object: turned by ``dyaw`` about world z through ``pivot``, then
+    shifted by ``(dx, dy)``.
 
-    ``demos`` (list of Demo) is needed by ``replay`` and ``dmp``. ValueError lists the valid methods.
+    Parameters
+    ----------
+    position : array, shape (3,)
+        World, m.
+    quat_xyzw : array, shape (4,)
+        World orientation.
+    object_offset : (dx, dy, dyaw)
+        m, m, rad (as :func:`lmc_sim_bridge.worlds.perturbed`).
+    pivot : array, shape (3,)
+        World, m.
+
+    Returns
+    -------
+    position : array, shape (3,)
+    quat_xyzw : array, shape (4,)
+    """
+    dx, dy, dyaw = (float(v) for v in object_offset)
+    c, s = np.cos(dyaw), np.sin(dyaw)
+    rel = np.asarray(position, float) - np.asarray(pivot, float)
+    out = np.asarray(pivot, float) + np.array([c * rel[0] - s * rel[1], s * rel[0] + c * rel[1], rel[2]])
+    out[:2] += (dx, dy)
+    qz = np.array([0.0, 0.0, np.sin(0.5 * dyaw), np.cos(0.5 * dyaw)])
+    return out, quat_normalize(quat_multiply(qz, quat_xyzw))
+
+
+def make_controller(method, policy_phase, demos=None, object_offset=None, pivot=None, **overrides):
+    """A controller for one benchmark method (:data:`ALL_METHODS`).
+
+    ``demos`` (list of Demo) is needed by the trajectory methods; ``object_offset`` (dx, dy, dyaw) and
+    ``pivot`` (world, m) of the trial's perturbed object by ``dmp-oracle`` only (every other method ignores
+    them). ValueError lists the valid methods.
     """
     if method == "lmc":
         return LMCController(policy_phase, **overrides)
     if method == "stiff":
         return StiffController(policy_phase, **overrides)
-    if method in ("replay", "dmp"):
+    base, _, variant = method.partition("+")
+    if method == "dmp-oracle":
+        base, variant = "dmp", "compliance"
+    if base in ("replay", "dmp") and variant in ("", "compliance"):
         if not demos:
             raise ValueError(f"method {method!r} needs the demonstrations")
-        cls = ReplayController if method == "replay" else DMPController
-        return cls(demos, policy_phase, **overrides)
-    raise ValueError(f"unknown method {method!r}; valid: {', '.join(METHODS)}")
+        kw = dict(overrides, compliance=variant == "compliance")
+        if base == "replay":
+            return ReplayController(demos, policy_phase, **kw)
+        if method == "dmp-oracle":
+            if object_offset is None or pivot is None:
+                raise ValueError("method 'dmp-oracle' needs the trial's object_offset and the world's pivot")
+            goal = np.mean([d.position_world[-1] for d in demos], axis=0)
+            kw["goal_position"], kw["goal_quat_xyzw"] = moved_with_object(goal, demos[0].quat_xyzw[-1],
+                                                                          object_offset, pivot)
+        return DMPController(demos, policy_phase, **kw)
+    raise ValueError(f"unknown method {method!r}; valid: {', '.join(ALL_METHODS)}")

@@ -71,3 +71,34 @@ def test_unknown_method_lists_valid_ones(valley_demos):
         bl.make_controller("teleport", valley_phase(), valley_demos)
     with pytest.raises(ValueError, match="needs the demonstrations"):
         bl.make_controller("dmp", valley_phase())
+
+
+def test_compliance_variants_track_with_the_learned_gains(valley_demos):
+    ph = valley_phase()
+    for base in ("replay", "dmp"):
+        stiff_c = bl.make_controller(base, ph, valley_demos)
+        soft_c = bl.make_controller(f"{base}+compliance", ph, valley_demos)
+        ax = np.asarray(ph["translation"]["compliant_axes"][0])
+        assert ax @ stiff_c.trans["stiffness"] @ ax > 100.0  # stiffened along the compliant axis
+        assert ax @ soft_c.trans["stiffness"] @ ax == pytest.approx(ax @ np.asarray(ph["translation"]["stiffness"]) @ ax)
+    # with the object moved, the compliant DMP reference slides into the real bottom like the LMC
+    start = [0.05, 0.0, 0.09]
+    shifted = lambda p, v: valley_force(p, v, center_x=0.015)  # noqa: E731
+    soft, _ = simulate(bl.make_controller("dmp+compliance", ph, valley_demos), start, env=shifted)
+    stiff, _ = simulate(bl.make_controller("dmp", ph, valley_demos), start, env=shifted)
+    assert abs(soft["position"][0] - 0.015) < 0.003 and abs(stiff["position"][0] - 0.015) > 0.005
+
+
+def test_dmp_oracle_goal_moves_with_the_object(valley_demos):
+    goal = np.mean([d.position_world[-1] for d in valley_demos], axis=0)
+    pivot = np.array([0.0, 0.0, 0.0])
+    c = bl.make_controller("dmp-oracle", valley_phase(), valley_demos, object_offset=(0.015, -0.01, 0.0),
+                           pivot=pivot)
+    np.testing.assert_allclose(c.goal_position, goal + [0.015, -0.01, 0.0], atol=1e-12)
+    p, q = bl.moved_with_object([1.0, 0.0, 0.2], [0.0, 0.0, 0.0, 1.0], (0.0, 0.0, np.pi / 2), [0.0, 0.0, 0.0])
+    np.testing.assert_allclose(p, [0.0, 1.0, 0.2], atol=1e-12)
+    np.testing.assert_allclose(q, [0.0, 0.0, np.sqrt(0.5), np.sqrt(0.5)], atol=1e-12)
+    with pytest.raises(ValueError, match="needs the trial's object_offset"):
+        bl.make_controller("dmp-oracle", valley_phase(), valley_demos)
+    with pytest.raises(ValueError, match="valid: .*dmp\\+compliance, dmp-oracle"):
+        bl.make_controller("dmp+stiffness", valley_phase(), valley_demos)
