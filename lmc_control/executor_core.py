@@ -9,6 +9,12 @@ missing feedback), ``stopped`` (by request or because the measured force passed 
 other than ``running``/``done`` commands a zero wrench, and so does stale feedback. The feedback rules are
 :class:`~lmc_control.safety.Watchdog`'s; a controller that fails on numbers anyway (an error it raises)
 faults the run with its message instead of ending the process.
+
+``command_interface``: ``wrench`` (the default) commands the controllers' wrench (eq. 2.3 through eq. 2.5);
+``velocity`` turns the same wrench into the twist of eq. 2.4 (:func:`lmc_control.velocity.velocity_reference`,
+every phase's damping must then be positive definite), for a robot that takes velocity commands. The safe
+command is the zero of whichever it is (a zero twist holds a velocity-controlled robot still); the fail-safe
+rules do not change.
 """
 from __future__ import annotations
 
@@ -17,6 +23,7 @@ import numpy as np
 from lmc_control.execution import parse_overrides
 from lmc_control.runner import PolicyRunner
 from lmc_control.safety import FAULT, OK, STOP, ZERO, Watchdog
+from lmc_control.velocity import check_damping, check_interface, controller_damping, velocity_reference
 from lmc_msgs_py.names import FT_WRENCH, TCP_POSE, TCP_TWIST, WORLD_FRAME
 from lmc_msgs_py.policy import load_policy
 
@@ -32,6 +39,8 @@ SETTINGS = {
     "frame": (WORLD_FRAME, "required header.frame_id of all feedback"),
     "lockstep": (False, "one update and one wrench_command per complete feedback set"),
     "execution": ("", "YAML mapping overriding the policy's execution settings, e.g. '{leash: 0.01}'"),
+    "command_interface": ("wrench", "what the robot takes: wrench (wrench_command, eq. 2.3) or velocity "
+                                    "(twist_command, eq. 2.4; every phase's damping positive definite)"),
 }
 """The executor node's parameters, ``name: (default, description)``: what :meth:`ExecutorCore.from_settings`
 takes (``rate`` and ``lockstep`` are the node's, checked here too)."""
@@ -57,13 +66,24 @@ class ExecutorCore:
         Staleness judged by stamps within a feedback set, not by arrival time.
     controller_factory : callable, optional
         Phase controller factory (default by phase kind); see PolicyRunner.
+    command_interface : {"wrench", "velocity"}
+        What :meth:`step` returns: the wrench, or the twist of eq. 2.4 (ValueError naming the phase's damping
+        when it is not positive definite).
     **overrides
         Execution settings for every phase (``lmc_control.execution.DEFAULT_EXECUTION`` keys).
     """
 
     def __init__(self, policy, *, max_force=50.0, stale_timeout=0.05, startup_timeout=1.0, frame="world",
-                 lockstep=False, controller_factory=None, **overrides):
+                 lockstep=False, controller_factory=None, command_interface="wrench", **overrides):
         self.runner = PolicyRunner(policy, controller_factory, **overrides)
+        self.command_interface = check_interface(command_interface)
+        self._damping = None  # per phase (D_f, D_o), checked positive definite, in velocity mode
+        if command_interface == "velocity":
+            self._damping = []
+            for i, c in enumerate(self.runner.controllers):
+                d_f, d_o = controller_damping(c)
+                self._damping.append((check_damping(d_f, f"phases[{i}].translation.damping"),
+                                      check_damping(d_o, f"phases[{i}].rotation.damping")))
         self.lockstep = bool(lockstep)
         self.stale_timeout = stale_timeout
         self.watchdog = Watchdog(FEEDBACK_TOPICS, 0.0 if lockstep else stale_timeout, startup_timeout,
@@ -85,8 +105,8 @@ class ExecutorCore:
         ----------
         settings : dict
             ``policy`` (path), ``rate`` (Hz, only checked here), ``max_force``, ``stale_timeout``,
-            ``startup_timeout``, ``frame``, ``lockstep`` and ``execution`` (YAML overrides, see
-            :func:`~lmc_control.execution.parse_overrides`).
+            ``startup_timeout``, ``frame``, ``lockstep``, ``execution`` (YAML overrides, see
+            :func:`~lmc_control.execution.parse_overrides`) and ``command_interface`` (default wrench).
 
         Raises
         ------
@@ -103,7 +123,8 @@ class ExecutorCore:
             overrides = parse_overrides(settings["execution"])
             return cls(load_policy(path), max_force=settings["max_force"], stale_timeout=settings["stale_timeout"],
                        startup_timeout=settings["startup_timeout"], frame=settings["frame"],
-                       lockstep=settings["lockstep"], **overrides)
+                       lockstep=settings["lockstep"],
+                       command_interface=settings.get("command_interface", "wrench"), **overrides)
         except Exception as exc:  # noqa: BLE001 -- any failure is a refusal that names the file
             text = " ".join(str(exc).split())
             if not isinstance(exc, ValueError):  # YAMLError, MemoryError, RecursionError, ...
@@ -169,7 +190,8 @@ class ExecutorCore:
                 self.state = "stopped" if v.action == STOP else "fault"
 
     def step(self, now, t=None):
-        """One control update; returns the wrench to command (shape (6,), world, at the TCP).
+        """One control update; returns the command (shape (6,), world, at the TCP): the wrench (N, N m), or
+        in velocity mode the twist (m/s, rad/s). Zero whenever the run may not command.
 
         Parameters
         ----------
@@ -198,12 +220,15 @@ class ExecutorCore:
                 self.runner.reset(position, quat, t)
                 self.state = "running"
             w = self.runner.update(t, position, quat, lin, ang, force, torque)
+            if self._damping is not None:
+                w = velocity_reference(w, lin, ang, force, torque, *self._damping[self.runner.phase])
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
             self.watchdog.latch(FAULT, f"controller failed: {exc}")
             self.state = "fault"
             return ZERO_WRENCH.copy()
         if not np.all(np.isfinite(w)):
-            self.watchdog.latch(FAULT, f"controller commanded a non-finite wrench {np.round(w, 3).tolist()}")
+            what = "wrench" if self._damping is None else "twist"
+            self.watchdog.latch(FAULT, f"controller commanded a non-finite {what} {np.round(w, 3).tolist()}")
             self.state = "fault"
             return ZERO_WRENCH.copy()
         if self.runner.done:
@@ -213,15 +238,17 @@ class ExecutorCore:
     def status(self):
         """Plain dict for the status topic.
 
-        Keys: ``state`` (run state), ``phase`` (index), ``phase_name``, ``time_in_phase`` (s), ``last_fault``
-        (str or None, kept after a transient fault), ``holding`` (zero wrench now because of stale feedback),
-        ``reason`` (why the phase ended), ``saturated``, ``stale_count``, ``switches`` (phase changes since
-        the start, int) and ``last_switch`` (``{"t": s, "from": phase, "to": phase, "source": "filter" |
-        "sequence"}`` or None; see :class:`~lmc_control.runner.PolicyRunner`).
+        Keys: ``state`` (run state), ``command_interface`` (wrench or velocity), ``phase`` (index),
+        ``phase_name``, ``time_in_phase`` (s), ``last_fault`` (str or None, kept after a transient fault),
+        ``holding`` (zero command now because of stale feedback), ``reason`` (why the phase ended),
+        ``saturated``, ``stale_count``, ``switches`` (phase changes since the start, int) and
+        ``last_switch`` (``{"t": s, "from": phase, "to": phase, "source": "filter" | "sequence"}`` or None;
+        see :class:`~lmc_control.runner.PolicyRunner`).
         """
         r = self.runner
         last = r.last_switch
-        return {"state": self.state, "phase": r.phase, "phase_name": r.phase_name,
+        return {"state": self.state, "command_interface": self.command_interface, "phase": r.phase,
+                "phase_name": r.phase_name,
                 "time_in_phase": round(float(r.phase_time), 4), "last_fault": self.last_fault,
                 "reason": r.current.reason if self.state in ("running", "done") else None,
                 "holding": self.holding, "saturated": bool(getattr(r.current, "saturated", False)),

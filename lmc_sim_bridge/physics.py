@@ -9,11 +9,20 @@ One :class:`World` = one ``BulletClient`` (passed explicitly, no global client),
 dynamically consistent null-space projector (refreshed every ``null_refresh`` steps). The teacher's wrench
 acts at the handle (the flange, wrist side of the sensor), so the F/T sensor does not see it (METHODS eq. 3.1).
 
+A robot with ``command_interface="velocity"`` takes a twist instead (a velocity-controlled arm, eq. 2.4): the
+twist command, delayed by ``command_delay`` and passed through a first-order lag of time constant
+``velocity_lag``, becomes joint velocities ``qdot_ref = J^+ [v; w]`` (damped least squares) that PyBullet's
+joint velocity motors track, each limited to ``servo_torque_limit``, on top of ``ID(q, qdot, 0)``. With no
+lag and no delay that is an ideal inner loop (the motors reach the reference within a step unless a limit or a
+contact stops them). The F/T sensor can carry a noise model (:mod:`lmc_sim_bridge.sensor_noise`), and the
+world's static bodies a soft contact (``contact_stiffness``, ``contact_damping``).
+
 The hot loop avoids numpy on tiny arrays (numpy's per-call overhead on 3- and 4-vectors costs more than the
 arithmetic): plain floats and tuples, one PyBullet call per quantity, bound to the client id.
 """
 from __future__ import annotations
 
+import collections
 import contextlib
 import functools
 import math
@@ -28,6 +37,7 @@ import pybullet_data
 from pybullet_utils import bullet_client
 
 from lmc_msgs_py.rotations import cross_tuple, quat_to_matrix_tuple
+from lmc_sim_bridge.sensor_noise import FTNoise, NoiseSpec
 from lmc_sim_bridge.worlds import ToolSpec, WorldSpec, get_world, perturbed
 
 GRAVITY = (0.0, 0.0, -9.81)
@@ -40,6 +50,9 @@ MAX_REACH = 2.0  # m from the base: beyond every TCP pose of the iiwa (0.8 m fla
 MAX_TOOL_MASS = 20.0  # kg: beyond the iiwa 14's payload (14 kg)
 MAX_TCP_OFFSET = 1.0  # m from the flange
 MAX_DT = 0.01  # s, the longest physics step (the control and the F/T sensor assume ~1 ms)
+IIWA14_TORQUE_LIMITS = (320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0)  # N m, KUKA LBR iiwa 14 R820 data sheet
+COMMAND_INTERFACES = ("wrench", "velocity")
+SERVO_ZETA = 1.0  # damping ratio of the joint velocity servo (critically damped: no overshoot)
 
 
 @dataclass
@@ -63,6 +76,18 @@ class RobotSpec:
         (:func:`clamp_wrench`). 200 N / 30 N m: far above what a controller asks in a valid run (the executor
         saturates at 30 N / 3 N m by default, a teacher pushes ~10 N), low enough that a wrong command
         (1e9 N) cannot throw the arm.
+    command_interface : "wrench" (FRI-like torque robot, wrench_command) or "velocity" (twist_command tracked
+        by joint velocity motors; see the module doc).
+    velocity_lag : s, time constant of the first-order lag between the twist command and the joint velocity
+        reference (velocity mode; 0 = none, e.g. 0.1 for a hydraulic-like arm).
+    command_delay : s a twist command waits before it takes effect (velocity mode; 0 = none).
+    servo_torque_limit : N m per joint, the most the joint velocity servo may apply (velocity mode).
+    servo_bandwidth : rad/s, natural frequency of the joint velocity servo (critically damped PD on the
+        integrated reference through the mass matrix); 0 = PyBullet's joint velocity motors instead (rigid:
+        against a rigid contact eq. 2.4 then chatters, docs/VELOCITY.md).
+    max_command_speed, max_command_angular_speed : m/s and rad/s, the largest twist command norms; a larger
+        one is scaled down to them like a wrench command.
+    ft_noise : :class:`~lmc_sim_bridge.sensor_noise.NoiseSpec` of the F/T sensor, or None (noise-free).
     rotor_inertia : kg m^2 added about the joint axis of joints 1..7 (the motors' reflected inertia, which
         the URDF leaves out). The wrist matters: without it the last link and tool have ~3e-4 kg m^2 about
         the tool axis, so a 500 Hz controller's rotational damping of 2 N m s/rad (critical for 20 N m/rad at
@@ -84,11 +109,34 @@ class RobotSpec:
     rotor_inertia: tuple = (0.0, 0.0, 0.0, 0.0, 0.02, 0.02, 0.02)
     max_command_force: float = 200.0
     max_command_torque: float = 30.0
+    command_interface: str = "wrench"
+    velocity_lag: float = 0.0
+    command_delay: float = 0.0
+    servo_torque_limit: tuple = IIWA14_TORQUE_LIMITS
+    servo_bandwidth: float = 30.0
+    max_command_speed: float = 0.5
+    max_command_angular_speed: float = 2.0
+    ft_noise: NoiseSpec | None = None
 
     def __post_init__(self):
         """ValueError naming a setting no robot can have (refused in one line by the sim node)."""
+        if self.command_interface not in COMMAND_INTERFACES:
+            raise ValueError(f"command_interface: expected one of {', '.join(COMMAND_INTERFACES)}, got "
+                             f"{self.command_interface!r}")
+        for name, v, most, unit in (("velocity_lag", self.velocity_lag, 10.0, "s"),
+                                    ("command_delay", self.command_delay, 10.0, "s"),
+                                    ("servo_bandwidth", self.servo_bandwidth, 500.0, "rad/s")):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v <= most):
+                raise ValueError(f"{name}: expected a number in [0, {most:g}] ({unit}), got {v!r}")
+        lim = tuple(self.servo_torque_limit)
+        if len(lim) != 7 or not all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in lim):
+            raise ValueError(f"servo_torque_limit: expected 7 numbers > 0 (N m), got {lim!r}")
+        if self.ft_noise is not None and not isinstance(self.ft_noise, NoiseSpec):
+            raise ValueError(f"ft_noise: expected a NoiseSpec or None, got {type(self.ft_noise).__name__}")
         checks = [("max_command_force", self.max_command_force, math.inf, "N"),
                   ("max_command_torque", self.max_command_torque, math.inf, "N m"),
+                  ("max_command_speed", self.max_command_speed, math.inf, "m/s"),
+                  ("max_command_angular_speed", self.max_command_angular_speed, math.inf, "rad/s"),
                   ("tool_mass", self.tool_mass, MAX_TOOL_MASS, "kg")]
         if self.tcp_offset is not None:
             checks.append(("tcp_offset", self.tcp_offset, MAX_TCP_OFFSET, "m"))
@@ -322,6 +370,19 @@ class Robot:
         self._getFT = functools.partial(pybullet.getJointState, self.body, self.ft_joint, physicsClientId=cid)
         self._setTorques = functools.partial(pybullet.setJointMotorControlArray, self.body, self.joints,
                                              pybullet.TORQUE_CONTROL, physicsClientId=cid)
+        # velocity mode: joint velocity motors (trap 1 used on purpose), the twist's delay line and lag state
+        self.velocity_mode = spec.command_interface == "velocity"
+        self._setVelocities = functools.partial(pybullet.setJointMotorControlArray, self.body, self.joints,
+                                                pybullet.VELOCITY_CONTROL, physicsClientId=cid)
+        self._servo_limits = [float(v) for v in spec.servo_torque_limit]
+        self._servo_lim_arr = np.array(self._servo_limits)
+        self._M = self._q_ref = None  # the servo's mass matrix (refreshed) and integrated joint reference
+        self._twist_queue = collections.deque()  # (sim time received, twist)
+        self._twist_cmd = [0.0] * 6
+        self._twist_ref = [0.0] * 6
+        dt_ctrl = world.dt * world.control_period
+        self._lag_alpha = 1.0 - math.exp(-dt_ctrl / spec.velocity_lag) if spec.velocity_lag > 0 else 1.0
+        self.noise = FTNoise(spec.ft_noise) if spec.ft_noise is not None else None
         q0 = list(spec.rest_q)
         for j in range(7):
             c.resetJointState(self.body, j, q0[j], 0.0)
@@ -347,6 +408,23 @@ class Robot:
         self._w_teacher, clamped = self._limited(w6, "teacher wrench")
         return clamped
 
+    def set_twist_command(self, twist6) -> bool:
+        """Twist to track at the TCP, world frame (m/s, rad/s), velocity mode; held until changed, delayed by
+        ``spec.command_delay``; linear and angular parts clamped to ``spec.max_command_speed`` /
+        ``max_command_angular_speed``. Returns True when it was clamped. ValueError if not 6 finite numbers."""
+        w = [float(v) for v in twist6]
+        if len(w) != 6 or not all(math.isfinite(v) for v in w):
+            raise ValueError(f"twist command: expected 6 finite numbers, got {twist6!r}")
+        tw, clamped = clamp_wrench(w, self.spec.max_command_speed, self.spec.max_command_angular_speed)
+        self._twist_queue.append((self.world.t, tw))
+        return clamped
+
+    def _clear_twist(self):
+        self._q_ref = None  # the servo's reference restarts at the measured joints
+        self._twist_queue.clear()
+        self._twist_cmd = [0.0] * 6
+        self._twist_ref = [0.0] * 6
+
     def hold(self, on: bool):
         """Hold the current TCP pose with a stiff Cartesian spring-damper (replaces the wrench command)."""
         on = bool(on)
@@ -364,8 +442,48 @@ class Robot:
         return np.array(s.center, float), np.array(s.quat_xyzw, float)
 
     # ------------------------------------------------------------------------------ hot loop
+    def _apply_velocity(self):
+        """Velocity mode: delay line, lag, ``qdot_ref = J^+ twist`` to the joint servo (or PyBullet's joint
+        motors for ``servo_bandwidth`` 0), ``ID`` as torque. Holding = a zero reference at once (the arm brakes;
+        the lag state is cleared)."""
+        if self._hold:
+            self._clear_twist()
+        else:
+            q, t_due = self._twist_queue, self.world.t - self.spec.command_delay + 1e-9
+            while q and q[0][0] <= t_due:
+                self._twist_cmd = q.popleft()[1]
+            a, ref, cmd = self._lag_alpha, self._twist_ref, self._twist_cmd
+            self._twist_ref = [r + a * (c - r) for r, c in zip(ref, cmd)]
+        J = np.array(self._Jl + self._Ja)
+        qd_ref = J.T @ np.linalg.solve(J @ J.T + _EPS_EYE6, np.array(self._twist_ref))
+        wn = self.spec.servo_bandwidth
+        if wn > 0:  # PI velocity loop = PD on the integrated reference, through the mass matrix, torque-limited
+            if self._null_count <= 0 or self._M is None:
+                self._M = np.array(self.world.client.calculateMassMatrix(self.body, self._q))
+                self._null_count = self.world.null_refresh
+            self._null_count -= 1
+            q = np.array(self._q)
+            if self._q_ref is None:
+                self._q_ref = q.copy()
+            self._q_ref += qd_ref * (self.world.dt * self.world.control_period)
+            # damping on the measured joint velocity only: a feed-forward of qdot_ref would push into a rigid
+            # contact at once with 2 zeta wn Lambda (more than a policy's damping) and make eq. 2.4 chatter
+            damp = 2.0 * SERVO_ZETA * wn * np.array(self._qd)
+            tau_s = self._M @ (wn * wn * (self._q_ref - q) - damp)
+            lim = self._servo_lim_arr
+            if (np.abs(tau_s) > lim).any():  # force limit with anti-windup: the reference stops where it holds
+                tau_s = np.clip(tau_s, -lim, lim)
+                self._q_ref = q + (np.linalg.solve(self._M, tau_s) + damp) / (wn * wn)
+            self._tau = (np.array(self._gc) + tau_s).tolist()
+        else:
+            self._setVelocities(targetVelocities=qd_ref.tolist(), forces=self._servo_limits)
+            self._tau = list(self._gc)
+        self._setTorques(forces=self._tau)
+
     def _apply(self):
         """Compute and set the joint torques from the cached state (plain floats: this is the hot loop)."""
+        if self.velocity_mode:
+            return self._apply_velocity()
         v, w = self._v, self._w
         if self._hold:
             (ph, Rh) = self._hold_pose
@@ -491,7 +609,7 @@ class Robot:
     def state(self) -> RobotState:
         """State after the latest step (built once per step, on demand)."""
         if self._state is None:
-            w = self._wrench
+            w = self._wrench if self.noise is None else self.noise.apply(self._wrench, self.world.t)
             self._state = RobotState(
                 t=self.world.t,
                 position_world=np.array(self._p), quat_xyzw=np.array(self._quat),
@@ -568,6 +686,9 @@ class Robot:
             raise ValueError(f"reset: pose {list(position_world)} unreachable (IK error {err * 1e3:.2f} mm)")
         self._w_cmd = [0.0] * 6
         self._w_teacher = [0.0] * 6
+        self._clear_twist()
+        if self.noise is not None:
+            self.noise.reset()
         self._bias = [0.0] * 6
         self._read(first=True)
         self._null_count = 0
@@ -612,17 +733,36 @@ class Robot:
 
 
 # ---------------------------------------------------------------------------------------------- world
+def check_soft_contact(stiffness, damping):
+    """(stiffness N/m, damping N s/m) of a soft contact, or None (rigid) when both are None or 0.
+
+    ValueError naming the setting when only one is given or one is not a finite number > 0."""
+    if not stiffness and not damping:
+        return None
+    out = []
+    for name, v in (("contact_stiffness", stiffness), ("contact_damping", damping)):
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            raise ValueError(f"{name}: expected a number > 0 with the other contact setting (both 0 = rigid "
+                             f"contact), got {v!r}")
+        out.append(float(v))
+    return tuple(out)
+
+
 class World:
     """A physics world: one BulletClient, the spec's static bodies, robots; :meth:`step` advances it.
 
+    ``contact_stiffness`` (N/m) and ``contact_damping`` (N s/m), both given, make every static body's contact
+    a spring-damper (PyBullet's soft contact; a compliant surface); both None/0: rigid.
     ``control_period`` > 1 computes the control (and reads the state) only every that many steps and
     re-applies the same torques in between (faster; the sensor's inertia compensation then uses a
     finite difference over the period).
     """
 
     def __init__(self, spec: WorldSpec | str, robots=(RobotSpec(),), *, gui=False, dt=1e-3, object_offset=None,
-                 control_period=1, null_refresh=10, solver_iterations=50):
+                 control_period=1, null_refresh=10, solver_iterations=50, contact_stiffness=None,
+                 contact_damping=None):
         spec = get_world(spec) if isinstance(spec, str) else spec
+        self.soft_contact = check_soft_contact(contact_stiffness, contact_damping)
         if not (math.isfinite(float(dt)) and 0 < float(dt) <= MAX_DT):
             raise ValueError(f"dt: expected a physics step > 0 and at most {MAX_DT:g} s, got {dt!r}")
         if int(control_period) < 1:
@@ -684,6 +824,8 @@ class World:
         bid = c.createMultiBody(0.0, col, vis, list(b.position), list(b.quat_xyzw))
         mu = self.spec.mu if b.friction is None else b.friction
         c.changeDynamics(bid, -1, lateralFriction=mu, spinningFriction=0.0, rollingFriction=0.0, restitution=0.0)
+        if self.soft_contact is not None:  # a spring-damper per contact point instead of a rigid constraint
+            c.changeDynamics(bid, -1, contactStiffness=self.soft_contact[0], contactDamping=self.soft_contact[1])
         return bid
 
     def step(self, n=1):

@@ -16,7 +16,12 @@
 * **the command limits**: a wrench_command or teacher_wrench beyond the robot's ``max_command_force`` /
   ``max_command_torque`` (:class:`~lmc_sim_bridge.physics.RobotSpec`) is scaled down to them, counted per
   robot in the status (``clamped_commands``, ``clamped_teacher_wrenches``) and warned about at most once a
-  second per robot and input.
+  second per robot and input; a twist_command (velocity robots) likewise to ``max_command_speed`` /
+  ``max_command_angular_speed`` (``clamped_twist_commands``).
+
+A velocity robot's twist_command (:meth:`SimCore.twist`) is a controller's command like a wrench_command: it
+advances the world in lockstep (``lockstep_topic`` ``wrench_command`` = a controller's command), and its
+silence makes the robot hold (a zero twist).
 
 Publishing is the caller's: after every state update the core calls ``on_publish(sec, nsec)``, the stamp of
 the new state. The sim node turns that into messages; :func:`lmc.bench.trials.run_lockstep` runs the same
@@ -73,7 +78,8 @@ class RobotChannel:
         self.last_teacher_wall = 0.0  # perf_counter of the latest teacher_wrench
         self.teacher_pushing = False  # the latest teacher_wrench was not zero
         self.dropped = 0
-        self.clamped = {names.WRENCH_COMMAND: 0, names.TEACHER_WRENCH: 0}  # inputs beyond the robot's limits
+        self.clamped = {names.WRENCH_COMMAND: 0, names.TEACHER_WRENCH: 0,
+                        names.TWIST_COMMAND: 0}  # inputs beyond the robot's limits
         self._clamp_warned = {}  # input -> monotonic time of its last warning
         self.peak = PeakForce()  # of |ft_wrench force| since the last reset
         self.last_position = self.last_quat = None
@@ -90,9 +96,14 @@ class RobotChannel:
             self._clamp_warned[topic] = now
             spec = self.robot.spec
             f, t = (math.hypot(*(float(v) for v in part)) for part in (wrench6[:3], wrench6[3:]))
-            warn(f"{self.prefix}{topic}: |force| {f:.4g} N, |torque| {t:.4g} N m beyond the robot's limits "
-                 f"({spec.max_command_force:g} N, {spec.max_command_torque:g} N m): clamped to them "
-                 f"({self.clamped[topic]} clamped so far)")
+            if topic == names.TWIST_COMMAND:
+                what = (f"|v| {f:.4g} m/s, |w| {t:.4g} rad/s beyond the robot's limits "
+                        f"({spec.max_command_speed:g} m/s, {spec.max_command_angular_speed:g} rad/s)")
+            else:
+                what = (f"|force| {f:.4g} N, |torque| {t:.4g} N m beyond the robot's limits "
+                        f"({spec.max_command_force:g} N, {spec.max_command_torque:g} N m)")
+            warn(f"{self.prefix}{topic}: {what}: clamped to them ({self.clamped[topic]} clamped so far, sim "
+                 f"t {self.robot.world.t:.3f} s)")
 
     def observe(self, state):
         """Track a state about to be published."""
@@ -248,6 +259,20 @@ class SimCore:
             ch.holding = False
         self._lockstep_tick(names.WRENCH_COMMAND, stamp_ns)
 
+    def twist(self, i, twist6, stamp_ns):
+        """A twist_command (world frame, at the TCP, checked finite) for velocity robot ``i``, answering the
+        state stamped ``stamp_ns`` (None: answers no state); held until the next one, clamped to the robot's
+        speed limits. In lockstep it advances the world as a wrench_command does (a controller's command)."""
+        ch = self.channels[i]
+        if ch.robot.set_twist_command(twist6):
+            ch.count_clamp(names.TWIST_COMMAND, twist6, self.warn)
+        ch.last_cmd_wall = time.perf_counter()
+        ch.active = True
+        if ch.holding:
+            self.in_physics(lambda: ch.robot.hold(False))
+            ch.holding = False
+        self._lockstep_tick(names.WRENCH_COMMAND, stamp_ns)
+
     def teacher(self, i, wrench6, stamp_ns):
         """A teacher_wrench (world frame, checked finite) for robot ``i``, answering the state
         ``stamp_ns``; held until the next one, clamped to the robot's limits."""
@@ -273,8 +298,8 @@ class SimCore:
                 ch.robot.hold(True)
                 ch.holding = True
                 ch.active = False
-                self.warn(f"{ch.prefix}wrench_command silent for > {self.command_timeout} s: "
-                          "holding the pose")
+                topic = names.TWIST_COMMAND if ch.robot.velocity_mode else names.WRENCH_COMMAND
+                self.warn(f"{ch.prefix}{topic} silent for > {self.command_timeout} s: holding the pose")
             if ch.teacher_pushing and now - ch.last_teacher_wall > self.command_timeout:
                 ch.robot.set_teacher_wrench([0.0] * 6)
                 ch.teacher_pushing = False
@@ -307,7 +332,9 @@ class SimCore:
         "/" for none) its state, its dropped messages and its clamped inputs."""
         def robot(ch):
             return {"controller_active": ch.active, "holding": ch.holding, "dropped_messages": ch.dropped,
+                    "command_interface": ch.robot.spec.command_interface,
                     "clamped_commands": ch.clamped[names.WRENCH_COMMAND],
+                    "clamped_twist_commands": ch.clamped[names.TWIST_COMMAND],
                     "clamped_teacher_wrenches": ch.clamped[names.TEACHER_WRENCH],
                     "peak_force": ch.peak_force, "tcp_position": ch.last_position,
                     "tcp_quat_xyzw": ch.last_quat}
