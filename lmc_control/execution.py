@@ -31,6 +31,7 @@ DEFAULT_EXECUTION = {
     "stall_time": 0.5,  # s the stall must last
     "taut_fraction": 0.5,  # of the leash
     "max_dt": 0.05,  # s, longer steps (late ticks) are clipped so the equilibrium never jumps
+    "allow_undetermined": 0.0,  # 1: run a phase whose compliant-axis count the learner marked undetermined
 }
 """Execution settings and their defaults (units in the comments)."""
 
@@ -112,7 +113,39 @@ def execution_params(phase, **overrides):
                 raise ValueError(f"{where}.{key}: unknown execution setting; valid: {sorted(DEFAULT_EXECUTION)}")
             if value is not None:
                 params[key] = check_execution_value(key, value, f"{where}.{key}")
+    check_determined(phase, params["allow_undetermined"])
     return params
+
+
+def check_determined(phase, allow_undetermined=0.0):
+    """Refuse a phase whose compliant-axis count the learner marked undetermined (``confidence.determined``
+    false in its translation or rotation block) unless ``allow_undetermined`` is set: the count written was
+    the learner's ``--when-unsure`` choice, not what the demonstrations showed.
+
+    Parameters
+    ----------
+    phase : dict
+        One entry of ``policy['phases']``.
+    allow_undetermined : float
+        Nonzero: run it anyway.
+
+    Raises
+    ------
+    ValueError
+        Naming the part, the probabilities and how to run it anyway.
+    """
+    if allow_undetermined:
+        return
+    for part in ("translation", "rotation"):
+        conf = (phase.get(part) or {}).get("confidence") if isinstance(phase.get(part), dict) else None
+        if isinstance(conf, dict) and conf.get("determined") is False:
+            p = conf.get("p_n_axes") if isinstance(conf.get("p_n_axes"), dict) else {}
+            ps = ", ".join(f"{k}: {v:.2f}" for k, v in sorted(p.items(), key=lambda kv: str(kv[0]))
+                           if isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0.005)
+            raise ValueError(f"{part}.confidence: the compliant-axis count is undetermined (probability {ps}; the "
+                             f"learner wrote {conf.get('n_axes')} with --when-unsure "
+                             f"{conf.get('when_unsure', '?')}); refusing to execute. Record the suggested "
+                             f"demonstration and learn again, or set the execution setting allow_undetermined: 1")
 
 
 def lmc_overrides(overrides):

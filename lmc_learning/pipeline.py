@@ -7,7 +7,8 @@ from pathlib import Path
 from lmc_learning.lmc import LMCLearner
 from lmc_learning.multiphase import learn_multiphase
 from lmc_msgs_py.bags import expand_bag_paths, read_demos
-from lmc_msgs_py.policy import save_policy
+from lmc_learning.preprocess import LearningError
+from lmc_msgs_py.policy import policy_undetermined, save_policy
 
 
 @dataclass
@@ -53,6 +54,17 @@ def _count_read_drops(learner, demos):
                              f"{learner.dropped_nan_per_demo_})"] + kept
 
 
+def confidence_report(policy) -> dict:
+    """``{"phases": [{"translation": {...}, "rotation": {...}}]}``: each LMC phase's ``confidence`` blocks
+    (``n_axes``, ``p_n_axes`` per count "0".."3", ``direction_cone_deg``, ``determined``, ``suggest`` ...,
+    :func:`lmc_learning.lmc.confidence_dict`), what ``lmc learn --json`` prints; a phase without them
+    (a search phase) gives empty mappings."""
+    phases = []
+    for ph in policy.get("phases", []):
+        phases.append({part: dict((ph.get(part) or {}).get("confidence") or {}) for part in ("translation", "rotation")})
+    return {"phases": phases}
+
+
 def learn_from_bags(bags, output, *, phases=1, pose_topic=None, wrench_topic=None, plot_dir=None,
                     stiffness=None, rot_stiffness=None, **learner_params) -> LearnResult:
     """Read bags, learn an LMC policy, validate and write it (YAML, ``lmc-policy/1``).
@@ -81,8 +93,17 @@ def learn_from_bags(bags, output, *, phases=1, pose_topic=None, wrench_topic=Non
     if rot_stiffness is not None:
         learner_params["rot_stiffness"] = float(rot_stiffness)
     if phases not in (1, "1"):
+        # the segmentation fits LMCs of candidate phases on its way: "fail" is applied to the final phases only
+        fail = learner_params.get("when_unsure") == "fail"
+        if fail:
+            learner_params["when_unsure"] = "stiff"
         policy, summary, model = learn_multiphase(demos, phases, bags=paths, **learner_params)
         learner = None
+        unsure = policy_undetermined(policy)
+        if fail and unsure:
+            raise LearningError(f"{', '.join(unsure)}: compliant-axis count undetermined (probabilities in the "
+                                f"summary; expected one count >= the threshold) and --when-unsure fail; add "
+                                f"demonstrations or choose --when-unsure stiff|compliant")
     else:
         learner = LMCLearner(**learner_params).fit(demos)
         _count_read_drops(learner, demos)

@@ -82,7 +82,10 @@ def test_execution_locks_from_unseen_start(learned):
     policy = learned[0]
     spec = get_world("coupler")
     q = (Rotation.from_euler("z", -10, degrees=True) * Rotation.from_quat(spec.start.quat_xyzw)).as_quat()
+    # two demonstrations leave the lock phase's rotational axis count undetermined (p(0) ~ 0.86), which the
+    # executor refuses unless allowed; this test is about the motion, so it allows it
     r = run_trial("coupler", policy, np.asarray(spec.start.center) + [0.003, -0.001, 0.0], q,
-                  object_offset=(0.0005, -0.0005, math.radians(3)), max_time=15.0)
+                  object_offset=(0.0005, -0.0005, math.radians(3)), max_time=15.0,
+                  execution={"allow_undetermined": 1})
     assert r.success, r.as_dict()
     assert r.state == "done" and r.peak_force < 30

@@ -86,6 +86,10 @@ def learn_bases(root):
         res = run_cli(["learn", *[str(BAGS / b) for b in bags], "-o", str(path), "--phases", phases], 120)
         assert res.rc == 0 and res.exc is None, f"learning the base policy {name} failed: {res.err}{res.exc}"
         out[name] = load_policy(path)
+        for ph in out[name]["phases"]:  # a base must run: the executor refuses an undetermined axis count
+            conf = [(ph.get(p) or {}).get("confidence") or {} for p in ("translation", "rotation")]
+            if any(c.get("determined") is False for c in conf):
+                ph.setdefault("execution", {})["allow_undetermined"] = 1
     out["search_second"], out["search_first"] = _search_policies()
     for name, pol in out.items():
         validate_policy(copy.deepcopy(pol))

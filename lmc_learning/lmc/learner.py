@@ -10,6 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lmc_learning.lmc.confidence import (AxisCountPosterior, axis_count_posterior, credible_counts, direction_cone,
+                                         mean_direction_covariance, suggest_start, three_dof_probability)
 from lmc_learning.lmc.geometry import SectorVote, desired_direction_by_sectors, unit
 from lmc_learning.lmc.steps import (compliant_axes_bic, fit_psi_along, mean_motion_directions, pitch,
                                     stiffness_damping, three_dof_test, virtual_work)
@@ -17,10 +19,16 @@ from lmc_learning.preprocess import CONTACT, FREE, STATIONARY, DemoError, Learni
 from lmc_msgs_py.demo import Demo
 from lmc_msgs_py.policy import new_policy
 
-__all__ = ["AXIS_NAMES", "MotionLMC", "vote_weights", "part_moved", "learn_motion", "LMCLearner",
-           "describe_direction"]
+__all__ = ["AXIS_NAMES", "WHEN_UNSURE", "MotionLMC", "vote_weights", "part_moved", "learn_motion", "LMCLearner",
+           "describe_direction", "choose_count", "confidence_dict"]
 
 AXIS_NAMES = ("x", "y", "z")
+WHEN_UNSURE = ("stiff", "compliant", "likely", "fail")
+"""What to write when the compliant-axis count is undetermined: the fewest (``stiff``, default: a stiff axis
+that should have been compliant pushes against the environment with a bounded force, a compliant axis that
+should have been stiff lets the tool drift without limit) or the most (``compliant``) compliant axes among
+the plausible counts, the most probable count (``likely``: the learner's best guess, what a benchmark of the
+learner runs), or nothing (``fail``: :class:`~lmc_learning.preprocess.LearningError`)."""
 
 
 # ------------------------------------------------------------------------- one part (trans or rot)
@@ -50,8 +58,9 @@ class MotionLMC:
         Mean motion directions per demonstration.
     compliant_axes_ : array (d, 3)
     compliant_axes_determined_ : bool
-        False with a single demonstration (BIC cannot compare models: ln 1 = 0).
+        Same as ``count_determined_`` (False with a single demonstration).
     bic_ : dict {d: BIC}
+        A diagnostic: the count written is decided by ``p_n_axes_``.
     bic_margin_ : float
     stiffness_, damping_ : arrays (3, 3)
     speed_ : float
@@ -60,6 +69,21 @@ class MotionLMC:
         Mean speed over the moving samples.
     n_samples_ : int
         Moving samples used.
+    p_n_axes_ : dict {d: float}
+        Probability of each compliant-axis count d = 0 .. 3 (:mod:`lmc_learning.lmc.confidence`).
+    count_determined_ : bool
+        The most probable count reaches the learner's ``p_threshold`` (and there are >= 2 demonstrations).
+    plausible_counts_ : list of int
+        The most probable counts holding ``p_threshold`` of the probability (one when determined).
+    direction_cone_deg_ : float or None
+        95 % cone around the desired direction (None without one).
+    axes_cone_deg_ : float or None
+        95 % cone of the compliant axes' tilt (0 when the count fixes them; None when not computed).
+    n_effective_ : float
+        Effective independent samples per moving demonstration (mean), from the autocorrelation time.
+    posterior_ : AxisCountPosterior or None
+    suggest_ : dict or None
+        ``{"start_position": [x, y, z], "why": str}`` when the count is undetermined.
     warnings_ : list of str
     """
 
@@ -83,6 +107,14 @@ class MotionLMC:
     speed_: float = 0.0
     mean_speed_: float = 0.0
     n_samples_: int = 0
+    p_n_axes_: dict = field(default_factory=lambda: {0: 1.0, 1: 0.0, 2: 0.0, 3: 0.0})
+    count_determined_: bool = True
+    plausible_counts_: list = field(default_factory=lambda: [0])
+    direction_cone_deg_: float | None = None
+    axes_cone_deg_: float | None = 0.0
+    n_effective_: float = 0.0
+    posterior_: AxisCountPosterior | None = None
+    suggest_: dict | None = None
     warnings_: list = field(default_factory=list)
 
     @property
@@ -156,9 +188,40 @@ def part_moved(motion, moving, dt, demo_index, n_demos, min_motion_s, min_displa
     return out
 
 
+def choose_count(p, threshold, when_unsure="stiff", max_count=3):
+    """The decision rule for the compliant-axis count.
+
+    Parameters
+    ----------
+    p : dict {d: float}
+        Probability of each count.
+    threshold : float
+        A count is determined when its probability reaches this.
+    when_unsure : str
+        One of :data:`WHEN_UNSURE`; ``fail`` chooses as ``stiff`` here (the estimator raises).
+    max_count : int
+        Largest count that can be written (2 with a desired direction).
+
+    Returns
+    -------
+    n : int
+    determined : bool
+    plausible : list of int
+        :func:`~lmc_learning.lmc.confidence.credible_counts` at ``threshold``.
+    """
+    plausible = credible_counts(p, threshold)
+    if len(plausible) == 1:
+        return min(plausible[0], max_count), True, plausible
+    if when_unsure == "likely":  # ties go to the fewer axes, as "stiff" does
+        n = max(plausible, key=lambda d: (p.get(d, 0.0), -d))
+    else:
+        n = max(plausible) if when_unsure == "compliant" else min(plausible)
+    return min(n, max_count), False, plausible
+
+
 def learn_motion(kind, motion, env, labels, use, dt, demo_index, n_demos, *, eps, eps_in_plane, max_eps, grid_size,
                  min_inlier_fraction, sigma, stiffness, mass, compliant_damping, min_work, min_motion_s, min_displacement,
-                 max_samples_per_demo, rng=None):
+                 max_samples_per_demo, p_threshold=0.9, when_unsure="stiff", cone_scale=None):
     """Steps 2-5 of the LMC flow for translation or rotation, on the concatenated demonstrations.
 
     Parameters
@@ -202,9 +265,31 @@ def learn_motion(kind, motion, env, labels, use, dt, demo_index, n_demos, *, eps
     out.three_dof_, out.work_environment_, out.work_teacher_ = three, w_env, w_teach
     u = unit(motion)
     out.psi_ = mean_motion_directions([u[sel & (demo_index == j)] for j in range(n_demos)])
+    # confidence inputs: each moving demonstration's mean direction, the covariance of that mean and its
+    # autocorrelation time (samples), from its own samples in time order
+    moved_j = np.flatnonzero(moved)
+    stats = [mean_direction_covariance(u[sel & (demo_index == j)]) for j in moved_j]
+    psi_cov = np.array([c for _, c, _ in stats]).reshape(-1, 3, 3)
+    tau = np.ones(n_demos)
+    tau[moved_j] = [t for _, _, t in stats]
+    n_mov = np.array([np.count_nonzero(sel & (demo_index == j)) for j in moved_j])
+    out.n_effective_ = float(np.mean(n_mov / tau[moved_j]))
+    work = virtual_work(env, motion, dt)
+    p3 = three_dof_probability([work[wsel & (demo_index == j)] for j in moved_j], min_work)
     if three:
+        post = axis_count_posterior(out.psi_[moved_j], psi_cov, None, (sigma / 20.0, sigma))
+        out.posterior_ = post
+        out.p_n_axes_ = {d: p3 * (d == 3) + (1.0 - p3) * post.p.get(d, 0.0) for d in range(4)}
+        out.plausible_counts_ = credible_counts(out.p_n_axes_, p_threshold)
+        out.count_determined_ = out.plausible_counts_ == [3] and n_demos >= 2
+        out.compliant_axes_determined_ = out.count_determined_
         out.compliant_axes_ = np.eye(3)
+        out.axes_cone_deg_ = 0.0
         out.stiffness_, out.damping_ = np.zeros((3, 3)), compliant_damping * np.eye(3)
+        if not out.count_determined_:
+            out.warnings_.append(f"{kind}: 3-DoF compliance undetermined (probability {out.p_n_axes_[3]:.2f} "
+                                 f"that the environment's work surplus exceeds {min_work} < {p_threshold}); "
+                                 f"kept 3-DoF")
         return out
 
     # 3. sectors, equal weight per demonstration, at most max_samples_per_demo each
@@ -247,29 +332,38 @@ def learn_motion(kind, motion, env, labels, use, dt, demo_index, n_demos, *, eps
                              f"(sectors widened to {np.rad2deg(e):.1f} deg) is close to the threshold "
                              f"{min_inlier_fraction:.2f}")
 
-    # 4. compliant axes
+    # 4. compliant axes: BIC (kept as a diagnostic), then the probability of each count decides
     dd = out.desired_direction_
     fit = compliant_axes_bic(out.psi_, dd, sigma)
     out.bic_, out.bic_margin_ = fit.bic, fit.margin
-    out.compliant_axes_ = fit.axes
+    post = axis_count_posterior(out.psi_[moved_j], psi_cov, dd, (sigma / 20.0, sigma))
+    out.posterior_ = post
+    out.p_n_axes_ = {d: p3 * (d == 3) + (1.0 - p3) * post.p.get(d, 0.0) for d in range(4)}
+    n_axes, determined, plausible = choose_count(out.p_n_axes_, p_threshold, when_unsure, post.p_dim)
+    out.count_determined_ = determined and n_demos >= 2
+    out.plausible_counts_ = plausible if n_demos >= 2 or len(plausible) > 1 else sorted({*plausible, fit.n_axes})
+    out.compliant_axes_determined_ = out.count_determined_
+    out.compliant_axes_ = fit.axes if n_axes == fit.n_axes else _signed_rows(post.axes[n_axes])
+    out.axes_cone_deg_ = float(post.axes_cone_deg[n_axes])
+    if dd is not None:
+        out.direction_cone_deg_ = direction_cone(psi_cov, dd, cone_scale)
+    if not out.count_determined_ and n_demos >= 2:
+        ps = " | ".join(f"{d} {out.p_n_axes_[d]:.2f}" for d in range(post.p_dim + 1))
+        out.warnings_.append(f"{kind}: compliant-axis count undetermined (probability per count: {ps}; none "
+                             f"reaches {p_threshold}); wrote {n_axes} ({when_unsure} of {plausible})")
     if n_demos < 2:
-        out.compliant_axes_determined_ = False
         out.warnings_.append(
-            f"single demonstration: {kind} compliant axes undetermined because BIC compares models across "
-            f"demonstrations and with one (ln n = 0) any axis fits its mean motion exactly; using the residual "
-            f"direction as a best guess ({fit.n_axes} axis/axes). Give two or more demonstrations that use the "
-            f"environment differently.")
-    elif fit.margin < min(2.0, 0.5 * np.log(n_demos)):  # with few demos the largest possible gap is ln J
-        second = sorted(fit.bic, key=fit.bic.get)[1]
-        out.warnings_.append(f"{kind}: weak evidence for {fit.n_axes} compliant axes (BIC gap {fit.margin:.1f} to "
-                             f"{second}); check sigma ({sigma}) or add demonstrations")
-    if n_demos >= 2 and fit.n_axes > 0:
+            f"single demonstration: {kind} compliant axes undetermined because the count is compared across "
+            f"demonstrations and one cannot show which of its motions the environment caused; using "
+            f"{n_axes} axis/axes ({when_unsure}). Give two or more demonstrations that use the environment "
+            f"differently.")
+    if n_demos >= 2 and fit.n_axes > 0 and n_axes == fit.n_axes:
         weakest = float(np.abs(fit_psi_along(out.psi_, fit.axes[-1])).max())
         if weakest < 3 * sigma:
             out.warnings_.append(f"{kind}: compliant axis {fit.n_axes} rests on mean motions of at most "
                                  f"{weakest:.2f} along it, under 3 sigma ({3 * sigma:.2f}); it may be teacher noise")
-    if n_demos >= 2 and fit.n_axes > n_moved:
-        out.warnings_.append(f"{kind}: {fit.n_axes} compliant axes from {n_moved} demonstrations that moved; "
+    if n_demos >= 2 and n_axes > n_moved:
+        out.warnings_.append(f"{kind}: {n_axes} compliant axes from {n_moved} demonstrations that moved; "
                              f"the count is not well determined")
 
     # 5. stiffness, damping, speed
@@ -278,6 +372,70 @@ def learn_motion(kind, motion, env, labels, use, dt, demo_index, n_demos, *, eps
         along = np.abs(motion[sel] @ dd)
         out.speed_ = float((along * dt[sel]).sum() / dt[sel].sum())
     return out
+
+
+def _suggestion(r, starts):
+    """The next demonstration to ask for when ``r``'s count is undetermined, as a plain dict (or None).
+
+    Parameters
+    ----------
+    r : MotionLMC
+    starts : array, shape (J, 3)
+        Start positions of the demonstrations, world frame, m.
+    """
+    if not r.moved_ or r.count_determined_ or r.posterior_ is None or len(r.plausible_counts_) < 2:
+        return None
+    lo, hi = min(r.plausible_counts_), max(r.plausible_counts_)
+    hi = min(hi, r.posterior_.p_dim)
+    if lo >= hi:
+        return None
+    moved = np.linalg.norm(r.psi_, axis=1) > 0
+    start, e = suggest_start(r.posterior_, r.psi_[moved], starts[moved], lo, hi)
+    axis = "[" + ", ".join(f"{v:+.2f}" for v in e) + "]"
+    ps = f"p({lo}) = {r.p_n_axes_[lo]:.2f}, p({hi}) = {r.p_n_axes_[hi]:.2f}"
+    if r.kind_ == "translation":
+        why = (f"unsure whether {axis} is compliant ({lo} or {hi} compliant axes: {ps}); a demonstration starting "
+               f"here, moved along {axis} from the others, shows whether the environment moves the tool along it")
+        return {"start_position": [float(v) for v in start], "why": why}
+    why = (f"unsure whether the rotation about {axis} is compliant ({lo} or {hi} compliant axes: {ps}); "
+           f"demonstrate once more turning with a push about {axis}")
+    return {"start_position": [float(v) for v in starts[moved].mean(0)], "push_axis": [float(v) for v in e],
+            "why": why}
+
+
+def confidence_dict(r, p_threshold, when_unsure):
+    """The ``confidence`` block of one motion part (plain types) for the policy file.
+
+    Parameters
+    ----------
+    r : MotionLMC
+    p_threshold : float
+    when_unsure : str
+    """
+    out = {"n_axes": int(len(r.compliant_axes_)),
+           "p_n_axes": {str(d): float(round(r.p_n_axes_.get(d, 0.0), 6)) for d in range(4)},
+           "determined": bool(r.count_determined_),
+           "p_threshold": float(p_threshold),
+           "when_unsure": str(when_unsure),
+           "plausible_counts": [int(d) for d in r.plausible_counts_],
+           "direction_cone_deg": None if r.direction_cone_deg_ is None or not np.isfinite(r.direction_cone_deg_)
+           else float(r.direction_cone_deg_),
+           "axes_cone_deg": None if r.axes_cone_deg_ is None else float(r.axes_cone_deg_),
+           "n_effective": float(r.n_effective_)}
+    s = sum(out["p_n_axes"].values())
+    out["p_n_axes"] = {k: v / s for k, v in out["p_n_axes"].items()} if s > 0 else out["p_n_axes"]
+    if r.suggest_:
+        out["suggest"] = dict(r.suggest_)
+    return out
+
+
+def _signed_rows(axes):
+    """Orthonormal rows spanning ``axes`` (d, 3), each signed so its largest component is positive."""
+    A = np.asarray(axes, float).reshape(-1, 3)
+    if not len(A):
+        return A
+    A = np.linalg.qr(A.T)[0].T * 1.0
+    return A * np.sign(A[np.arange(len(A)), np.argmax(np.abs(A), axis=1)])[:, None]
 
 
 # ------------------------------------------------------------------------------------- estimator
@@ -304,7 +462,9 @@ class LMCLearner:
     min_inlier_fraction : float
         Below this fraction of the (per-demonstration-weighted) votes there is no desired direction.
     sigma, rot_sigma : float
-        Teacher noise as a direction residual for BIC (translation, rotation; None: ``sigma``).
+        Teacher noise as a direction residual for BIC (translation, rotation; None: ``sigma``); the
+        probability of each compliant-axis count averages over a teacher deviation from ``sigma / 20`` to
+        ``sigma`` (:data:`lmc_learning.lmc.confidence.SIGMA_RANGE`).
     stiffness, rot_stiffness : float
         N/m and N m/rad on the non-compliant axes.
     mass, inertia : float
@@ -327,6 +487,15 @@ class LMCLearner:
         ... and its net translation / rotation over the moving samples reached this (m, deg).
     max_samples_per_demo : int
         Sectors used per demonstration (evenly spaced); keeps learning fast.
+    p_threshold : float
+        A compliant-axis count is determined when its probability reaches this (0.9); below, the count is
+        undetermined and marked so in the policy (the executor refuses such a policy unless told otherwise).
+    when_unsure : str
+        What an undetermined count writes, one of :data:`WHEN_UNSURE`: ``stiff`` (default) the fewest,
+        ``compliant`` the most compliant axes among the plausible counts; ``fail`` raises LearningError.
+    cone_scale : float or None
+        The desired direction's 95 % cone over its per-demonstration standard error; None:
+        :data:`lmc_learning.lmc.confidence.DIRECTION_CONE_SCALE` (docs/LEARNING.md, "Confidence").
 
     Attributes
     ----------
@@ -344,7 +513,7 @@ class LMCLearner:
                  rot_compliant_damping=0.5, window_s=0.1, polyorder=2, speed_threshold=0.003,
                  rot_speed_threshold=0.05, force_threshold=1.5, torque_threshold=0.1, impact_skip_s=0.02,
                  min_work=0.02, min_rot_work=0.01, min_motion_s=0.2, min_travel_m=0.005, min_rotation_deg=5.0,
-                 max_samples_per_demo=150):
+                 max_samples_per_demo=150, p_threshold=0.9, when_unsure="stiff", cone_scale=None):
         self.eps_deg = eps_deg
         self.max_eps_deg = max_eps_deg
         self.eps_in_plane_deg = eps_in_plane_deg
@@ -371,12 +540,15 @@ class LMCLearner:
         self.min_travel_m = min_travel_m
         self.min_rotation_deg = min_rotation_deg
         self.max_samples_per_demo = max_samples_per_demo
+        self.p_threshold = p_threshold
+        self.when_unsure = when_unsure
+        self.cone_scale = cone_scale
 
     _PARAMS = ("eps_deg", "max_eps_deg", "eps_in_plane_deg", "grid_size", "min_inlier_fraction", "sigma", "rot_sigma", "stiffness",
                "rot_stiffness", "mass", "inertia", "compliant_damping", "rot_compliant_damping", "window_s",
                "polyorder", "speed_threshold", "rot_speed_threshold", "force_threshold", "torque_threshold",
                "impact_skip_s", "min_work", "min_rot_work", "min_motion_s", "min_travel_m", "min_rotation_deg",
-               "max_samples_per_demo")
+               "max_samples_per_demo", "p_threshold", "when_unsure", "cone_scale")
 
     def get_params(self):
         """Constructor arguments as a dict."""
@@ -389,6 +561,13 @@ class LMCLearner:
                 raise LearningError(f"LMCLearner: {k} must be a positive number, got {v!r}")
         if not 0.0 < self.min_inlier_fraction <= 1.0:
             raise LearningError(f"LMCLearner: min_inlier_fraction must be in (0, 1], got {self.min_inlier_fraction!r}")
+        if isinstance(self.p_threshold, bool) or not isinstance(self.p_threshold, (int, float)) \
+                or not 0.5 <= self.p_threshold < 1.0:
+            raise LearningError(f"LMCLearner: p_threshold must be a probability in [0.5, 1), got {self.p_threshold!r}")
+        if self.when_unsure not in WHEN_UNSURE:
+            raise LearningError(f"LMCLearner: when_unsure must be one of {list(WHEN_UNSURE)}, got {self.when_unsure!r}")
+        if self.cone_scale is not None and (not np.isfinite(self.cone_scale) or self.cone_scale <= 0):
+            raise LearningError(f"LMCLearner: cone_scale must be a positive number, got {self.cone_scale!r}")
 
     def fit(self, demos):
         """Learn from demonstrations.
@@ -446,7 +625,8 @@ class LMCLearner:
         common = dict(eps=np.deg2rad(self.eps_deg), max_eps=np.deg2rad(max(self.max_eps_deg, self.eps_deg)),
                       eps_in_plane=None if self.eps_in_plane_deg is None else np.deg2rad(self.eps_in_plane_deg),
                       grid_size=self.grid_size, min_inlier_fraction=self.min_inlier_fraction,
-                      min_motion_s=self.min_motion_s, max_samples_per_demo=self.max_samples_per_demo)
+                      min_motion_s=self.min_motion_s, max_samples_per_demo=self.max_samples_per_demo,
+                      p_threshold=self.p_threshold, when_unsure=self.when_unsure, cone_scale=self.cone_scale)
         v, om = cat("velocity"), cat("omega")
         lt, lr = cat("labels_trans"), cat("labels_rot")
         self.translation_ = learn_motion("translation", v, cat("force"), lt, use_t, dt, demo_index, J,
@@ -481,6 +661,20 @@ class LMCLearner:
                 seen.add(w)
                 self.warnings_.append(w)
         self._prepared = preps
+        starts = np.array([p.position[0] for p in preps])
+        for r in (tr, ro):
+            r.suggest_ = _suggestion(r, starts)
+        unsure = [r for r in (tr, ro) if r.moved_ and not r.count_determined_ and J >= 2]
+        if self.when_unsure == "fail" and unsure:
+            r = unsure[0]
+            ps = ", ".join(f"{d}: {r.p_n_axes_[d]:.2f}" for d in sorted(r.p_n_axes_) if r.p_n_axes_[d] >= 0.005)
+            hint = ""
+            if r.suggest_:
+                sp = ", ".join(f"{v:.3f}" for v in r.suggest_["start_position"])
+                hint = f"; record one more demonstration from [{sp}] m ({r.suggest_['why']})"
+            raise LearningError(f"{r.kind_} compliant-axis count undetermined (probability {ps}; expected one count "
+                                f">= {self.p_threshold}) and --when-unsure fail{hint}; or choose --when-unsure "
+                                f"stiff|compliant")
         return self
 
     # ------------------------------------------------------------------------------- outputs
@@ -504,7 +698,8 @@ class LMCLearner:
                     "speed": float(r.speed_),
                     "compliant_axes": [[float(x) for x in a] for a in r.compliant_axes_],
                     "stiffness": np.asarray(r.stiffness_, float).tolist(),
-                    "damping": np.asarray(r.damping_, float).tolist()}
+                    "damping": np.asarray(r.damping_, float).tolist(),
+                    "confidence": confidence_dict(r, self.p_threshold, self.when_unsure)}
 
         def diag(r):
             return {"moved": bool(r.moved_), "three_dof": bool(r.three_dof_),
@@ -550,6 +745,9 @@ class LMCLearner:
                          + (" -> 3-DoF compliant (the environment moved the tool), no desired direction"
                             if r.three_dof_ else ""))
             if r.three_dof_:
+                ps = " | ".join(f"{d} {r.p_n_axes_.get(d, 0.0):.2f}" for d in range(4))
+                lines.append(f"  p(compliant axes = 0 | 1 | 2 | 3): {ps} -> "
+                             + ("determined" if r.count_determined_ else "UNDETERMINED"))
                 continue
             if r.desired_direction_ is not None:
                 lines.append(f"  desired direction {describe_direction(r.desired_direction_)}, speed "
@@ -558,13 +756,28 @@ class LMCLearner:
                 lines.append("  no desired direction (sectors disagree)")
             if r.inlier_fraction_ is not None:
                 lines.append(f"  inliers {r.inlier_fraction_:.2f} of the votes (threshold {self.min_inlier_fraction})")
-            det = "" if r.compliant_axes_determined_ else " (undetermined: single demonstration)"
+            det = "" if r.compliant_axes_determined_ else (" (undetermined: single demonstration)"
+                                                           if self.n_demos_ < 2 else " (undetermined)")
             if len(r.compliant_axes_):
                 lines.append(f"  compliant axes ({len(r.compliant_axes_)}){det}:")
                 for a in r.compliant_axes_:
                     lines.append(f"    {describe_direction(a, signed=False)}")
             else:
                 lines.append(f"  compliant axes: none{det}")
+            ps = " | ".join(f"{d} {r.p_n_axes_.get(d, 0.0):.2f}" for d in range(4))
+            verdict = "determined" if r.count_determined_ else (
+                f"UNDETERMINED (below {self.p_threshold}; wrote {len(r.compliant_axes_)}: --when-unsure "
+                f"{self.when_unsure}; the executor refuses it unless allowed)")
+            lines.append(f"  p(compliant axes = 0 | 1 | 2 | 3): {ps} -> {verdict}")
+            cone = r.direction_cone_deg_
+            lines.append("  95% cones: desired direction "
+                         + ("-" if cone is None or not np.isfinite(cone) else f"{cone:.1f} deg")
+                         + ", compliant axes "
+                         + ("-" if r.axes_cone_deg_ is None else f"{r.axes_cone_deg_:.1f} deg")
+                         + f" ({r.n_effective_:.0f} effective samples per demonstration)")
+            if r.suggest_:
+                sp = " ".join(f"{v:+.3f}" for v in r.suggest_["start_position"])
+                lines.append(f"  next demonstration: start at [{sp}] m -- {r.suggest_['why']}")
             if r.bic_:
                 best = min(r.bic_, key=r.bic_.get)
                 lines.append("  BIC: " + " | ".join(f"d={k} {v:.1f}{'*' if k == best else ''}"
