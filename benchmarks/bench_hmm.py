@@ -1,6 +1,7 @@
 """Benchmark: EM and model selection with K <= 6 (K = 6 fitted, then merged down by the information
 criterion) over 10 valley_slide demos x 10 s at 500 Hz (goal < 30 s), and the online phase filter's step
-time (goal < 50 µs). ``--start bic`` fits K = 1..6 first (the sweep) and merges from the best.
+time (goal < 50 µs): the thesis' filter and the executor's (contact evidence, left-to-right, mean
+transitions). ``--start bic`` fits K = 1..6 first (the sweep) and merges from the best.
 
     /work/venv/bin/python benchmarks/bench_hmm.py [--k-max 6] [--demos 10] [--steps 20000]
         [--input-gain shared|phase] [--ridge 0.1]      (defaults: the segmentation's, multiphase.DEFAULTS)
@@ -20,6 +21,8 @@ import warnings  # noqa: E402
 import numpy as np  # noqa: E402
 
 from lmc_learning import hmm  # noqa: E402
+from lmc_learning.hmm.online import left_to_right  # noqa: E402
+from lmc_learning.multiphase import execution_blocks  # noqa: E402
 from lmc_learning.synthetic_phases import valley_slide_demos  # noqa: E402
 
 
@@ -50,22 +53,34 @@ def main(argv=None):
           f"(goal < 30 s) -> start K={sel['k_start']}, after {len(sel['merged'])} merge(s) K={model.n_phases_} "
           f"(tau {sel['tau']:.1f}, n_eff {sel['n_eff']:.0f} of {sel['n_samples']} transitions)")
 
-    filt = hmm.OnlinePhaseFilter(model)
+    contact, online = execution_blocks(model, demos, sel["tau"], list(range(model.n_phases_)))
+    filters = {"thesis (motion, eq. 6.2)": hmm.OnlinePhaseFilter(model),
+               "execution (contact, left-to-right, mean transitions)": hmm.OnlinePhaseFilter(
+                   model, evidence="contact", contact=contact, allowed=left_to_right(online["phase_to_policy"]),
+                   weight=1.0 / contact["tau"], transition_matrix=online["transition_matrix"])}
     s, a, _ = model.features(demos[0])
     m = len(s) - 1
-    for t in range(min(100, m)):  # warm-up
-        filt.update(s[t], s[t + 1], a[t])
-    filt.reset()
-    times = np.empty(args.steps)
-    for i in range(args.steps):
-        t = i % m
-        if t == 0:
-            filt.reset()
-        t0 = time.perf_counter()
-        filt.update(s[t], s[t + 1], a[t])
-        times[i] = time.perf_counter() - t0
-    print(f"online filter step (K={model.n_phases_}): median {np.median(times) * 1e6:.1f} µs, "
-          f"p99 {np.percentile(times, 99) * 1e6:.1f} µs over {args.steps} steps (goal < 50 µs)")
+    for name, filt in filters.items():
+        for t in range(min(100, m)):  # warm-up
+            filt.update(s[t], s[t + 1], a[t])
+        filt.reset()
+        times = np.empty(args.steps)
+        cpu = []
+        c0 = time.process_time()
+        for i in range(args.steps):
+            t = i % m
+            if t == 0:
+                filt.reset()
+            t0 = time.perf_counter()
+            filt.update(s[t], s[t + 1], a[t])
+            times[i] = time.perf_counter() - t0
+            if i % 100 == 99:  # CPU time per step over batches of 100 (the wall time includes others' load)
+                c1 = time.process_time()
+                cpu.append((c1 - c0) / 100)
+                c0 = c1
+        print(f"online filter step, {name} (K={model.n_phases_}): median {np.median(times) * 1e6:.1f} µs wall, "
+              f"p99 {np.percentile(times, 99) * 1e6:.1f} µs, median CPU {np.median(cpu) * 1e6:.1f} µs per step "
+              f"over {args.steps} steps (goal < 50 µs)")
 
 
 if __name__ == "__main__":

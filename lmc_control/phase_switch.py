@@ -19,6 +19,18 @@ batch filter's own :func:`~lmc_learning.hmm.predict_step` / :func:`~lmc_learning
   (tests: 1e-9); only the demo's final, partial block has no online counterpart.
 * **Selection.** Active HMM phase = ``argmax α``; the policy phase is ``hmm.online.phase_to_policy`` of it.
   Before the first filter step (two blocks, 40 ms at 50 Hz) it is the mapped ``argmax π``.
+* **Evidence and order** (``hmm.online.evidence``, ``hmm.online.order``, or the arguments): ``"contact"``
+  conditions each step on the contact formation seen in the force (:mod:`lmc_learning.hmm.contact`, the
+  policy's ``hmm.contact`` block) with the weight ``1/τ`` of one block (τ of the fit, recorded in that
+  block); ``"motion"`` is the thesis' filter (eqs. 6.1-6.2, weight 1); ``"motion+contact"`` both, weight
+  ``1/τ``. ``order="left_to_right"`` forbids transitions back to an earlier policy phase (the demonstrations
+  go forward; :func:`lmc_learning.hmm.online.left_to_right`), ``"free"`` permits all.
+  ``hmm.online.transitions``: ``"input"`` (eq. 6.2 on the live force) or ``"mean"`` (eq. 6.2 averaged over
+  the demonstrations, ``hmm.online.transition_matrix``). A policy without these fields (learned before
+  them) runs the thesis' filter: motion evidence, eq. 6.2, free order.
+* **Executed hand-overs** are given to the filter by :meth:`force` (the runner does so with the
+  left-to-right order, for its own switches and the stall fallback's): its posterior is conditioned on the
+  new policy phase, so filter and runner agree on where the task is.
 
 Samples whose stamp does not advance are ignored (a control tick that re-uses the last feedback). In
 lockstep the samples are the feedback sets; with a free-running control timer they are the control ticks
@@ -30,6 +42,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from lmc_learning.hmm import InputDrivenARHMM, OnlinePhaseFilter, block_factor
+from lmc_learning.hmm.online import EVIDENCE, left_to_right
+
+ORDERS = ("left_to_right", "free")
 
 __all__ = ["PhaseSwitcher", "policy_has_hmm"]
 
@@ -51,6 +66,13 @@ class PhaseSwitcher:
         ``rate_samples`` sample intervals (median, as ``demo_features``).
     rate_samples : int
         Intervals used for that estimate (>= 1).
+    evidence : {"motion", "contact", "motion+contact"}, optional
+        Default ``hmm.online.evidence``, else ``"motion"``.
+    order : {"left_to_right", "free"}, optional
+        Default ``hmm.online.order``, else ``"free"``.
+    transitions : {"input", "mean"}, optional
+        Eq. 6.2 on the live input, or ``hmm.online.transition_matrix`` (eq. 6.2 averaged over the demos);
+        default ``hmm.online.transitions``, else ``"input"``.
 
     Attributes
     ----------
@@ -71,17 +93,31 @@ class PhaseSwitcher:
         the selected policy phase; ``t`` is the stamp of the sample that completed the block.
     """
 
-    def __init__(self, policy, source_rate_hz=None, rate_samples=10):
+    def __init__(self, policy, source_rate_hz=None, rate_samples=10, evidence=None, order=None,
+                 transitions=None):
         if not policy_has_hmm(policy):
             raise ValueError("policy has no hmm: block; PhaseSwitcher needs a multi-phase policy")
         block = policy["hmm"]
         self.model = InputDrivenARHMM.from_dict(block)
-        self.filter = OnlinePhaseFilter(self.model)
         k = self.model.n_phases_
         n_pol = len(policy["phases"])
         online = block.get("online") or {}
         if not isinstance(online, dict):
             raise ValueError(f"hmm.online: expected a mapping, got {type(online).__name__}")
+        evidence = online.get("evidence", "motion") if evidence is None else evidence
+        order = online.get("order", "free") if order is None else order
+        trans = online.get("transitions", "input") if transitions is None else transitions
+        if trans not in ("input", "mean"):
+            raise ValueError(f"hmm.online.transitions: expected 'input' (eq. 6.2) or 'mean', got {trans!r}")
+        matrix = None
+        if trans == "mean":
+            matrix = online.get("transition_matrix")
+            if matrix is None:
+                raise ValueError("hmm.online.transitions 'mean' needs hmm.online.transition_matrix; none given")
+        if evidence not in EVIDENCE:
+            raise ValueError(f"hmm.online.evidence: expected one of {', '.join(EVIDENCE)}, got {evidence!r}")
+        if order not in ORDERS:
+            raise ValueError(f"hmm.online.order: expected one of {', '.join(ORDERS)}, got {order!r}")
         mapping = online.get("phase_to_policy")
         if mapping is None:
             mapping = list(range(k))
@@ -97,6 +133,22 @@ class PhaseSwitcher:
             raise ValueError(f"hmm.online.rate_hz {online['rate_hz']} differs from hmm.rate_hz "
                              f"{self.model.rate_hz}")
         self.phase_to_policy = mapping
+        contact = block.get("contact")
+        weight = 1.0
+        if evidence != "motion":
+            if not isinstance(contact, dict):
+                raise ValueError(f"hmm.online.evidence {evidence!r} needs an hmm.contact block (learned with "
+                                 "the segmentation); the policy has none")
+            tau = contact.get("tau", 1.0)
+            if not isinstance(tau, (int, float)) or isinstance(tau, bool) or not tau >= 1.0:
+                raise ValueError(f"hmm.contact.tau: expected a number >= 1 (transitions per independent "
+                                 f"sample), got {tau!r}")
+            weight = 1.0 / float(tau)
+        self.evidence, self.order = evidence, order
+        self.filter = OnlinePhaseFilter(self.model, evidence=evidence, contact=contact,
+                                        allowed=left_to_right(mapping) if order == "left_to_right" else None,
+                                        weight=weight, transition_matrix=matrix)
+        self.transitions = trans
         self.rate_hz = self.model.rate_hz
         self.state_features = tuple(self.model.state)
         self.input_features = tuple(self.model.inputs)
@@ -127,6 +179,20 @@ class PhaseSwitcher:
         self._acc_s = self._acc_a = None
         self._acc_t, self._acc_n = 0.0, 0
         self._prev = None  # (s, a) of the last completed block
+
+    def force(self, policy_phase):
+        """An executed hand-over to ``policy_phase`` (the stall fallback's, or the filter's own once the runner
+        has acted on it): condition the filter on it (:meth:`OnlinePhaseFilter.restrict` to the HMM phases of
+        that policy phase) and select it."""
+        policy_phase = int(policy_phase)
+        phases = [i for i, p in enumerate(self.phase_to_policy) if p == policy_phase]
+        if not phases:  # a policy phase no HMM phase maps to is one the filter cannot represent: left as is
+            return
+        self.filter.restrict(phases)
+        if self.filter.log_alpha is not None:
+            self.posterior = np.exp(self.filter.log_alpha)
+            self.hmm_phase = self.filter.phase
+        self.phase = policy_phase
 
     @property
     def last_switch(self):

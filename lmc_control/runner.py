@@ -18,6 +18,8 @@ from lmc_control.search_controller import search_controller_factory
 
 __all__ = ["PolicyRunner", "default_controller_factory"]
 
+_END = -1  # a fallback entered after the last regular phase: its end ends the run
+
 
 def default_controller_factory(policy):
     """The ``controller_factory`` of a policy when none is given: :func:`search_controller_factory` if a phase
@@ -56,6 +58,18 @@ class PolicyRunner:
 
     With a single-phase policy that has an ``hmm:`` block the filter runs but never switches.
 
+    **Search as a fallback** (thesis §6.4): a ``kind: search`` phase with ``fallback: true`` is not a step
+    of the sequence. It is entered when the phase before it stalls *without reaching its goal* (the phase
+    has a goal, ``execution.goal_position`` / ``goal_distance`` / ``goal_along``, and ended by stall; a
+    phase without a goal ends by stall as its normal end). When the search ends by goal the sequence
+    resumes with the next phase that is not a fallback after the stalled one (``source: "resume"``); a
+    search that times out ends the run (``timeout``). The fallback entered is the phase right after the
+    stalled one; the filter does not switch while a search runs (no HMM
+    phase maps to it) and, with the left-to-right order, is told of the resumed phase (``force``).
+
+    With the left-to-right order (``hmm.online.order``) every executed switch is given to the filter
+    (:meth:`~lmc_control.phase_switch.PhaseSwitcher.force`); with free order (the thesis' filter) it is not.
+
     Parameters
     ----------
     policy : dict
@@ -77,8 +91,9 @@ class PolicyRunner:
         As :class:`LMCController`; ``reason`` is the last phase's, or ``timeout`` of the phase that timed out.
     switcher : PhaseSwitcher or None
     switches : list of dict
-        ``{"t", "from", "to", "source"}`` per phase change after :meth:`reset` (``source``: ``"filter"`` or
-        ``"sequence"``); also sequential runs record their hand-overs here.
+        ``{"t", "from", "to", "source"}`` per phase change after :meth:`reset` (``source``: ``"filter"``,
+        ``"sequence"``, ``"fallback"`` (into a fallback search) or ``"resume"`` (out of it)); also sequential
+        runs record their hand-overs here.
     """
 
     def __init__(self, policy, controller_factory=None, switching=None, **overrides):
@@ -95,6 +110,22 @@ class PolicyRunner:
         self.switcher = PhaseSwitcher(policy) if switching else None
         self.phase, self.done, self.reason = 0, False, None
         self.switches = []
+        self.fallback = [bool(ph.get("fallback", False)) for ph in policy["phases"]]
+        self._resume = None  # the regular phase after the one whose stall entered the running fallback
+
+    def _next_regular(self, i):
+        """The first phase after ``i`` that is not a fallback, or None."""
+        return next((j for j in range(i + 1, len(self.fallback)) if not self.fallback[j]), None)
+
+    def _fallback_after(self, i):
+        """The fallback phase right after ``i`` (before the next regular phase), or None."""
+        j = i + 1
+        return j if j < len(self.fallback) and self.fallback[j] else None
+
+    @staticmethod
+    def _has_goal(c):
+        p = getattr(c, "params", None) or {}
+        return any(p.get(k) is not None for k in ("goal_position", "goal_distance", "goal_along"))
 
     @property
     def current(self):
@@ -118,6 +149,7 @@ class PolicyRunner:
         self.done, self.reason = False, None
         self.switches = []
         self.phase = 0
+        self._resume = None
         if self.switcher is not None:
             self.switcher.reset()
             self.phase = self.switcher.phase
@@ -126,6 +158,14 @@ class PolicyRunner:
     def _switch(self, new, t, position, quat_xyzw, source):
         self.switches.append({"t": float(t), "from": int(self.phase), "to": int(new), "source": source})
         self.phase = int(new)
+        if (self.switcher is not None and not self.fallback[self.phase]
+                and self.switcher.order == "left_to_right"):
+            # going forward only, an executed hand-over is a fact the filter conditions on (the stall
+            # fallback's, which it did not make, and its own), so "the task never left the earlier phase" is
+            # no longer a hypothesis later evidence could revive. With free order (the thesis' filter) the
+            # filter is left alone: conditioned on the new phase, its motion evidence moved it straight back
+            # (the new LMC starts at rest) and the runner followed, 40 times a trial on valley_slide.
+            self.switcher.force(self.phase)
         self.current.reset(position, quat_xyzw, t)
 
     def update(self, t, position, quat_xyzw, linear_velocity, angular_velocity, force, torque, **ff):
@@ -133,13 +173,26 @@ class PolicyRunner:
         if self.switcher is not None and not self.done:
             n_before = len(self.switcher.switches)
             chosen = self.switcher.update(t, position, quat_xyzw, force, torque)
-            if len(self.switcher.switches) > n_before and chosen != self.phase and not self.current.done:
+            if (len(self.switcher.switches) > n_before and chosen != self.phase and not self.current.done
+                    and self._resume is None):
                 self._switch(chosen, t, position, quat_xyzw, "filter")
         w = self.current.update(t, position, quat_xyzw, linear_velocity, angular_velocity, force, torque, **ff)
         c = self.current
         if c.done and not self.done:
-            if c.reason != "timeout" and self.phase + 1 < len(self.controllers):
-                self._switch(self.phase + 1, t, position, quat_xyzw, "sequence")
+            if self._resume is not None:  # a fallback search ended
+                resume, self._resume = self._resume, None
+                if c.reason == "goal" and resume != _END:
+                    self._switch(resume, t, position, quat_xyzw, "resume")
+                else:  # the search failed, or there is nothing to resume: its end is the run's
+                    self.done, self.reason = True, c.reason
+                return w
+            fb = self._fallback_after(self.phase)
+            nxt = self._next_regular(self.phase)
+            if c.reason == "stalled" and fb is not None and self._has_goal(c):
+                self._resume = _END if nxt is None else nxt
+                self._switch(fb, t, position, quat_xyzw, "fallback")
+            elif c.reason != "timeout" and nxt is not None:
+                self._switch(nxt, t, position, quat_xyzw, "sequence")
             elif self.switcher is None or c.reason != "goal" or self._at_rest(c, linear_velocity, angular_velocity):
                 self.done, self.reason = True, c.reason
         return w

@@ -39,6 +39,8 @@ import numpy as np
 
 from lmc_learning.hmm import (MAX_PHASES, HMMConvergenceWarning, InputDrivenARHMM, SequenceData, block_factor,
                               contact_fractions, demo_features, effective_samples, segments, select_n_phases)
+from lmc_learning.hmm.contact import fit_contact_model, force_slice
+from lmc_learning.hmm.online import mean_transition_matrix
 from lmc_learning.lmc import LMCLearner
 from lmc_learning.preprocess import DemoError, LearningError
 from lmc_learning.segment_plots import save_segment_plots
@@ -317,6 +319,16 @@ def _labels_from_segments(segs, t):
     return lab
 
 
+def _first_appearance(segs, k):
+    """Phase ids 0..k-1 ordered by their first segment, demo after demo (absent ones last, in id order)."""
+    seen = []
+    for sg_d in segs:
+        for sg in sg_d:
+            if sg["phase"] not in seen:
+                seen.append(sg["phase"])
+    return seen + [p for p in range(k) if p not in seen]
+
+
 def _learn_phase_lmcs(demos, segs_per_demo, k, min_s, learner_params, strict=True, lead_in_s=0.0):
     """One LMCLearner per phase id 0..k-1 from that phase's segments; returns (learners, used, skipped).
 
@@ -575,6 +587,17 @@ def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_par
                     segs, labs = label(model, phase_map)
                 learners, used, skipped = _learn_phase_lmcs(demos, clip(segs), n_pol(), min_s,
                                                             learner_params, strict=False)
+        # policy phases in the teacher's order (the executor's runner and its left-to-right filter rely on
+        # it): the HMM numbers its phases by first appearance on the raw Viterbi path, and the minimum-duration
+        # clean-up or the LMC merge can move a later phase to the front (with contact=True the free descent
+        # came out as phase 1 after the plate slide's phase 0)
+        old_of_new = _first_appearance(segs, n_pol())
+        if old_of_new != list(range(n_pol())):
+            new_of_old = {o: n for n, o in enumerate(old_of_new)}
+            phase_map = [new_of_old[p] for p in (phase_map if phase_map is not None else range(n_pol()))]
+            segs = [[{**sg, "phase": new_of_old[sg["phase"]]} for sg in sg_d] for sg_d in segs]
+            labs = [np.asarray([new_of_old[int(v)] for v in lab_d], dtype=int) for lab_d in labs]
+            learners, used, skipped = ([xs[o] for o in old_of_new] for xs in (learners, used, skipped))
         if strict:
             learners, used, skipped = _learn_phase_lmcs(demos, clip(segs), n_pol(), min_s, learner_params,
                                                         strict=True)
@@ -646,6 +669,44 @@ def segment_bags(bags, phases="auto", transitions="input", seed=0, pose_topic=No
 
 
 # -------------------------------------------------------------------------------------- learning
+def execution_blocks(model, active, tau, phase_to_policy):
+    """What the executor's phase filter needs beyond the model: the ``hmm.contact`` block (or None) and the
+    ``hmm.online`` fields ``evidence``, ``order``, ``transitions``, ``transition_matrix``.
+
+    Parameters
+    ----------
+    model : InputDrivenARHMM
+        Fitted to ``active`` (uses ``train_gamma_``).
+    active : sequence of Demo
+        The demonstrations of the fit, in its order.
+    tau : float
+        Autocorrelation time of the fit's residuals (transitions per independent sample).
+    phase_to_policy : list of int
+
+    Returns
+    -------
+    contact : dict or None
+        :func:`lmc_learning.hmm.contact.fit_contact_model` of the training transitions; None without a force
+        input.
+    online : dict
+        With a contact block: contact evidence, left-to-right order, eq. 6.2 averaged over the demos
+        (:func:`lmc_learning.hmm.online.mean_transition_matrix`); without: the thesis' filter.
+    """
+    feats = [model.features(d) for d in active]
+    gamma = model.train_gamma_
+    matrix = mean_transition_matrix(model, [f[0] for f in feats], [f[1] for f in feats], gamma)
+    fs = force_slice(tuple(model.inputs))
+    contact = None
+    if fs is not None:
+        forces = np.concatenate([f[1][:-1, fs] for f in feats])
+        contact = fit_contact_model(forces, gamma, tau=tau)
+    online = {"evidence": "contact" if contact is not None else "motion",
+              "order": "left_to_right" if contact is not None else "free",
+              "transitions": "mean" if contact is not None else "input",
+              "transition_matrix": matrix.tolist(), "phase_to_policy": [int(p) for p in phase_to_policy]}
+    return contact, online
+
+
 def learn_multiphase(demos, phases, bags=(), transitions="input", seed=0, seg_params=None, **learner_params):
     """Segment, then learn one LMC per phase; build a multi-phase ``lmc-policy/1`` dict.
 
@@ -691,6 +752,9 @@ def learn_multiphase(demos, phases, bags=(), transitions="input", seed=0, seg_pa
                                   "duration_s": float(sum(r["t_end"] - r["t_start"] for r in u))})
         phase_dicts.append(ph)
     hmm_block = model.to_dict()
+    contact_block, execution = execution_blocks(model, res["active"], res["criterion"]["tau"], res["phase_map"])
+    if contact_block is not None:
+        hmm_block["contact"] = contact_block
     hmm_block["online"] = {
         "filter": "OnlinePhaseFilter(InputDrivenARHMM.from_dict(hmm))",
         "rate_hz": hmm_block["rate_hz"],
@@ -698,8 +762,8 @@ def learn_multiphase(demos, phases, bags=(), transitions="input", seed=0, seg_pa
         "frames": "world; position m, rotation rad (rotation vector from the first pose), force N, torque N m",
         "update": "block means over 1/rate_hz of the pose and wrench stream; update(s_prev, s, a) with a "
                   "the input block at s_prev; active phase = argmax alpha",
-        "phase_to_policy": list(res["phase_map"]),
         "select": "policy phase = phase_to_policy[argmax alpha] (or argmax of alpha summed per policy phase)",
+        **execution,
     }
     crit = res["criterion"]
     hmm_block["selection"] = {k: v for k, v in crit.items() if k != "warnings"}

@@ -161,3 +161,22 @@ def test_contact_rule_gives_three_segments_on_synthetic_demos(seed):
     for d, sg in zip(demos, res["segments"]):
         for s, t_true in zip(sg[1:], d.meta["t_switch"]):  # first contact, then the intention change
             assert abs(s["t_start"] - t_true) < TOL_S
+
+
+def test_policy_phases_come_in_the_teachers_order():
+    """With one segment per contact formation (contact=True) the shipped bags give free descent, plate slide,
+    bottom slide as phases 0, 1, 2 in both demos: the executor's runner and its left-to-right filter rely on
+    that order (numbered by the HMM, the clean-up puts the free descent after the plate slide's id)."""
+    from pathlib import Path
+
+    from lmc_learning.multiphase import _first_appearance, segment_demos
+    from lmc_msgs_py.bags import expand_bag_paths, read_demos
+
+    assert _first_appearance([[{"phase": 1}, {"phase": 0}], [{"phase": 2}]], 4) == [1, 0, 2, 3]
+    bags = Path(__file__).resolve().parents[1] / "bags"
+    demos = read_demos(expand_bag_paths([bags / "valley_slide_0", bags / "valley_slide_1"]))
+    res = segment_demos(demos, "auto", seed=0, contact=True)
+    for d, sg in zip(demos, res["segments"]):
+        assert [s["phase"] for s in sg] == [0, 1, 2], d.name
+        first_contact = d.t[np.flatnonzero(np.asarray(d.phase) >= 1)[0]]
+        assert abs(sg[1]["t_start"] - first_contact) < 0.1

@@ -37,7 +37,10 @@ Modules (everything public is re-exported here):
   merged);
 * :mod:`~lmc_learning.hmm.serialise` -- its dict form, the policy file's ``hmm:`` block;
 * :mod:`~lmc_learning.hmm.online` -- :class:`OnlinePhaseFilter`, which steps the very functions the batch
-  forward pass uses (:func:`predict_step`, :func:`condition_step`);
+  forward pass uses (:func:`predict_step`, :func:`condition_step`), with the executor's options (contact
+  evidence, left-to-right order, mean transitions) and their batch form ``execution_terms``;
+* :mod:`~lmc_learning.hmm.contact` -- the contact formation as an observation of the phase (free space or
+  the dyad of the force direction), what the executor's filter conditions on;
 * :mod:`~lmc_learning.hmm.selection` -- :func:`select_n_phases` and :func:`merge_phases` (one information
   criterion on the effective sample count for K and for every merge), :func:`pair_test`,
   :func:`effective_samples`, :func:`contact_fractions`.
