@@ -20,6 +20,7 @@ NODE_MODULES = {
     "recorder": "lmc_learning.nodes.recorder_node",
     "learner": "lmc_learning.nodes.learner_node",
     "executor": "lmc_control.nodes.executor_node",
+    "demo_driver": "lmc_sim_bridge.nodes.demo_driver_node",
 }
 
 

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from lmc_msgs_py.bag_writer import (RateLimiter, ThreadedBagWriter, cdr_header_stamp_ns, check_compression,
                                     check_max_rate)
+from lmc_msgs_py.diagnostics import ERROR, OK, WARN, Entry
 
 
 def make_limiter(max_rate_hz) -> RateLimiter:
@@ -92,7 +93,8 @@ def describe_result(result: dict) -> str:
             + (f", dropped by max_rate_hz {result['decimated']}" if "decimated" in result else "")
             + (f", skipped for a negative stamp {result['negative_stamps']}" if "negative_stamps" in result
                else "")
-            + (f", skipped as malformed {result['malformed']}" if "malformed" in result else ""))
+            + (f", skipped as malformed {result['malformed']}" if "malformed" in result else "")
+            + (f", lost in transport {result['lost']}" if "lost" in result else ""))
 
 
 class RecorderCore:
@@ -134,6 +136,8 @@ class RecorderCore:
         self.warn = warn or (lambda text: None)
         self.negative_stamps = {}  # topic -> messages of the open bag skipped for a negative stamp
         self.malformed = {}  # topic -> messages of the open bag skipped as no CDR message
+        self.lost = {}  # topic -> messages the transport reported lost while the bag was open
+        self.last_bag = None
 
     @property
     def recording(self) -> bool:
@@ -143,8 +147,9 @@ class RecorderCore:
         rate = self.limiter.max_rate_hz
         return f"at most {rate:g} Hz per topic" if rate else "every message"
 
-    def start(self, path, max_rate_hz) -> Path:
-        """Open a bag at ``path`` (refuses to overwrite one) with a fresh limiter of ``max_rate_hz``.
+    def start(self, path, max_rate_hz, offered_qos=None) -> Path:
+        """Open a bag at ``path`` (refuses to overwrite one) with a fresh limiter of ``max_rate_hz``;
+        ``offered_qos``: {topic: [QoS profile dicts]} of the publishers (see ThreadedBagWriter).
 
         Raises
         ------
@@ -160,10 +165,43 @@ class RecorderCore:
         limiter = make_limiter(max_rate_hz)
         path.parent.mkdir(parents=True, exist_ok=True)
         self.writer = ThreadedBagWriter(path, flush_interval=self.flush_interval,
-                                        compression=self.compression)
+                                        compression=self.compression, offered_qos=offered_qos)
         self.limiter = limiter
-        self.negative_stamps, self.malformed = {}, {}
+        self.negative_stamps, self.malformed, self.lost = {}, {}, {}
         return path
+
+    def note_lost(self, topic, count):
+        """The transport lost ``count`` messages of ``topic`` (a DDS message-lost event) while recording."""
+        if self.writer is not None and count > 0:
+            self.lost[topic] = self.lost.get(topic, 0) + int(count)
+
+    BACKLOG_WARN = 10000
+    """Messages queued for the writer beyond which the recorder reports it is falling behind."""
+
+    def health(self) -> Entry:
+        """The recorder's ``/diagnostics`` entry: ERROR when the writer failed; WARN when messages of the open
+        bag were dropped (lost in transport, or skipped: negative stamp, malformed) or the writer falls
+        behind; else OK. Messages thinned by ``max_rate_hz`` are asked for, not dropped: counted only."""
+        w = self.writer
+        if w is None:
+            return Entry(OK, "idle" + (f"; last bag {self.last_bag}" if self.last_bag else ""),
+                         {"recording": False})
+        skipped = sum(self.negative_stamps.values()) + sum(self.malformed.values())
+        lost = sum(self.lost.values())
+        values = {"recording": True, "bag": str(w.path), "written": sum(w.counts.values()),
+                  "queued": w.qsize(),
+                  "lost_in_transport": lost, "skipped_negative_stamp": sum(self.negative_stamps.values()),
+                  "skipped_malformed": sum(self.malformed.values()),
+                  "thinned_by_max_rate": sum(self.limiter.dropped.values())}
+        if w.error is not None:
+            return Entry(ERROR, f"bag writer failed: {w.error!r}", values)
+        if lost or skipped:
+            where = sorted(set(self.lost) | set(self.negative_stamps) | set(self.malformed))
+            return Entry(WARN, f"dropped {lost + skipped} message(s) of {', '.join(where)} "
+                               f"({lost} lost in transport, {skipped} skipped)", values)
+        if values["queued"] > self.BACKLOG_WARN:
+            return Entry(WARN, f"writer {values['queued']} messages behind", values)
+        return Entry(OK, f"recording to {w.path}", values)
 
     def _skip(self, counts, topic, text):
         n = counts[topic] = counts.get(topic, 0) + 1
@@ -196,6 +234,7 @@ class RecorderCore:
         if self.writer is None:
             raise RuntimeError("not recording")
         writer, self.writer = self.writer, None
+        self.last_bag = writer.path
         result = writer.close()
         if self.limiter.period_ns:
             result["decimated"] = dict(self.limiter.dropped)
@@ -203,4 +242,6 @@ class RecorderCore:
             result["negative_stamps"] = dict(self.negative_stamps)
         if self.malformed:
             result["malformed"] = dict(self.malformed)
+        if self.lost:
+            result["lost"] = dict(self.lost)
         return result

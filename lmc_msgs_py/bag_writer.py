@@ -11,6 +11,12 @@ the kill; ``lmc_msgs_py.bag_repair.repair_bag`` then rebuilds the summary and me
 Checksums: once the bag is closed, every chunk, the data section and the summary get their CRC32
 (:func:`lmc_msgs_py.mcap_crc.add_crcs`), so a reader can tell a damaged file from a good one.
 
+Offered QoS: each topic's ``offered_qos_profiles`` (one profile per publisher, as the recorder found them on
+the graph) go into metadata.yaml and the MCAP channel's metadata, in the form rosbag2 v9 writes
+(``history: keep_last``, ``deadline: {sec, nsec}``, ...), so ``ros2 bag play`` offers the recorded QoS
+(a transient-local topic stays latched). A topic without them gets an empty list, as before: readers of
+either kind of bag are unaffected.
+
 Compression: ``compression="zstd"`` compresses every MCAP chunk with zstd (MCAP's own chunk compression,
 the kind the MCAP storage plugin's ``zstd_fast``/``zstd_small`` presets write; metadata.yaml says no
 rosbag2 file/message compression). Each flush closes a chunk, so short flushes give small chunks that
@@ -85,6 +91,48 @@ class RateLimiter:
         return False
 
 
+QOS_FIELDS = ("history", "depth", "reliability", "durability", "deadline_ns", "lifespan_ns", "liveliness",
+              "liveliness_lease_duration_ns", "avoid_ros_namespace_conventions")
+"""Keys of a plain QoS profile (:func:`qos_fields`); the policy numbers are rmw's enum values (history 1 keep
+last, 2 keep all, 3 unknown; reliability 1 reliable, 2 best effort; durability 1 transient local, 2 volatile;
+liveliness 1 automatic), durations in ns."""
+
+
+def qos_fields(profile) -> dict:
+    """A plain dict (:data:`QOS_FIELDS`) of an rclpy ``QoSProfile`` (e.g. from
+    ``Node.get_publishers_info_by_topic``), read by attribute so this module needs no rclpy. A publisher's
+    history and depth are not sent over DDS discovery: rmw reports them as unknown and 0, and rosbag2 writes
+    them so too."""
+    return {"history": int(profile.history), "depth": int(profile.depth),
+            "reliability": int(profile.reliability), "durability": int(profile.durability),
+            "deadline_ns": int(profile.deadline.nanoseconds),
+            "lifespan_ns": int(profile.lifespan.nanoseconds),
+            "liveliness": int(profile.liveliness),
+            "liveliness_lease_duration_ns": int(profile.liveliness_lease_duration.nanoseconds),
+            "avoid_ros_namespace_conventions": bool(profile.avoid_ros_namespace_conventions)}
+
+
+def rosbags_qos(fields: dict):
+    """The ``rosbags`` Qos of a plain profile (:func:`qos_fields`); an enum value rosbags does not know
+    becomes its UNKNOWN. Durations split into (sec, nsec) as rosbag2 writes them (rmw's infinite,
+    2^63 - 1 ns, is ``{sec: 9223372036, nsec: 854775807}``)."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    def enum(cls, value):
+        try:
+            return cls(int(value))
+        except ValueError:
+            return cls.UNKNOWN
+
+    def duration(ns):
+        return QosTime(*divmod(int(ns), 1_000_000_000))
+    return Qos(enum(QosHistory, fields["history"]), int(fields["depth"]),
+               enum(QosReliability, fields["reliability"]), enum(QosDurability, fields["durability"]),
+               duration(fields["deadline_ns"]), duration(fields["lifespan_ns"]),
+               enum(QosLiveliness, fields["liveliness"]), duration(fields["liveliness_lease_duration_ns"]),
+               bool(fields["avoid_ros_namespace_conventions"]))
+
+
 def typestore():
     """The rosbags type store for Jazzy (cached)."""
     global _TYPESTORE
@@ -132,11 +180,14 @@ class ThreadedBagWriter:
     compression : {"none", "zstd"}
         "zstd": zstd-compressed MCAP chunks (rosbags and mcap read them); anything else raises
         ``ValueError``.
+    offered_qos : dict of str -> list of dict, optional
+        Per topic, the QoS profiles its publishers offer (:func:`qos_fields`), written with the topic.
 
-    Use ``put(topic, msgtype, data, stamp_ns)`` from any thread, then ``close()``.
+    Use ``put(topic, msgtype, data, stamp_ns)`` from any thread, then ``close()``;
+    :meth:`set_offered_qos` before a topic's first message.
     """
 
-    def __init__(self, bag_dir, flush_interval: float = 0.01, compression: str = "none"):
+    def __init__(self, bag_dir, flush_interval: float = 0.01, compression: str = "none", offered_qos=None):
         from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
         self.compression = check_compression(compression)
         self.path = Path(bag_dir)
@@ -149,6 +200,8 @@ class ThreadedBagWriter:
         self._writer.open()
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._connections: dict[str, object] = {}
+        self._offered_qos = {t: [rosbags_qos(f) for f in profiles]
+                             for t, profiles in (offered_qos or {}).items()}
         self.counts: dict[str, int] = {}
         self.skipped: dict[str, str] = {}  # topic -> why it could not be written
         self.error: BaseException | None = None
@@ -160,6 +213,11 @@ class ThreadedBagWriter:
     @property
     def mcap_path(self) -> Path:
         return self.path / f"{self.path.name}.mcap"
+
+    def set_offered_qos(self, topic: str, profiles) -> None:
+        """The offered QoS profiles (:func:`qos_fields` dicts) of ``topic``; effective if no message of
+        ``topic`` has been written yet (the topic's connection is made with its first message)."""
+        self._offered_qos[topic] = [rosbags_qos(f) for f in profiles]
 
     def put(self, topic: str, msgtype: str, data, stamp_ns: int) -> None:
         """Queue one serialized (CDR) message; never blocks."""
@@ -173,7 +231,8 @@ class ThreadedBagWriter:
         conn = self._connections.get(topic)
         if conn is None:
             try:
-                conn = self._writer.add_connection(topic, msgtype, typestore=typestore())
+                conn = self._writer.add_connection(topic, msgtype, typestore=typestore(),
+                                                   offered_qos_profiles=self._offered_qos.get(topic, ()))
             except Exception as exc:  # unknown type: skip the topic, say so in the stop answer
                 self.skipped[topic] = f"{msgtype}: {exc}"
                 conn = False

@@ -7,13 +7,16 @@ the zero wrench that makes it safe). This module's SIGINT / SIGTERM handler only
 loop (``spin_once`` with a 10 ms timeout, so it notices within 10 ms even when no callback is due) then
 calls the node's ``on_signal()`` if it has one, while the context is still valid and no callback is half
 done, and stops spinning; ``close()`` and ``destroy_node()`` follow as on any exit. The exit code of a
-shutdown by signal is 0: the node stopped the way it was asked to. A second signal during the shutdown
-takes the default action (Ctrl-C twice ends a node whose ``close`` hangs)."""
+shutdown by signal is 0: the node stopped the way it was asked to. Another signal within
+``DUPLICATE_SIGNAL_WINDOW`` s of the first is the same request again (``ros2 launch`` forwards the Ctrl-C its
+nodes already got) and is ignored; one after it takes the default action (Ctrl-C twice ends a node whose
+``close`` hangs)."""
 from __future__ import annotations
 
 import os
 import signal
 import sys
+import time
 
 
 def ensure_loopback_env():
@@ -29,6 +32,11 @@ def print_help(prog, description, parameters):
     print("\nAlso runs as `ros2 run lmc <exe>`; DDS discovery stays on LOCALHOST unless "
           "ROS_AUTOMATIC_DISCOVERY_RANGE is set.")
 
+
+DUPLICATE_SIGNAL_WINDOW = 1.0
+"""s after the first SIGINT / SIGTERM in which another one is the same request again, and is ignored: a
+Ctrl-C in the terminal of ``ros2 launch`` reaches the launch and its nodes, and the launch forwards it to
+each node a few ms later; a node taking that for "stop now" would die before it let go or closed its bag."""
 
 SPIN_TIMEOUT = 0.01
 """s one ``spin_once`` waits at most: the longest a signal waits for the node to act on it when idle."""
@@ -78,12 +86,16 @@ def run_node(factory, prog, description, parameters=(), args=None, executor="sin
     from rclpy.signals import SignalHandlerOptions
 
     rclpy.init(args=[prog] + argv, signal_handler_options=SignalHandlerOptions.NO)
-    signalled = []
+    signalled, first = [], []
 
     def on_signal(signum, frame):
-        signalled.append(signum)
-        for s in (signal.SIGINT, signal.SIGTERM):  # a second one: the default action
-            signal.signal(s, signal.SIG_DFL)
+        now = time.monotonic()
+        if not signalled:
+            signalled.append(signum)
+            first.append(now)
+        elif now - first[0] >= DUPLICATE_SIGNAL_WINDOW:  # asked again: the default action
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     node = ex = None
     try:
@@ -115,6 +127,7 @@ def run_node(factory, prog, description, parameters=(), args=None, executor="sin
                 close()
             node.destroy_node()
         rclpy.try_shutdown()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        for s, handler in previous.items():  # stopped by a signal: the node is done, the process exits; a
+            # forwarded copy arriving now (even during interpreter shutdown) is ignored, not a kill
+            signal.signal(s, signal.SIG_IGN if signalled else handler)
     return 0

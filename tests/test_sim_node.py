@@ -212,10 +212,9 @@ def test_teacher_node_skips_bad_inputs_answers_every_sample_and_refuses_bad_call
         group.start("teacher", "teacher", {"world": "valley"})
         ok, msg = client.trigger("/lmc_teacher/stop", 30)
         assert ok and "not demonstrating" in msg
-        for bad in ({"demo_index": -1}, {"demo_index": 0, "seed": -3}):
-            client.set_params("/lmc_teacher", bad)
-            ok, msg = client.trigger("/lmc_teacher/start")
-            assert not ok and "cannot start" in msg and ">= 0" in msg, msg
+        for bad in ({"demo_index": -1}, {"demo_index": 0, "seed": -3}):  # refused by the parameter's range
+            with pytest.raises(RuntimeError, match="parameter refused.*out of range"):
+                client.set_params("/lmc_teacher", bad)
         client.set_params("/lmc_teacher", {"demo_index": 0, "seed": 0})
         ok, msg = client.trigger("/lmc_teacher/start")
         assert ok, msg
@@ -240,5 +239,5 @@ def test_teacher_node_skips_bad_inputs_answers_every_sample_and_refuses_bad_call
         assert ok and msg == "stopped"
         group.check_alive()
     log = (tmp_path / "teacher.log").read_text()
-    assert "Traceback" not in log and "Warning:" not in log and "skipped" in log and "cannot start" in log
+    assert "Traceback" not in log and "Warning:" not in log and "skipped" in log
     assert max(len(line) for line in log.splitlines()) < 400

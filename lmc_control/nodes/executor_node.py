@@ -6,7 +6,8 @@ publish ``wrench_command`` (zero until ``~/start``); deactivate: zero wrench. A 
 the state is refused (success=false, why in ``refused`` of the status; ``lifecycle_guard``). ``~/start`` /
 ``~/stop`` (std_srvs/Trigger) begin and end a run; ``~/start`` during one is refused, an accepted one counts
 ``run`` up (in the status; the answer is ``{"run": n}``). Status on ``executor/status`` (std_msgs/String,
-JSON) at 10 Hz. SIGINT / SIGTERM (``run_node``): a zero wrench, then exit 0. The logic is
+JSON) at 10 Hz. SIGINT / SIGTERM (``run_node``): a zero wrench, then exit 0. ``command_interface:=velocity``:
+all of it on ``twist_command`` (TwistStamped, eq. 2.4; zero = a zero twist). The logic is
 ``lmc_control.executor_core.ExecutorCore``; this is the shell.
 
 Real time: a timer at ``rate`` commands the latest wrench; feedback stamps are judged against the node's
@@ -22,7 +23,6 @@ import sys
 import time
 
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -33,11 +33,19 @@ from lmc_control.executor_core import SETTINGS as PARAMS, ExecutorCore
 from lmc_control.nodes.lifecycle_guard import attempt, guard_transitions
 from lmc_msgs_py import convert as cv
 from lmc_msgs_py import names
+from lmc_msgs_py.diagnostics import DiagnosticsPublisher, executor_entry
+from lmc_msgs_py.params import declare_from_table, from_rows, help_rows
 from lmc_msgs_py.ros_main import run_node
 
 _QOS_CMD = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
 _QOS_FB = {False: QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),  # real time: newest wins
            True: QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)}  # lockstep: lose nothing
+
+RANGES = {"rate": (1.0, 10000.0), "max_force": (0.0, 10000.0), "stale_timeout": (1e-4, 60.0),
+          "startup_timeout": (1e-3, 3600.0)}
+"""Closed bounds of the numeric settings (ExecutorCore refuses what is inside them but wrong, e.g. 0)."""
+TABLE = from_rows([(k, d, t) for k, (d, t) in PARAMS.items()], RANGES)
+"""The parameters with their descriptors; none read-only: every one is read again at each configure."""
 
 
 def _unpack(topic, msg):
@@ -51,13 +59,12 @@ def _unpack(topic, msg):
 class ExecutorNode(LifecycleNode):
     def __init__(self, node_name="executor", **kwargs):
         super().__init__(node_name, **kwargs)
-        for key, (default, text) in PARAMS.items():
-            self.declare_parameter(key, default, ParameterDescriptor(description=text))
+        declare_from_table(self, TABLE)
         self.core, self.active, self.last_fault, self.lockstep, self.run = None, False, None, False, 0
-        self._io, self._control_timer = [], None
-        self._cmd = cv.new_wrench_stamped(names.WORLD_FRAME)
+        self._io, self._control_timer, self._velocity, self._cmd = [], None, False, None
         self._status_pub = self.create_publisher(String, names.EXECUTOR_STATUS, 10)
         self.create_timer(0.1, self._status_tick)
+        self._diag, self._diag_key = DiagnosticsPublisher(self, self.get_fully_qualified_name()), None
         self.create_service(Trigger, names.SRV_START, self._srv_start)
         self.create_service(Trigger, names.SRV_STOP, self._srv_stop)
         guard_transitions(self, self._load)  # configure loads on a thread; invalid transitions are refused
@@ -71,8 +78,10 @@ class ExecutorNode(LifecycleNode):
             self.last_fault = f"configure refused: {exc}"
             self.get_logger().error(self.last_fault)
             return TransitionCallbackReturn.FAILURE
-        self.core, self.lockstep = core, core.lockstep
-        self._pub = self.create_publisher(WrenchStamped, names.WRENCH_COMMAND, _QOS_CMD)
+        self.core, self.lockstep, self._velocity = core, core.lockstep, core.command_interface == "velocity"
+        new, cls, topic = ((cv.new_twist_stamped, TwistStamped, names.TWIST_COMMAND) if self._velocity
+                           else (cv.new_wrench_stamped, WrenchStamped, names.WRENCH_COMMAND))
+        self._cmd, self._pub = new(names.WORLD_FRAME), self.create_publisher(cls, topic, _QOS_CMD)
         qos = _QOS_FB[self.lockstep]
         self._io = [self._pub] + [
             self.create_subscription(cls, topic, lambda m, t=topic: self._feedback(t, m), qos)
@@ -137,19 +146,30 @@ class ExecutorNode(LifecycleNode):
                        clock=clock)
         if self.lockstep and self.active and self.core.set_complete():
             self._send(self.core.step(time.monotonic()), self.core.feedback[names.TCP_POSE][0])
+        self._diag_check()
 
     def _control_tick(self):
         if self.active:
             now = self.get_clock().now().nanoseconds * 1e-9
             self._send(self.core.step(time.monotonic(), now), now)
+            self._diag_check()
 
-    def _send(self, wrench, stamp):
+    def _send(self, command, stamp):  # a wrench, or in velocity mode a twist; stamp s (None: now)
         msg = self._cmd
         if stamp is None:
             msg.header.stamp = self.get_clock().now().to_msg()
         else:
             cv.fill_stamp_sec(msg.header.stamp, stamp)
-        self._pub.publish(cv.fill_wrench(msg, wrench))
+        self._pub.publish(cv.fill_twist(msg, command[:3], command[3:]) if self._velocity
+                          else cv.fill_wrench(msg, command))
+
+    def _diag_check(self):
+        """A fault, a stop or a hold goes to /diagnostics at once, not at the next status tick."""
+        c = self.core
+        key = None if c is None else (c.state, c.last_fault, c.holding)
+        if key != self._diag_key:
+            self._diag_key = key
+            self._status_tick()
 
     def _srv_start(self, request, response):
         if not self.active:
@@ -185,12 +205,12 @@ class ExecutorNode(LifecycleNode):
                 status["state"] = "inactive"
         status.update(run=self.run, refused=self.refused)  # refused: the last refused request, with why
         self._status_pub.publish(String(data=json.dumps(status)))
+        self._diag.update("run", executor_entry(status))
 
 
 def main(args=None):
     """``lmc-executor`` / ``python -m lmc_control.nodes.executor_node``: spin until Ctrl-C (Jazzy form)."""
-    return run_node(ExecutorNode, "lmc-executor", __doc__.strip(), [(k, d, t) for k, (d, t) in PARAMS.items()],
-                    args=args)
+    return run_node(ExecutorNode, "lmc-executor", __doc__.strip(), help_rows(TABLE), args=args)
 
 
 if __name__ == "__main__":

@@ -17,25 +17,25 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from lmc_msgs_py import names
+from lmc_msgs_py.params import Param, declare_from_table, help_rows
 from lmc_msgs_py.ros_main import run_node
 
-PARAMS = [
-    ("bags", [""], "bag directories to learn from"),
-    ("output", "policy.yaml", "policy file to write"),
-    ("phases", "1", "number of phases: 1, K or auto"),
-    ("stiffness", 500.0, "N/m on the non-compliant translational axes"),
-    ("rot_stiffness", 20.0, "N m/rad on the non-compliant rotational axes"),
-    ("pose_topic", "", "pose topic in the bags (default: the one ending in tcp_pose)"),
-    ("wrench_topic", "", "wrench topic in the bags (default: the one ending in ft_wrench)"),
-    ("plot_dir", "", "write PNGs of what was learned here (empty: no plots)"),
+PARAMS = [  # every one is read at each ~/learn, so none is read-only
+    Param("bags", [""], "bag directories to learn from"),
+    Param("output", "policy.yaml", "policy file to write"),
+    Param("phases", "1", "number of phases: 1, K or auto"),
+    Param("stiffness", 500.0, "N/m on the non-compliant translational axes", (0.0, 1e6)),
+    Param("rot_stiffness", 20.0, "N m/rad on the non-compliant rotational axes", (0.0, 1e5)),
+    Param("pose_topic", "", "pose topic in the bags (default: the one ending in tcp_pose)"),
+    Param("wrench_topic", "", "wrench topic in the bags (default: the one ending in ft_wrench)"),
+    Param("plot_dir", "", "write PNGs of what was learned here (empty: no plots)"),
 ]
 
 
 class LearnerNode(Node):
     def __init__(self):
         super().__init__("lmc_learner")
-        for name, default, _ in PARAMS:
-            self.declare_parameter(name, default)
+        declare_from_table(self, PARAMS)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.policy_pub = self.create_publisher(String, names.LEARNER_POLICY, latched)
@@ -55,7 +55,7 @@ class LearnerNode(Node):
             from lmc_learning.phase_count import parse_phase_count
             from lmc_learning.pipeline import learn_from_bags
 
-            p = {name: self.get_parameter(name).value for name, _, _ in PARAMS}
+            p = {q.name: self.get_parameter(q.name).value for q in PARAMS}
             bags = [b for b in p["bags"] if b]
             if not bags:
                 raise ValueError("bags: parameter is empty; expected one or more bag directories")
@@ -78,7 +78,8 @@ class LearnerNode(Node):
 
 
 def main(args=None):
-    return run_node(LearnerNode, "lmc-learner", __doc__.strip(), PARAMS, args=args, executor="multi")
+    return run_node(LearnerNode, "lmc-learner", __doc__.strip(), help_rows(PARAMS), args=args,
+                    executor="multi")
 
 
 if __name__ == "__main__":

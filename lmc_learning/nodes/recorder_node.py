@@ -7,6 +7,11 @@ and deep queues, on the EventsExecutor; the callbacks only read the header stamp
 (``lmc_msgs_py.bag_writer``). Log time = header stamp; messages without a header get the node clock's receive
 time (use ``use_sim_time:=true`` with the simulator).
 
+Each bag's metadata holds the QoS profiles the topic's publishers offered at ``~/start``, as rosbag2
+records them. Health goes to ``/diagnostics`` (``RecorderCore.health``): dropped messages of the open bag
+(lost in transport, reported by DDS message-lost events; skipped for a negative stamp or as malformed) are a
+WARN, a failed writer an ERROR, sent at once when the level changes and every ``diagnostics_period`` s.
+
 ``output_dir`` and ``bag_name`` ("" gives ``demo_<date>_<time>``) are read at every ``~/start``, so they can
 be changed between bags, and so is ``max_rate_hz`` (0.0 = every message; else, per topic, a message is
 written only if its header stamp, or receive time without a header, is at least 1/``max_rate_hz`` after the
@@ -25,27 +30,33 @@ import importlib
 import json
 import sys
 
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
 from lmc_learning.recorder import RecorderCore, check_bag_name, describe_result, next_bag_path
 from lmc_msgs_py import names
-from lmc_msgs_py.bag_writer import COMPRESSIONS, check_max_rate, has_header, known_type
+from lmc_msgs_py.bag_writer import COMPRESSIONS, check_max_rate, has_header, known_type, qos_fields
+from lmc_msgs_py.diagnostics import DiagnosticsPublisher
+from lmc_msgs_py.params import Param, declare_from_table, help_rows
 from lmc_msgs_py.ros_main import run_node
 
-PARAMS = [  # name, default, description, dynamic typing
-    ("topics", list(names.DEFAULT_RECORD_TOPICS), "topics to record; relative names resolve in the node's "
-                                                  "namespace", False),
-    ("output_dir", "bags", "directory under which bags are created", False),
-    ("bag_name", "", "name of the next bag; '' gives demo_<date>_<time>", False),
-    ("queue_depth", 10000, "subscription queue depth (reliable, keep last)", False),
-    ("flush_interval", 0.01, "s between MCAP chunk flushes to disk", False),
-    ("compression", "none", f"MCAP chunk compression, one of {', '.join(COMPRESSIONS)}", False),
+PARAMS = [  # read-only: read once at start (subscriptions, writer settings)
+    Param("topics", list(names.DEFAULT_RECORD_TOPICS), "topics to record; relative names resolve in the "
+                                                       "node's namespace", read_only=True),
+    Param("output_dir", "bags", "directory under which bags are created; read at every ~/start"),
+    Param("bag_name", "", "name of the next bag; '' gives demo_<date>_<time>; read at every ~/start"),
+    Param("queue_depth", 10000, "subscription queue depth (reliable, keep last)", (1, 10**7), read_only=True),
+    Param("flush_interval", 0.01, "s between MCAP chunk flushes to disk", (1e-4, 3600.0), read_only=True),
+    Param("compression", "none", f"MCAP chunk compression, one of {', '.join(COMPRESSIONS)}", read_only=True),
     # dynamic typing: `-p max_rate_hz:=100` (an integer) is accepted too; check_max_rate checks the value
-    ("max_rate_hz", 0.0, "per topic, write a message only if stamped >= 1/max_rate_hz after the last written "
-                         "one (Hz; 0 = every message)", True),
+    Param("max_rate_hz", 0.0, "per topic, write a message only if stamped >= 1/max_rate_hz after the last "
+                              "written one (Hz; 0 = every message); read at every ~/start", (0.0, 1e9),
+          dynamic_typing=True),
+    Param("diagnostics_period", 1.0, "s between recorder status entries on /diagnostics (a change of level "
+                                     "is sent at once)", (0.01, 3600.0), read_only=True),
 ]
 
 
@@ -60,15 +71,16 @@ class RecorderNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__("recorder", **kwargs)
-        for name, default, text, dynamic in PARAMS:
-            self.declare_parameter(name, default,
-                                   ParameterDescriptor(description=text, dynamic_typing=dynamic))
+        declare_from_table(self, PARAMS)
         check_bag_name(self._param("bag_name"))  # ValueError: refused at start-up in one line
         self.add_on_set_parameters_callback(self._on_set_parameters)
         topics = list(self._param("topics"))
         depth = int(self._param("queue_depth"))
         self.core = RecorderCore(topics, depth, self._param("flush_interval"), self._param("compression"),
-                                 self._param("max_rate_hz"), warn=self.get_logger().warn)
+                                 self._param("max_rate_hz"), warn=self._warn)
+        self.diag = DiagnosticsPublisher(self, self.get_fully_qualified_name(),
+                                         self._param("diagnostics_period"))
+        self.create_timer(self._param("diagnostics_period"), self._health)
         self._qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                                reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
         self._subs = {}
@@ -89,6 +101,25 @@ class RecorderNode(Node):
 
     def _param(self, name):
         return self.get_parameter(name).value
+
+    def _warn(self, text):
+        """A message the bag cannot hold (first of its topic): logged, and on /diagnostics at once."""
+        self.get_logger().warn(text)
+        self._health()
+
+    def _health(self, *_):
+        """The /diagnostics entry; it names the topics no publisher is matched to yet (a bag started now would
+        miss their first messages), so a driver can wait for them."""
+        entry = self.core.health()
+        unmatched = sorted(t for t, s in self._subs.items() if s.get_publisher_count() == 0) + self._pending
+        if unmatched:
+            entry.values["unmatched"] = ",".join(unmatched)
+            entry = entry._replace(message=f"{entry.message}; no publisher yet for {', '.join(unmatched)}")
+        self.diag.update("bag", entry)
+
+    def _lost(self, topic, status):
+        self.core.note_lost(topic, status.total_count_change)
+        self._health()
 
     def _on_set_parameters(self, params):
         """Refuse a ``bag_name`` outside ``output_dir`` and a bad ``max_rate_hz`` when they are set."""
@@ -116,7 +147,10 @@ class RecorderNode(Node):
             if core.writer is not None:  # the stamp only costs while recording; None: the header's
                 core.write(topic, msgtype, data, None if stamped else clock.now().nanoseconds)
 
-        self._subs[topic] = self.create_subscription(cls, topic, callback, self._qos, raw=True)
+        events = SubscriptionEventCallbacks(message_lost=lambda st, topic=topic: self._lost(topic, st),
+                                            matched=self._health)
+        self._subs[topic] = self.create_subscription(cls, topic, callback, self._qos, raw=True,
+                                                     event_callbacks=events)
 
     def _discover(self):
         graph = dict(self.get_topic_names_and_types())
@@ -135,11 +169,14 @@ class RecorderNode(Node):
             return response
         try:
             path = next_bag_path(self._param("output_dir"), self._param("bag_name"))
-            self.core.start(path, self._param("max_rate_hz"))
+            offered = {t: [qos_fields(i.qos_profile) for i in self.get_publishers_info_by_topic(t)]
+                       for t in self._subs}
+            self.core.start(path, self._param("max_rate_hz"), offered)
         except (OSError, ValueError) as exc:  # FileExistsError: refuse to overwrite
             response.success, response.message = False, f"cannot start: {exc}"
             return response
         self.get_logger().info(f"recording to {path} ({self.core.rate_text()})")
+        self._health()
         response.success, response.message = True, str(path.resolve())
         return response
 
@@ -150,6 +187,7 @@ class RecorderNode(Node):
             response.success, response.message = False, str(exc)
             return response
         self.get_logger().info(describe_result(result))
+        self._health()
         response.success, response.message = True, json.dumps(result)
         return response
 
@@ -168,7 +206,7 @@ class RecorderNode(Node):
 
 def main(args=None):
     """``lmc-recorder`` / ``python -m lmc_learning.nodes.recorder_node``: spin until Ctrl-C / SIGTERM."""
-    return run_node(RecorderNode, "lmc-recorder", __doc__.strip(), [p[:3] for p in PARAMS], args=args,
+    return run_node(RecorderNode, "lmc-recorder", __doc__.strip(), help_rows(PARAMS), args=args,
                     executor="events")
 
 

@@ -1,6 +1,8 @@
 """``lmc-sim``: one physics world, one or more robots (each under its own namespace), FRI-like interface.
 
-Subscribes ``wrench_command`` and ``teacher_wrench`` (WrenchStamped, world); publishes ``tcp_pose``,
+Subscribes ``wrench_command`` and ``teacher_wrench`` (WrenchStamped, world), or with
+``command_interface:=velocity`` ``twist_command`` (TwistStamped, world, at the TCP: a velocity-controlled
+robot, optionally with a lag and a delay) instead of ``wrench_command``; publishes ``tcp_pose``,
 ``tcp_twist``, ``ft_wrench``, ``joint_states`` at ``publish_rate``, ``sim_status`` (JSON) at 10 Hz and
 ``/clock``. Real time by default; ``lockstep:=true`` advances ``steps_per_command`` physics steps per
 received ``wrench_command`` and publishes the new state at once (deterministic, faster than real time).
@@ -8,6 +10,7 @@ received ``wrench_command`` and publishes the new state at once (deterministic, 
 from __future__ import annotations
 
 import json
+import math
 import time
 
 import rclpy
@@ -20,8 +23,11 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from lmc_msgs_py import convert, names
+from lmc_msgs_py.diagnostics import DiagnosticsPublisher, rate_entry
+from lmc_msgs_py.params import declare_from_table, from_rows, help_rows
 from lmc_msgs_py.ros_main import run_node
 from lmc_sim_bridge.physics import RobotSpec, World
+from lmc_sim_bridge.sensor_noise import parse_noise
 from lmc_sim_bridge.sim_core import SimCore, parse_start_pose
 from lmc_sim_bridge.worlds import get_world
 
@@ -48,7 +54,33 @@ PARAMS = [
     ("max_command_force", 200.0, "N; a wrench_command or teacher_wrench force beyond it is scaled down to it "
                                  "(counted in sim_status, warned)"),
     ("max_command_torque", 30.0, "N m; the same for the torque"),
+    # the robot's command interface, the sensor and the contact (lmc_sim_bridge.physics, docs/VELOCITY.md)
+    ("command_interface", "wrench", "wrench (torque robot) or velocity (twist_command, joint velocity servo)"),
+    ("velocity_lag", 0.0, "velocity robot: first-order lag time constant, s (0 = none)"),
+    ("command_delay", 0.0, "velocity robot: delay of a twist_command, s (0 = none)"),
+    ("servo_bandwidth", 30.0, "velocity robot: joint servo natural frequency, rad/s (0 = rigid joint motors)"),
+    ("max_command_speed", 0.5, "m/s; a twist_command's linear speed beyond it is scaled down to it"),
+    ("max_command_angular_speed", 2.0, "rad/s; the same for the angular speed"),
+    ("ft_noise", "off", "F/T sensor noise: off or '<white>N+<drift>%', e.g. 1N+4% (white N, drift % of load)"),
+    ("noise_seed", 0, "seed of the F/T noise"),
+    ("contact_stiffness", 0.0, "N/m, soft contact of the world's bodies (0 with contact_damping 0 = rigid)"),
+    ("contact_damping", 0.0, "N s/m, soft contact damping (with contact_stiffness)"),
 ]
+ROBOT_PARAMS = ("max_command_force", "max_command_torque", "command_interface", "velocity_lag", "command_delay",
+                "servo_bandwidth", "max_command_speed", "max_command_angular_speed")  # to RobotSpec as they are
+
+RANGES = {  # closed bounds (rclpy ranges); the world and RobotSpec refuse what is inside them but wrong
+    "dt": (1e-5, 0.1), "publish_rate": (1.0, 1e5), "real_time_factor": (0.0, 1000.0),
+    "steps_per_command": (1, 100000), "command_timeout": (1e-3, 3600.0), "tcp_offset": (0.0, 1.0),
+    "tool_mass": (0.0, 100.0), "joint_states_every": (1, 100000), "control_period": (1, 1000),
+    "max_command_force": (0.0, 1e5), "max_command_torque": (0.0, 1e4), "velocity_lag": (0.0, 10.0),
+    "command_delay": (0.0, 10.0), "servo_bandwidth": (0.0, 1e4), "max_command_speed": (0.0, 10.0),
+    "max_command_angular_speed": (0.0, 100.0), "noise_seed": (0, 2**31 - 1), "contact_stiffness": (0.0, 1e9),
+    "contact_damping": (0.0, 1e7),
+}
+TABLE = from_rows(PARAMS, {k: v for k, v in RANGES.items() if any(r[0] == k for r in PARAMS)},
+                  read_only=[r[0] for r in PARAMS if r[0] != "start_pose"])  # start_pose: read at ~/reset
+"""The parameters with their descriptors (``lmc_msgs_py.params``): all read once at start but start_pose."""
 
 
 class SimNode(Node):
@@ -56,16 +88,19 @@ class SimNode(Node):
 
     def __init__(self):
         super().__init__("lmc_sim")
-        p = {name: self.declare_parameter(name, default).value for name, default, _ in PARAMS}
+        p = declare_from_table(self, TABLE)
         spec = get_world(p["world"])
-        robot_kw = {k: p[k] for k in ("max_command_force", "max_command_torque")}
+        robot_kw = {k: p[k] for k in ROBOT_PARAMS}
         for k in ("tcp_offset", "tool_mass"):  # 0: the world's default; RobotSpec refuses a bad value
             if p[k] != 0:
                 robot_kw[k] = p[k]
         namespaces = list(p["robots"]) or [""]
-        world = World(spec, robots=[RobotSpec(namespace=ns, **robot_kw) for ns in namespaces],
+        noise = [parse_noise(p["ft_noise"], p["noise_seed"] + i) for i in range(len(namespaces))]
+        world = World(spec, robots=[RobotSpec(namespace=ns, ft_noise=nz, **robot_kw)
+                                    for ns, nz in zip(namespaces, noise)],
                       gui=p["gui"], dt=p["dt"], object_offset=tuple(p["object_offset"]),
-                      control_period=int(p["control_period"]))
+                      control_period=int(p["control_period"]), contact_stiffness=p["contact_stiffness"],
+                      contact_damping=p["contact_damping"])
         self.core = SimCore(world, lockstep=p["lockstep"], steps_per_command=p["steps_per_command"],
                             lockstep_topic=p["lockstep_topic"], command_timeout=p["command_timeout"],
                             real_time_factor=p["real_time_factor"], publish_rate=p["publish_rate"],
@@ -78,6 +113,10 @@ class SimNode(Node):
         self.status_pub = self.create_publisher(String, names.SIM_STATUS, 10)
         self.create_service(Trigger, names.SRV_RESET, self.on_reset)
         self.create_timer(0.1, self.publish_status)
+        self.diag = DiagnosticsPublisher(self, self.get_fully_qualified_name())
+        self._rate = (p["dt"], None if p["lockstep"] else (p["real_time_factor"] or None))
+        self._rate_mark = (time.monotonic(), self.core.world.t)
+        self.create_timer(1.0, self.publish_rate)
         self.core.start(ok=rclpy.ok)
         if p["lockstep"]:
             self.create_timer(0.2, self.core.publish_if_idle)  # a controller can start: state, no command
@@ -92,6 +131,14 @@ class SimNode(Node):
 
     def publish_status(self):
         self.status_pub.publish(String(data=json.dumps(self.core.status())))
+
+    def publish_rate(self):
+        """The step-rate entry on /diagnostics over the last window (WARN when behind the asked real-time
+        factor; lockstep: reported only)."""
+        now, t = time.monotonic(), self.core.world.t
+        (w0, t0), self._rate_mark = self._rate_mark, (now, t)
+        dt, target = self._rate
+        self.diag.update("step rate", rate_entry(t - t0, now - w0, round((t - t0) / dt), target))
 
     def on_reset(self, request, response):
         response.success = False
@@ -120,8 +167,12 @@ class _RobotPort:
         self.twist_pub = node.create_publisher(TwistStamped, pre + names.TCP_TWIST, qos)
         self.ft_pub = node.create_publisher(WrenchStamped, pre + names.FT_WRENCH, qos)
         self.js_pub = node.create_publisher(JointState, pre + names.JOINT_STATES, qos)
-        node.create_subscription(WrenchStamped, pre + names.WRENCH_COMMAND,
-                                 lambda m: self.on_wrench(m, node.core.command), qos)
+        if channel.robot.velocity_mode:  # a velocity robot takes twists, a torque robot wrenches
+            node.create_subscription(TwistStamped, pre + names.TWIST_COMMAND,
+                                     lambda m: self.on_wrench(m, node.core.twist, "twist"), qos)
+        else:
+            node.create_subscription(WrenchStamped, pre + names.WRENCH_COMMAND,
+                                     lambda m: self.on_wrench(m, node.core.command), qos)
         node.create_subscription(WrenchStamped, pre + names.TEACHER_WRENCH,
                                  lambda m: self.on_wrench(m, node.core.teacher), qos)
         self.pose, self.twist, self.ft, self.js = PoseStamped(), TwistStamped(), WrenchStamped(), JointState()
@@ -130,22 +181,24 @@ class _RobotPort:
         for m in (self.pose, self.twist, self.ft, self.js):
             m.header.frame_id = names.WORLD_FRAME
 
-    def on_wrench(self, msg, deliver):
-        """A wrench_command or teacher_wrench: to the core (``deliver``) if finite and in the world frame."""
-        if not convert.is_finite_wrench(msg):
-            return self.count_drop("a NaN/inf value")
+    def on_wrench(self, msg, deliver, kind="wrench"):
+        """A wrench_command or teacher_wrench (or a twist_command, ``kind="twist"``): to the core
+        (``deliver``) if finite and in the world frame."""
+        values = convert.twist_to_numpy(msg) if kind == "twist" else convert.wrench_to_numpy(msg)
+        if not all(math.isfinite(v) for v in values):
+            return self.count_drop("a NaN/inf value", kind)
         if not convert.has_frame(msg, names.WORLD_FRAME):
             frame = msg.header.frame_id
             return self.count_drop(f"frame {frame[:40]!r}" + (f" ({len(frame)} characters)" if len(frame) > 40
-                                                              else ""))
-        deliver(self.ch.index, convert.wrench_to_numpy(msg), convert.stamp_to_ns(msg.header.stamp))
+                                                              else ""), kind)
+        deliver(self.ch.index, values, convert.stamp_to_ns(msg.header.stamp))
 
-    def count_drop(self, why):
+    def count_drop(self, why, kind="wrench"):
         self.ch.dropped += 1
         now = time.perf_counter()
         if now - self._last_drop_log > 1.0:
             self._last_drop_log = now
-            self.node.get_logger().warn(f"{self.pre or '/'}: dropped {self.ch.dropped} wrench message(s) so "
+            self.node.get_logger().warn(f"{self.pre or '/'}: dropped {self.ch.dropped} {kind} message(s) so "
                                         f"far, the last for {why}; expected finite values in frame 'world'")
 
     def publish(self, sec, nsec):
@@ -167,7 +220,7 @@ class _RobotPort:
 
 
 def main(args=None):
-    return run_node(SimNode, "lmc-sim", __doc__.strip(), PARAMS, args=args)
+    return run_node(SimNode, "lmc-sim", __doc__.strip(), help_rows(TABLE), args=args)
 
 
 if __name__ == "__main__":

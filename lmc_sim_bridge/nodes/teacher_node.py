@@ -27,16 +27,20 @@ from std_msgs.msg import Bool, Int32
 from std_srvs.srv import Trigger
 
 from lmc_msgs_py import convert, names
+from lmc_msgs_py.params import Param, declare_from_table, help_rows
 from lmc_msgs_py.ros_main import run_node
 from lmc_sim_bridge.teacher import make_teacher
 from lmc_sim_bridge.teaching import demo_rng, unusable_sample
 from lmc_sim_bridge.worlds import get_world
 
 PARAMS = [
-    ("world", "valley", "world whose scenario to demonstrate"),
-    ("demo_index", 0, "which demonstration of the scenario (varies the start pose and side)"),
-    ("seed", 0, "seed of the teacher's noise; (seed, demo_index) fixes a demonstration"),
-    ("max_time", 30.0, "give up a demonstration after this many sim seconds"),
+    Param("world", "valley", "world whose scenario to demonstrate", read_only=True),
+    Param("demo_index", 0, "which demonstration of the scenario (varies the start pose and side); read at "
+                           "every ~/start", (0, 2**31 - 1)),
+    Param("seed", 0, "seed of the teacher's noise; (seed, demo_index) fixes a demonstration; read at every "
+                     "~/start", (0, 2**31 - 1)),
+    Param("max_time", 30.0, "give up a demonstration after this many sim seconds (> 0)", (0.0, 1e9),
+          read_only=True, expected="a finite number of seconds > 0"),
 ]
 MAX_STAMP_JUMP = 1.0  # s between two ft_wrench samples of one demonstration (the simulator sends 2 ms)
 
@@ -44,9 +48,9 @@ MAX_STAMP_JUMP = 1.0  # s between two ft_wrench samples of one demonstration (th
 class TeacherNode(Node):
     def __init__(self):
         super().__init__("lmc_teacher")
-        self.p = {name: self.declare_parameter(name, default).value for name, default, _ in PARAMS}
+        self.p = declare_from_table(self, PARAMS)  # a value outside its range: refused here, one line
         get_world(self.p["world"])  # unknown world -> error at start
-        if not (math.isfinite(self.p["max_time"]) and self.p["max_time"] > 0):
+        if not self.p["max_time"] > 0:  # the range includes 0 (rclpy's ranges are closed)
             raise ValueError(f"max_time: expected a finite number of seconds > 0, got {self.p['max_time']!r}")
         qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -177,7 +181,7 @@ class TeacherNode(Node):
 
 
 def main(args=None):
-    return run_node(TeacherNode, "lmc-teacher", __doc__.strip(), PARAMS, args=args)
+    return run_node(TeacherNode, "lmc-teacher", __doc__.strip(), help_rows(PARAMS), args=args)
 
 
 if __name__ == "__main__":
