@@ -17,6 +17,7 @@ import signal
 import sys
 from pathlib import Path
 
+from lmc_msgs_py.json_output import STDOUT, add_json_option, emit_json, human_stream, split_json_argv
 from lmc_msgs_py.ros_main import ensure_loopback_env
 
 
@@ -62,6 +63,16 @@ class PlotDir:
                                   f"replace the {self.pattern} files, or choose a new folder")
 
 
+def _emit_json(a, result, write_file):
+    """``--json``: ``result`` (its keys not starting with ``_``) as one JSON document on stdout, or written
+    to the file by ``write_file(result, path)`` with a "wrote" line (``lmc_msgs_py.json_output``)."""
+    if a.json == STDOUT:
+        emit_json({k: v for k, v in result.items() if not str(k).startswith("_")}, STDOUT, indent=1)
+    elif a.json:
+        write_file(result, a.json)
+        print(f"wrote {a.json}")
+
+
 def _add_force(p, what):
     p.add_argument("--force", action="store_true",
                    help=f"replace {what} if they exist (no other file is touched)")
@@ -71,7 +82,7 @@ def check_outputs(a):
     """Refuse, before any work, outputs that would replace a file or are of the wrong kind (one line each)."""
     for out in getattr(a, "outputs", ()):
         value = getattr(a, out.dest, None)
-        if value:
+        if value and value != STDOUT:
             out.check(value, getattr(a, "force", False))
 
 
@@ -148,8 +159,17 @@ def _add_learn(sub):
                    help="write PNGs of what was learned (lmc_*.png; existing ones only with --force)")
     p.add_argument("--stiffness", type=float, default=None, help="N/m on the non-compliant axes")
     p.add_argument("--rot-stiffness", type=float, default=None, help="N m/rad on the non-compliant axes")
-    _add_force(p, "the policy file and the lmc_*.png plots")
+    p.add_argument("--when-unsure", choices=("stiff", "compliant", "likely", "fail"), default="stiff",
+                   help="what to write when no compliant-axis count reaches probability 0.9: the fewest (stiff, "
+                        "default: safer, a wrong stiff axis pushes with a bounded force while a wrong compliant "
+                        "one drifts), the most (compliant) plausible axes, the most probable count (likely), or "
+                        "nothing (fail, exit 2); the policy "
+                        "is marked undetermined and the executor refuses it unless allow_undetermined is set")
+    add_json_option(p, "the confidence per phase ({\"phases\": [{\"translation\": {\"n_axes\", \"p_n_axes\", "
+                       "\"direction_cone_deg\", ...}, \"rotation\": {...}}]})")
+    _add_force(p, "the policy file, the --json file and the lmc_*.png plots")
     p.set_defaults(func=_cmd_learn, outputs=[OutputFile("output", "-o", "policy.yaml"),
+                                             OutputFile("json", "--json", "confidence.json"),
                                              PlotDir("plot", "--plot", "lmc_*.png")])
 
 
@@ -159,15 +179,62 @@ def _cmd_learn(a):
 
     res = learn_from_bags(a.bags, a.output, phases=parse_phase_count(a.phases, "--phases"),
                           pose_topic=a.pose_topic, wrench_topic=a.wrench_topic, plot_dir=a.plot,
-                          stiffness=a.stiffness, rot_stiffness=a.rot_stiffness)
-    print(res.summary)
-    print(f"wrote {res.policy_path}")
+                          stiffness=a.stiffness, rot_stiffness=a.rot_stiffness, when_unsure=a.when_unsure)
+    out = human_stream(a.json)
+    print(res.summary, file=out)
+    print(f"wrote {res.policy_path}", file=out)
     for p in res.plots:
-        print(f"wrote {p}")
+        print(f"wrote {p}", file=out)
+    if a.json:
+        from lmc_learning.pipeline import confidence_report
+
+        path = emit_json(confidence_report(res.policy), a.json)
+        if path is not None:
+            print(f"wrote {path}", file=out)
+    return 0
+
+
+def _add_export(sub):
+    p = sub.add_parser("export", help="one phase's stiffness as FZI cartesian_controllers or franka parameters",
+                       description="Write one phase of a policy as diagonal gains in its compliance frame "
+                                   "(the eigenframe of its translational stiffness): FZI "
+                                   "cartesian_compliance_controller parameters (stiffness.*, "
+                                   "compliance_ref_link, and the compliance frame to add to the robot "
+                                   "description), or franka's set_stiffness_frame / set_cartesian_stiffness "
+                                   "values. What the target cannot hold is listed as dropped.")
+    p.add_argument("policy", metavar="POLICY.yaml")
+    p.add_argument("--to", required=True, choices=["fzi", "franka"], help="target controller")
+    p.add_argument("--phase", type=int, default=0, help="phase to export (default 0)")
+    p.add_argument("-o", "--output", required=True, metavar="FILE.yaml",
+                   help="file to write (an existing one only with --force)")
+    p.add_argument("--controller", default="cartesian_compliance_controller",
+                   help="fzi: the controller's name, the parameter file's top key")
+    p.add_argument("--frame-name", default=None, help="fzi: compliance link name (default lmc_compliance_N)")
+    p.add_argument("--ee-quat", type=float, nargs=4, default=[1.0, 0.0, 0.0, 0.0], metavar=("X", "Y", "Z", "W"),
+                   help="franka: end-effector orientation (quat_xyzw, policy frame) at which EE_T_K holds "
+                        "(default 1 0 0 0: tool pointing down)")
+    _add_force(p, "the output file")
+    p.set_defaults(func=_cmd_export, outputs=[OutputFile("output", "-o", "fzi.yaml")])
+
+
+def _cmd_export(a):
+    from lmc.export import export_policy
+
+    if not (all(abs(v) < float("inf") for v in a.ee_quat) and sum(v * v for v in a.ee_quat) > 1e-12):
+        raise ValueError(f"--ee-quat: expected a finite non-zero quaternion x y z w, got {a.ee_quat}")
+    kw = ({"controller": a.controller, "frame_name": a.frame_name} if a.to == "fzi"
+          else {"ee_quat_xyzw": a.ee_quat})
+    doc = export_policy(a.policy, a.to, a.output, phase=a.phase, **kw)
+    info = doc["lmc_export"].get("ros__parameters", doc["lmc_export"])
+    for line in info["dropped"]:
+        print(f"dropped: {line}")
+    print(f"wrote {a.output}")
     return 0
 
 
 def _add_bench(sub):
+    from lmc_control.baselines import ALL_METHODS, METHODS  # names only: no physics, no DMP library
+
     p = sub.add_parser("bench", help="benchmarks: convergence (lmc vs replay, dmp, stiff), search (tshix vs "
                                      "ergodic, spiral, random)",
                        description="Benchmarks that measure what the method buys.")
@@ -177,15 +244,30 @@ def _add_bench(sub):
                                     "poses with the task object perturbed per trial (unknown to every method).")
     c.add_argument("--world", default="valley", help="valley | funnel | peg_hole | valley_slide")
     c.add_argument("--starts", type=int, default=36, help="number of start poses (default 36)")
-    c.add_argument("--methods", default="lmc,replay,dmp,stiff", help="comma-separated subset")
+    c.add_argument("--methods", default=",".join(METHODS),
+                   help=f"comma-separated subset of {', '.join(ALL_METHODS)} (dmp-oracle knows the object's "
+                        "perturbation: a ceiling, not a baseline)")
     c.add_argument("--object-offset", type=float, default=1.0,
                    help="scale of the object perturbation (1 = full, 0 = off)")
+    c.add_argument("--grid", choices=("default", "wide"), default="default",
+                   help="wide: rings of starts ever farther from the demonstrations and ever larger object "
+                        "perturbations, to find the edge of the convergence region (--per-ring trials each)")
+    c.add_argument("--per-ring", type=int, default=6, help="--grid wide: trials per ring (default 6)")
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--workers", type=int, default=None, help="parallel trials (default: the cores)")
     c.add_argument("--bags", nargs="*", default=None, help="learn from these bags instead of fresh demos")
     c.add_argument("--max-time", type=float, default=20.0, help="sim seconds per trial")
-    c.add_argument("--json", default=None, metavar="OUT",
-                   help="write the results (an existing file only with --force)")
+    c.add_argument("--interface", choices=("wrench", "velocity"), default="wrench",
+                   help="what the robot takes: wrench (torque robot, default) or velocity (eq. 2.4 through a "
+                        "twist; docs/VELOCITY.md)")
+    c.add_argument("--lag", type=float, default=0.0, help="--interface velocity: first-order lag, s")
+    c.add_argument("--delay", type=float, default=0.0, help="--interface velocity: command delay, s")
+    c.add_argument("--noise", default="off", help="F/T sensor noise: off or '<white>N+<drift>%%', e.g. 1N+4%%")
+    c.add_argument("--soft", action="store_true", help="soft contact (1e4 N/m, 100 N s/m) instead of rigid")
+    c.add_argument("--switching", choices=("policy", "thesis"), default="policy",
+                   help="multi-phase policies: the phase filter the policy names (default: contact evidence, "
+                        "left-to-right) or the thesis' (motion evidence, eq. 6.2, free order)")
+    add_json_option(c, "the results")
     c.add_argument("--plot", default=None, metavar="FILE.png",
                    help="write a map of the trials (an existing file only with --force)")
     _add_force(c, "the --json and --plot files")
@@ -200,21 +282,39 @@ def _add_bench(sub):
     p.set_defaults(func=lambda a: p.print_help() or 2)
 
 
+def _cmd_bench_region(a):
+    from lmc.bench import convergence as cv
+    from lmc.bench import region
+
+    res = region.bench_region(a.world, [m for m in a.methods.split(",") if m], per_ring=a.per_ring, seed=a.seed,
+                              workers=a.workers, max_time=a.max_time, bags=a.bags)
+    out = human_stream(a.json)
+    print(region.format_region(res), file=out)
+    _emit_json(a, res, cv.write_json)
+    if a.plot:
+        region.plot_region(res, a.plot)
+        print(f"wrote {a.plot}", file=out)
+    return 0
+
+
 def _cmd_bench_convergence(a):
     from lmc.bench import convergence as cv
 
+    if a.grid == "wide":
+        return _cmd_bench_region(a)
     if a.starts < 1:
         raise ValueError(f"--starts: expected at least 1, got {a.starts}")
     res = cv.bench_convergence(a.world, n_starts=a.starts, methods=[m for m in a.methods.split(",") if m],
                                object_offset_scale=a.object_offset, seed=a.seed, workers=a.workers,
-                               bags=a.bags, max_time=a.max_time)
-    print(cv.format_table(res))
-    if a.json:
-        cv.write_json(res, a.json)
-        print(f"wrote {a.json}")
+                               bags=a.bags, max_time=a.max_time,
+                               interface={"command_interface": a.interface, "lag": a.lag, "delay": a.delay,
+                                          "noise": a.noise, "soft": a.soft}, switching=a.switching)
+    out = human_stream(a.json)
+    print(cv.format_table(res), file=out)
+    _emit_json(a, res, cv.write_json)
     if a.plot:
         cv.plot_map(res, a.plot)
-        print(f"wrote {a.plot}")
+        print(f"wrote {a.plot}", file=out)
     return 0
 
 
@@ -246,15 +346,51 @@ def _add_segment(sub):
     from lmc.segment import add_parser
 
     p = add_parser(sub)
-    _add_force(p, "the segments_*.png plots")
-    p.set_defaults(outputs=[PlotDir("plot", "--plot", "segments_*.png")])
+    _add_force(p, "the --json file and the segments_*.png plots")
+    p.set_defaults(outputs=[OutputFile("json", "--json", "segments.json"),
+                            PlotDir("plot", "--plot", "segments_*.png")])
 
 
-SUBCOMMANDS = [_add_demo, _add_record, _add_bag_info, _add_plot_demo, _add_learn, _add_segment, _add_bench]
+def _add_launch(sub):
+    from lmc import launch
+
+    p = sub.add_parser("launch", help="run a ROS 2 YAML launch file (launch/*.launch.yaml) without ros2 launch",
+                       description=launch.__doc__.split("\n\n", 1)[1],
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("file", metavar="FILE.launch.yaml",
+                   help="a launch file, or the name of one shipped in share/lmc/launch")
+    p.add_argument("launch_args", nargs="*", metavar="name:=value", help="launch arguments")
+    p.add_argument("--log-dir", default=None,
+                   help="folder for the nodes' logs (default: $ROS_LOG_DIR or ~/.ros/log, "
+                        "lmc_launch_<date>-<time>-<pid>)")
+    p.add_argument("--show-args", action="store_true", help="list the file's arguments and exit")
+    p.set_defaults(func=_cmd_launch)
+
+
+def _cmd_launch(a):
+    from lmc import launch
+
+    path = launch.find_launch_file(a.file)
+    overrides = launch.parse_overrides(a.launch_args)
+    if a.show_args:
+        _, args = launch.parse_launch(path.read_text(), str(path), overrides)
+        for name, (value, text) in args.items():
+            print(f"{name} (default {value!r}): {text}")
+        return 0
+    return launch.run_launch(path, overrides, log_dir=a.log_dir)
+
+
+SUBCOMMANDS = [_add_demo, _add_record, _add_launch, _add_bag_info, _add_plot_demo, _add_learn, _add_export,
+               _add_segment, _add_bench]
 
 
 def build_parser():
-    parser = argparse.ArgumentParser(prog="lmc", description=__doc__.splitlines()[0])
+    from lmc_msgs_py import __version__
+
+    parser = argparse.ArgumentParser(prog="lmc", description=__doc__.splitlines()[0],
+                                     epilog="--json [FILE], where a command has it: one JSON document on stdout "
+                                            "(the rest of its output on stderr), or into FILE.")
+    parser.add_argument("--version", action="version", version=f"lmc {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for add in SUBCOMMANDS:
         add(sub)
@@ -379,6 +515,8 @@ def _dispatch(argv):
 
         return bag_info_main(argv[1:])
     parser = build_parser()
+    if argv and argv[0] in ("segment", "learn"):  # positional bags: a bare --json must not take one as its FILE
+        argv = split_json_argv(argv)
     a = parser.parse_args(argv)
     if not getattr(a, "func", None):
         parser.print_help()

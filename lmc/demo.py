@@ -83,12 +83,20 @@ def demo_out_dir(out=None):
         k += 1
 
 
+MAX_EXTRA_DEMOS = 2
+"""Demonstrations ``lmc demo`` adds while the learner marks a compliant-axis count undetermined."""
+
+
 def run_demo(world="valley", out=None, seed=0, n_demos=2, n_starts=5, object_offset=(0.0, 0.0, 0.0)):
     """The whole pipeline on one world; returns the per-start results.
+
+    While the learner marks a compliant-axis count undetermined, one more demonstration is recorded (the
+    teacher's next one), up to :data:`MAX_EXTRA_DEMOS`.
 
     ``out``: a new or empty folder (see :func:`demo_out_dir`; None picks a free ``lmc-demo-out*``)."""
     from lmc_learning.pipeline import learn_from_bags
     from lmc_msgs_py.bags import read_demo
+    from lmc_msgs_py.policy import policy_undetermined
     from lmc.execute import execute_over_dds
     from lmc.plots import plot_demo
     from lmc.record import record_demos
@@ -101,13 +109,19 @@ def run_demo(world="valley", out=None, seed=0, n_demos=2, n_starts=5, object_off
     say(f"[demo] writing into {out}/")
     say(f"[demo] 1/3 recording {n_demos} demonstrations of {world!r} (sim, teacher, recorder over DDS)")
     bags = record_demos(world, n_demos, bag_dir, seed=seed, log_dir=out / "logs")
-    for b in bags:
-        plot_demo(read_demo(b), out / f"demo_{b.name}.png")
     say("[demo] 2/3 learning")
     res = learn_from_bags(bags, out / "policy.yaml", plot_dir=out)
+    # the learner says when the demonstrations do not settle the compliant axes: show it one more, as a
+    # person would, up to MAX_EXTRA_DEMOS times (the executor refuses an undetermined policy)
+    while (unsure := policy_undetermined(res.policy)) and len(bags) < n_demos + MAX_EXTRA_DEMOS:
+        say(f"[demo] the learner is unsure of {', '.join(unsure)}: recording demonstration {len(bags) + 1}")
+        bags += record_demos(world, 1, bag_dir, seed=seed, log_dir=out / "logs", first=len(bags))
+        res = learn_from_bags(bags, out / "policy.yaml", plot_dir=out)
+    for b in bags:
+        plot_demo(read_demo(b), out / f"demo_{b.name}.png")
     print(res.summary)
     starts = unseen_starts(world, n_starts, [make_teacher(world, i, demo_rng(seed, i)).start_pose
-                                                    for i in range(n_demos)])
+                                                    for i in range(len(bags))])
     say(f"[demo] 3/3 executing the policy through lmc-executor from {len(starts)} unseen start poses")
     results = execute_over_dds(res.policy_path, world, starts, object_offset=object_offset, log_dir=out / "logs")
     print(f"\n{'start [m]':<26} {'result':<8} {'time s':>7} {'peak N':>7}  reason")

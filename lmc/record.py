@@ -16,8 +16,9 @@ COMPRESSED_FLUSH_INTERVAL = 1.0
 
 
 def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=True, log_dir=None, topics=None,
-                 compress=False, max_rate=0.0):
-    """Record ``count`` demonstrations of ``world`` into ``out/<world>_<i>/``; returns the bag paths.
+                 compress=False, max_rate=0.0, first=0):
+    """Record ``count`` demonstrations of ``world`` into ``out/<world>_<i>/``, ``i = first, first + 1, ...``
+    (the teacher's demonstration index); returns the bag paths.
 
     Every node runs in its own process; the CLI drives them through services and parameters:
     per demonstration it puts the robot at the teacher's start pose (sim ``~/reset``), opens a bag
@@ -45,7 +46,7 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out: {out} is not a folder; expected a folder for the bags")
-    targets = [out / f"{world}_{i}" for i in range(count)]
+    targets = [out / f"{world}_{i}" for i in range(first, first + count)]
     existing = [str(p) for p in targets if p.exists()]
     if existing:
         raise FileExistsError(f"refusing to overwrite existing bag(s): {', '.join(existing)}")
@@ -75,7 +76,7 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
         try:
             client.subscribe_latest(Bool, "/" + names.TEACHER_DONE, latched=True)
             say(f"[record-demos] starting nodes (logs in {log_dir})")
-            for i, target in enumerate(targets):
+            for i, target in enumerate(targets, first):
                 group.check_alive()
                 teacher = make_teacher(world, i, demo_rng(seed, i))  # as the teacher node will build it
                 position, quat = teacher.start_pose
@@ -93,7 +94,7 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
                 t0 = time.monotonic()
                 client.clear("/" + names.TEACHER_DONE)
                 ok, msg = client.trigger("/lmc_teacher/start")
-                say(f"[record-demos] demonstration {i + 1}/{count}: {msg}")
+                say(f"[record-demos] demonstration {i - first + 1}/{count}: {msg}")
                 client.wait_for(lambda: (m := client.latest("/" + names.TEACHER_DONE)) is not None and m.data,
                                 timeout, f"the teacher to finish demonstration {i}", check=group.check_alive)
                 time.sleep(0.2)
@@ -103,7 +104,7 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
                 current = None
                 info = bag_info(target)
                 bags.append(target)
-                say(f"[record-demos] demonstration {i + 1}/{count} done in {time.monotonic() - t0:.1f} s")
+                say(f"[record-demos] demonstration {i - first + 1}/{count} done in {time.monotonic() - t0:.1f} s")
                 print(summary_line(info), flush=True)
         except KeyboardInterrupt:  # Ctrl-C or SIGTERM (lmc.cli): the recorder closes the open bag as it stops
             if current is not None:

@@ -4,9 +4,10 @@ Registered by ``lmc.cli`` through :func:`add_parser`; heavy imports happen only 
 """
 from __future__ import annotations
 
-import json
 import sys
 import warnings
+
+from lmc_msgs_py.json_output import add_json_option, emit_json, human_stream
 
 
 def add_parser(subparsers):
@@ -27,7 +28,7 @@ def add_parser(subparsers):
                         "(free descent, contact, ... as their own segments)")
     p.add_argument("--transitions", default="input", choices=("input", "state", "fixed"),
                    help="what drives phase changes: the wrench (default), the pose, or nothing")
-    p.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
+    add_json_option(p, "the segments")
     p.add_argument("--plot", default=None, metavar="DIR", help="write one PNG per bag there")
     p.add_argument("--seed", type=int, default=0, help="seed of EM's restarts (default 0)")
     p.add_argument("--pose-topic", default=None, help="default: the topic ending in tcp_pose")
@@ -74,10 +75,14 @@ def run(a):
     for w in rec:
         if issubclass(w.category, HMMConvergenceWarning):
             print(f"lmc segment: warning: {w.message}", file=sys.stderr)
+    out = human_stream(a.json)
     for p in details.get("plots", []):
-        print(f"wrote {p}", file=sys.stderr if a.json else sys.stdout)
+        print(f"wrote {p}", file=out)
     if a.json:
-        sys.stdout.write(json.dumps(result) + "\n")
+        path = emit_json(result, a.json)
+        if path is not None:
+            print(format_table(result), file=out)
+            print(f"wrote {path}", file=out)
     else:
         print(format_table(result))
     return 0

@@ -15,6 +15,7 @@ CLOCK = "/clock"  # rosgraph_msgs/Clock
 
 # controllers -> simulator
 WRENCH_COMMAND = "wrench_command"  # geometry_msgs/WrenchStamped, world, at the TCP
+TWIST_COMMAND = "twist_command"  # geometry_msgs/TwistStamped, world, at the TCP (velocity-controlled robots)
 TEACHER_WRENCH = "teacher_wrench"  # geometry_msgs/WrenchStamped, world, at the handle (wrist side)
 
 # teacher ground truth

@@ -9,7 +9,8 @@ Layout::
       - name: ...
         kind: lmc            # optional, "lmc" (default) or "search"
         translation: {desired_direction: [x, y, z] or null, speed: m/s, compliant_axes: [[x, y, z], ...],
-                      stiffness: 3x3 N/m, damping: 3x3 N s/m}
+                      stiffness: 3x3 N/m, damping: 3x3 N s/m,
+                      confidence: {...}}   # optional, see _check_confidence
         rotation:    {desired_direction: [...] or null, speed: rad/s, compliant_axes: [...],
                       stiffness: 3x3 N m/rad, damping: 3x3 N m s/rad}
         pitch: m/rad or null
@@ -30,6 +31,8 @@ Layout::
           diagnostics: {...} # optional; bic {K: number}, n_demos int, n_effective number are read back
         plan: {...}          # optional planner settings (not checked here)
         path: [[...], ...]   # optional precomputed path (checked by the search controller)
+        fallback: false      # optional; true: entered only when the phase before it stalls short of its
+                             # goal, then the sequence resumes (lmc_control.runner.PolicyRunner)
     hmm: {...}               # optional, multi-phase policies (segmentation issue)
 
 See :func:`_check_search_block` for the checks of a search phase's ``search:`` block: everything
@@ -69,9 +72,11 @@ EXECUTION_BOUNDS = {
     "goal_distance": (0.0, 10.0), "goal_along": (-10.0, 10.0), "contact_force": (0.0, 200.0),
     "contact_torque": (0.0, 30.0), "stall_speed": (0.0, 1.0), "stall_angular_speed": (0.0, 2 * np.pi),
     "stall_time": (0.0, 3600.0), "taut_fraction": (0.0, 1.0), "max_dt": (0.0, 1.0),
+    "allow_undetermined": (0.0, 1.0),
 }
 """The keys a phase's ``execution:`` block may hold (``goal_position`` besides: 3 numbers within 10 m of the
-origin), each with its (low, high) bounds: m, rad, N, N m, s, m/s, rad/s, and fractions. The force and
+origin), each with its (low, high) bounds: m, rad, N, N m, s, m/s, rad/s, and fractions
+(``allow_undetermined``: 1 runs a phase whose compliant-axis count the learner marked undetermined). The force and
 torque limits are the saturation of the commanded wrench: a bound keeps a file from switching it off."""
 
 
@@ -172,6 +177,84 @@ def _check_motion(block, where, part="translation"):
         a = a / np.linalg.norm(a)
         if np.linalg.norm(K @ a) > 1e-6 * max(1.0, np.abs(K).max()):
             raise PolicyError(f"{where}.stiffness: must be zero along compliant_axes[{i}] = {a.tolist()}")
+    if block.get("confidence") is not None:
+        _check_confidence(block["confidence"], f"{where}.confidence", len(axes_arr))
+
+
+CONFIDENCE_WHEN_UNSURE = ("stiff", "compliant", "fail")
+"""What a learner writes for an undetermined compliant-axis count (= lmc_learning.lmc.WHEN_UNSURE)."""
+
+
+def _check_confidence(block, where, n_axes):
+    """A motion block's optional ``confidence:`` (the learner's ``confidence_dict``): a probability per
+    compliant-axis count "0".."3" summing to 1, the count written (= the number of compliant axes), whether
+    it was determined, 95 % cones in degrees (or null), and an optional next-demonstration suggestion."""
+    _mapping(block, where)
+    _require(block, ("n_axes", "p_n_axes", "determined"), where)
+    n = _integer(block["n_axes"], f"{where}.n_axes", minimum=0)
+    if n != n_axes:
+        raise PolicyError(f"{where}.n_axes: expected {n_axes} (the number of compliant_axes), got {n}")
+    p = _mapping(block["p_n_axes"], f"{where}.p_n_axes")
+    if sorted(str(k) for k in p) != ["0", "1", "2", "3"]:
+        raise PolicyError(f"{where}.p_n_axes: expected the counts '0', '1', '2', '3' as keys, got "
+                          f"{_type_of(sorted(p, key=str))}")
+    total = 0.0
+    for k, v in p.items():
+        total += _number(v, f"{where}.p_n_axes.{k}", minimum=0.0, maximum=1.0)
+    if abs(total - 1.0) > 1e-4:
+        raise PolicyError(f"{where}.p_n_axes: expected probabilities summing to 1, got sum {total:.6g}")
+    if not isinstance(block["determined"], bool):
+        raise PolicyError(f"{where}.determined: expected true or false, got {_type_of(block['determined'])}")
+    if "p_threshold" in block:
+        _number(block["p_threshold"], f"{where}.p_threshold", minimum=0.5, maximum=1.0)
+    if "when_unsure" in block and block["when_unsure"] not in CONFIDENCE_WHEN_UNSURE:
+        raise PolicyError(f"{where}.when_unsure: expected one of {list(CONFIDENCE_WHEN_UNSURE)}, got "
+                          f"{_type_of(block['when_unsure'])}")
+    for key in ("direction_cone_deg", "axes_cone_deg"):
+        if key in block:
+            _number(block[key], f"{where}.{key}", minimum=0.0, maximum=180.0, allow_null=True)
+    if "n_effective" in block:
+        _number(block["n_effective"], f"{where}.n_effective", minimum=0.0)
+    if "plausible_counts" in block:
+        pc = block["plausible_counts"]
+        if not isinstance(pc, list) or not all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 3
+                                               for v in pc):
+            raise PolicyError(f"{where}.plausible_counts: expected a list of counts 0-3, got {_type_of(pc)}")
+    if block.get("suggest") is not None:
+        sug = _mapping(block["suggest"], f"{where}.suggest")
+        _require(sug, ("start_position", "why"), f"{where}.suggest")
+        p0 = _vec3(sug["start_position"], f"{where}.suggest.start_position")
+        if np.abs(p0).max() > 10.0:
+            raise PolicyError(f"{where}.suggest.start_position: expected a point within 10 m of the world origin, "
+                              f"got {p0.tolist()}")
+        if "push_axis" in sug:
+            _vec3(sug["push_axis"], f"{where}.suggest.push_axis")
+        if not isinstance(sug["why"], str):
+            raise PolicyError(f"{where}.suggest.why: expected a string, got {_type_of(sug['why'])}")
+
+
+def policy_undetermined(policy):
+    """Where a policy's compliant-axis counts are marked undetermined by the learner.
+
+    Parameters
+    ----------
+    policy : dict
+        A validated lmc-policy/1 dict.
+
+    Returns
+    -------
+    list of str
+        ``"phases[i].translation"`` / ``"phases[i].rotation"`` whose ``confidence.determined`` is false.
+    """
+    out = []
+    for i, ph in enumerate(policy.get("phases") or []):
+        if ph.get("kind", "lmc") != "lmc":
+            continue
+        for part in ("translation", "rotation"):
+            conf = (ph.get(part) or {}).get("confidence")
+            if isinstance(conf, dict) and conf.get("determined") is False:
+                out.append(f"phases[{i}].{part}")
+    return out
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -404,6 +487,12 @@ def validate_policy(policy) -> dict:
             raise PolicyError(f"{where}.kind: expected one of {list(PHASE_KINDS)}, got {kind!r}")
         if not isinstance(ph.get("name", ""), str):
             raise PolicyError(f"{where}.name: expected a string")
+        fallback = ph.get("fallback", False)
+        if not isinstance(fallback, bool):
+            raise PolicyError(f"{where}.fallback: expected true or false, got {_describe(fallback)}")
+        if fallback and (kind != "search" or i == 0):
+            raise PolicyError(f"{where}.fallback: only a kind: search phase after another phase can be a "
+                              f"fallback, got kind {kind!r} at index {i}")
         if kind == "lmc":
             for part in ("translation", "rotation"):
                 if part not in ph:
@@ -457,6 +546,21 @@ def _check_hmm_block(block):
                 isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in mapping)):
             raise PolicyError(f"hmm.online.phase_to_policy: expected {k} policy phase indices, got "
                               f"{_type_of(mapping)}")
+        # the phase filter's choices (lmc_control.phase_switch.PhaseSwitcher)
+        for key, valid in (("evidence", ("motion", "contact", "motion+contact")),
+                           ("order", ("left_to_right", "free")), ("transitions", ("input", "mean"))):
+            if key in online and online[key] not in valid:
+                raise PolicyError(f"hmm.online.{key}: expected one of {list(valid)}, got {_describe(online[key])}")
+        if online.get("transition_matrix") is not None:
+            _number_array(online["transition_matrix"], "hmm.online.transition_matrix", shape=(k, k))
+    if block.get("contact") is not None:
+        contact = _mapping(block["contact"], "hmm.contact")
+        _require(contact, ("threshold", "p_free", "mean", "var"), "hmm.contact")
+        _number(contact["threshold"], "hmm.contact.threshold")
+        for key, shape in (("p_free", (k,)), ("mean", (k, 6)), ("var", (k, 6)), ("novel", (k,)),
+                           ("pool_mean", (6,)), ("pool_var", (6,))):
+            if key in contact:
+                _number_array(contact[key], f"hmm.contact.{key}", shape=shape)
 
 
 def _check_execution(block, where):

@@ -13,11 +13,13 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from lmc.bench.trials import run_jobs, run_trial
-from lmc_control.baselines import METHODS
+from lmc.bench.stats import rate_with_ci
+from lmc.bench.trials import interface_settings, run_jobs, run_trial
+from lmc_control.baselines import ALL_METHODS, METHODS
 from lmc_learning.lmc import LMCLearner
 from lmc_learning.multiphase import learn_multiphase
 from lmc_msgs_py.bags import expand_bag_paths, read_demos
+from lmc_msgs_py.policy import policy_undetermined
 from lmc_sim_bridge.teacher import run_demo_inprocess
 from lmc_sim_bridge.worlds import get_world
 
@@ -96,8 +98,10 @@ def object_offsets(world, n, seed, scale=1.0):
 
 
 def _one(args):
-    world, policy, pos, quat, method, demos, offset, max_time = args
-    r = run_trial(world, policy, pos, quat, method=method, demos=demos, object_offset=offset, max_time=max_time)
+    world, policy, pos, quat, method, demos, offset, max_time, *interface = args
+    robot_options, world_options = interface or (None, None)
+    r = run_trial(world, policy, pos, quat, method=method, demos=demos, object_offset=offset, max_time=max_time,
+                  robot_options=robot_options, world_options=world_options)
     return method, r.as_dict(with_path=True)
 
 
@@ -128,7 +132,7 @@ def demo_end_along(demos, phase):
     return out
 
 
-def learn_multiphase_policy(demos, seed=0):
+def learn_multiphase_policy(demos, seed=0, **learner_params):
     """The benchmark's learning step for :data:`MULTIPHASE_WORLDS`: ``learn_multiphase(demos, "auto")``.
 
     The phases are LMCs without a goal. The last one (sliding along the valley bottom) would never end
@@ -143,7 +147,7 @@ def learn_multiphase_policy(demos, seed=0):
     policy : dict
     summary : str
     """
-    policy, summary, _ = learn_multiphase(demos, "auto", seed=seed)
+    policy, summary, _ = learn_multiphase(demos, "auto", seed=seed, **learner_params)
     last = policy["phases"][-1]
     ends = demo_end_along(demos, last)
     if len(policy["phases"]) > 1 and ends:
@@ -161,59 +165,169 @@ intention) rather than by the friction it causes (see docs/SEGMENTATION.md). No 
 not learn the push before it as a translation of its own (with 0.4 s it did, and the lock failed)."""
 
 
-def learn_coupler_policy(demos, seed=0, phases="auto"):
+def learn_coupler_policy(demos, seed=0, phases="auto", **learner_params):
     """The benchmark's learning step for ``coupler``: ``learn_multiphase(demos, phases)`` with
     :data:`COUPLER_SEGMENTATION` (push down, then twist; both phases end by stall). Returns (policy, summary)."""
-    policy, summary, _ = learn_multiphase(demos, phases, seed=seed, seg_params=dict(COUPLER_SEGMENTATION))
+    policy, summary, _ = learn_multiphase(demos, phases, seed=seed, seg_params=dict(COUPLER_SEGMENTATION),
+                                          **learner_params)
     return policy, summary
 
 
-def bench_convergence(world, n_starts=36, methods=METHODS, object_offset_scale=1.0, seed=0, workers=None,
-                      bags=None, n_demos=None, max_time=20.0, progress=True):
-    """Run the benchmark; returns the JSON-ready result dict (``{"world", "methods": {...}, ...}``)."""
-    if world not in BENCH_WORLDS:
-        raise ValueError(f"unknown benchmark world {world!r}; valid: {', '.join(BENCH_WORLDS)}")
-    bad = [m for m in methods if m not in METHODS]
-    if bad:
-        raise ValueError(f"unknown method(s) {bad}; valid: {', '.join(METHODS)}")
-    say = (lambda m: print(m, file=sys.stderr, flush=True)) if progress else (lambda m: None)
-    t_start = time.perf_counter()
+BENCH_WHEN_UNSURE = "likely"
+"""What a benchmark's learner writes for an undetermined compliant-axis count: its most probable count. A
+benchmark measures what the learned policy does, so it runs the learner's best guess (allowed with
+``allow_undetermined``) and reports which parts were a guess (``undetermined`` in the JSON); the executor
+alone still refuses such a policy."""
+
+
+def learn_for_bench(world, seed=0, bags=None, n_demos=None, say=print, when_unsure=BENCH_WHEN_UNSURE):
+    """The policy every method of a benchmark on ``world`` runs, and the demonstrations it came from.
+
+    ``bags`` or ``n_demos`` fresh teacher runs (default 2, funnel 4); coupler and :data:`MULTIPHASE_WORLDS`
+    are learned multi-phase, the others as one LMC, with ``when_unsure`` (:data:`BENCH_WHEN_UNSURE`); a phase
+    with an undetermined part gets ``execution.allow_undetermined: 1``
+    (:func:`lmc_msgs_py.policy.policy_undetermined`).
+    ``say`` gets the learner's summary.
+
+    Returns
+    -------
+    policy : dict
+    demos : list of Demo
+    """
     n_demos = n_demos or {"funnel": 4}.get(world, 2)
     demos = demos_for(world, n_demos, seed, bags)
     if world == "coupler":
-        policy, summary = learn_coupler_policy(demos, seed=seed)
+        policy, summary = learn_coupler_policy(demos, seed=seed, when_unsure=when_unsure)
     elif world in MULTIPHASE_WORLDS:
-        policy, summary = learn_multiphase_policy(demos, seed=seed)
+        policy, summary = learn_multiphase_policy(demos, seed=seed, when_unsure=when_unsure)
     else:
-        learner = LMCLearner().fit(demos)
+        learner = LMCLearner(when_unsure=when_unsure).fit(demos)
         policy = learner.to_policy(name=world)
         summary = learner.summary()
+    guessed = policy_undetermined(policy)
+    for i, ph in enumerate(policy["phases"]):
+        if any(g.startswith(f"phases[{i}].") for g in guessed):
+            ph.setdefault("execution", {})["allow_undetermined"] = 1
+    if guessed:
+        summary += (f"\nundetermined (the learner's most probable count runs): {', '.join(guessed)}")
     say(f"[bench] learned from {len(demos)} demonstration(s):\n{summary}")
+    return policy, demos
+
+
+THESIS_FILTER = {"evidence": "motion", "order": "free", "transitions": "input"}
+"""``hmm.online`` fields of the thesis' phase filter (eqs. 6.1-6.2 as written; lmc_control.phase_switch)."""
+
+
+def bench_convergence(world, n_starts=36, methods=METHODS, object_offset_scale=1.0, seed=0, workers=None,
+                      bags=None, n_demos=None, max_time=20.0, progress=True, interface=None, switching="policy"):
+    """Run the benchmark; returns the JSON-ready result dict (``{"world", "methods": {...}, ...}``).
+
+    ``interface``: keyword arguments of :func:`lmc.bench.trials.interface_settings` (the robot's command
+    interface, lag, delay, sensor noise, soft contact); None = the torque robot, noise-free, rigid contact.
+    The noise of trial ``i`` is seeded ``seed * 1000 + i`` (the same for every method).
+    ``switching="thesis"`` runs a multi-phase policy with the thesis' phase filter (:data:`THESIS_FILTER`)
+    instead of the one the policy names."""
+    if switching not in ("policy", "thesis"):
+        raise ValueError(f"switching: expected 'policy' or 'thesis', got {switching!r}")
+    if world not in BENCH_WORLDS:
+        raise ValueError(f"unknown benchmark world {world!r}; valid: {', '.join(BENCH_WORLDS)}")
+    bad = [m for m in methods if m not in ALL_METHODS]
+    if bad:
+        raise ValueError(f"unknown method(s) {bad}; valid: {', '.join(ALL_METHODS)}")
+    say = (lambda m: print(m, file=sys.stderr, flush=True)) if progress else (lambda m: None)
+    t_start = time.perf_counter()
+    interface_settings(**(interface or {}))  # refused before learning, not in a worker
+    policy, demos = learn_for_bench(world, seed, bags, n_demos, say)
+    if switching == "thesis" and isinstance(policy.get("hmm"), dict):
+        policy["hmm"].setdefault("online", {}).update(THESIS_FILTER)
     starts = start_grid(world, n_starts)
     offsets = object_offsets(world, len(starts), seed + 1, object_offset_scale)
-    jobs = [(world, policy, p.tolist(), list(q), m, demos, off, max_time)
-            for m in methods for (p, q), off in zip(starts, offsets)]
+    jobs = [(world, policy, p.tolist(), list(q), m, demos, off, max_time,
+             *interface_settings(**{**(interface or {}), "seed": seed * 1000 + i}))
+            for m in methods for i, ((p, q), off) in enumerate(zip(starts, offsets))]
     workers = workers or os.cpu_count() or 1
     results = run_jobs(_one, jobs, workers, say, "bench")
     out = {"world": world, "seed": seed, "object_offset_scale": object_offset_scale,
-           "policy_phase": policy["phases"][0], "wall_time_s": round(time.perf_counter() - t_start, 1),
+           "interface": {"command_interface": "wrench", **(interface or {})}, "switching": switching,
+           "policy_phase": policy["phases"][0], "undetermined": policy_undetermined(policy),
+           "wall_time_s": round(time.perf_counter() - t_start, 1),
            "methods": {}}
     for m in methods:
         rs = results[m]
-        out["methods"][m] = {"success_rate": sum(r["success"] for r in rs) / len(rs), "trials": len(rs),
-                             "results": rs}
+        k = sum(r["success"] for r in rs)
+        out["methods"][m] = {"success_rate": k / len(rs), "ci95": rate_with_ci(k, len(rs))["ci95"],
+                             "trials": len(rs), "results": rs}
+        if len(policy["phases"]) > 1:
+            out["methods"][m]["switching"] = switching_summary(rs, len(policy["phases"]) - 1)
     return out
+
+
+def switching_summary(results, phase_changes):
+    """Who switched the phases of a multi-phase policy, how often, and how long after the contact change.
+
+    Parameters
+    ----------
+    results : list of dict
+        Trial results (``switches[]`` with ``t``, ``from``, ``to``, ``source``; ``contact_change``, s from the
+        start, when the world defines one: :data:`lmc.bench.trials.CONTACT_CHANGE`).
+    phase_changes : int
+        Phase changes the task needs (policy phases - 1).
+
+    Returns
+    -------
+    dict
+        ``by_source`` (switch count per source), ``filter_fraction`` (filter switches / all, None without
+        switches), ``per_trial_max``, ``allowed_per_trial`` (``phase_changes + 1``), ``back_and_forth``
+        (trials with more switches than allowed, or with a switch to an earlier phase), ``latency_s``:
+        per trial with a contact change and a first switch out of phase 0 after it, that switch's time minus
+        the contact change (``median``, ``max``, ``n``; ``early``: trials whose first switch came before the
+        contact change, ``no_contact``: trials where the contact change never happened).
+    """
+    by_source, counts, lat, early, no_contact, back = {}, [], [], 0, 0, 0
+    for r in results:
+        sw = r.get("switches", [])
+        counts.append(len(sw))
+        for x in sw:
+            by_source[x["source"]] = by_source.get(x["source"], 0) + 1
+        if len(sw) > phase_changes + 1 or any(x["to"] < x["from"] for x in sw):
+            back += 1
+        first = next((x for x in sw if x["from"] == 0), None)
+        tc = r.get("contact_change")
+        if tc is None:
+            no_contact += 1
+        elif first is not None:
+            if first["t"] < tc:
+                early += 1
+            else:
+                lat.append(first["t"] - tc)
+    total = sum(by_source.values())
+    return {"by_source": by_source, "filter_fraction": None if not total else by_source.get("filter", 0) / total,
+            "per_trial_max": max(counts) if counts else 0, "allowed_per_trial": phase_changes + 1,
+            "back_and_forth": back,
+            "latency_s": {"median": float(np.median(lat)) if lat else None, "max": max(lat) if lat else None,
+                          "n": len(lat), "early": early, "no_contact": no_contact}}
 
 
 def format_table(result):
     lines = [f"world {result['world']}: {len(next(iter(result['methods'].values()))['results'])} starts, "
              f"object offset scale {result['object_offset_scale']}",
-             f"{'method':<8} {'success':>8} {'mean time s':>12} {'peak force N (max)':>19}"]
+             f"{'method':<18} {'success [Wilson 95 %]':>24} {'mean time s':>12} {'peak force N (max)':>19}"]
     for m, r in result["methods"].items():
         ok = [x for x in r["results"] if x["success"]]
         mean_t = np.mean([x["time"] for x in ok]) if ok else float("nan")
         peak = max(x["peak_force"] for x in r["results"])
-        lines.append(f"{m:<8} {100 * r['success_rate']:>7.0f}% {mean_t:>12.2f} {peak:>19.1f}")
+        lo, hi = r.get("ci95") or rate_with_ci(len(ok), len(r["results"]))["ci95"]
+        cell = f"{len(ok)}/{len(r['results'])} {100 * r['success_rate']:.0f}% [{100 * lo:.0f}, {100 * hi:.0f}]"
+        lines.append(f"{m:<18} {cell:>24} {mean_t:>12.2f} {peak:>19.1f}")
+    for m, r in result["methods"].items():
+        sw = r.get("switching")
+        if sw:
+            lat = sw["latency_s"]
+            fmt = (lambda v: "-" if v is None else f"{1000 * v:.0f}")
+            lines.append(f"{m}: switches by source {sw['by_source']}, per trial max {sw['per_trial_max']} (allowed "
+                         f"{sw['allowed_per_trial']}), back-and-forth in {sw['back_and_forth']} trial(s); first "
+                         f"switch after the contact change median {fmt(lat['median'])} ms, max {fmt(lat['max'])} ms "
+                         f"(n {lat['n']}, before it {lat['early']}, no contact change {lat['no_contact']})")
     return "\n".join(lines)
 
 
@@ -225,18 +339,26 @@ def plot_map(result, path):
     import matplotlib.pyplot as plt
 
     methods = list(result["methods"])
-    fig, axes = plt.subplots(1, len(methods), figsize=(4 * len(methods), 4), squeeze=False, sharey=True)
-    for ax, m in zip(axes[0], methods):
+    ncols = min(4, len(methods))  # rows of at most four panels stay readable on a page
+    nrows = math.ceil(len(methods) / ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4 * ncols, 3.8 * nrows), squeeze=False, sharey=True)
+    for ax in axes.flat[len(methods):]:
+        ax.set_visible(False)
+    for ax, m in zip(axes.flat, methods):
         for r in result["methods"][m]["results"]:
             p = np.asarray(r["path"])
             col = "tab:green" if r["success"] else "tab:red"
             if len(p):
                 ax.plot(p[:, 0], p[:, 2], color=col, lw=0.6, alpha=0.6)
             ax.plot(r["start"][0], r["start"][2], "o", color=col, ms=4)
-        ax.set_title(f"{m}: {100 * result['methods'][m]['success_rate']:.0f} %")
+        r = result["methods"][m]
+        k = sum(bool(x["success"]) for x in r["results"])
+        lo, hi = r.get("ci95") or rate_with_ci(k, len(r["results"]))["ci95"]
+        ax.set_title(f"{m}: {k}/{len(r['results'])} [{100 * lo:.0f}, {100 * hi:.0f}] %")
         ax.set_xlabel("x [m]")
         ax.set_aspect("equal", adjustable="datalim")
-    axes[0][0].set_ylabel("z [m]")
+    for row in axes:
+        row[0].set_ylabel("z [m]")
     fig.suptitle(f"convergence, {result['world']} (green: success, red: failure; object moved per trial)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -23,6 +23,7 @@ import numpy as np
 
 from lmc.bench.stats import rate_with_ci
 from lmc_learning.search import DEFAULT_SPEED, METHODS, SearchLearner, check_in_workspace
+from lmc_msgs_py.json_output import STDOUT, add_json_option, emit_json, human_stream
 from lmc_msgs_py.policy import new_policy, validate_policy
 from lmc_msgs_py.rotations import tool_yaw
 
@@ -403,7 +404,7 @@ def add_parser(bench_subparsers):
                    help="hole-position prior of demos and trials: default, anisotropic, bimodal or wide")
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--workers", type=int, default=None, help="parallel trials (default: the cores)")
-    c.add_argument("--json", default=None, metavar="OUT")
+    add_json_option(c, "the results")
     c.add_argument("--plot", default=None, metavar="DIR")
     c.set_defaults(func=_cmd)
     return c
@@ -414,13 +415,16 @@ def _cmd(a):
                        methods=[m for m in a.methods.split(",") if m], seed=a.seed, workers=a.workers,
                        bags=a.bags, n_demos=a.demos, budget=a.budget, sweep_samples=_parse_list(a.sweep_samples),
                        staged=a.staged, prior=a.prior, budgets=_parse_list(a.budgets, float, "--budgets"))
-    print(format_table(res))
-    if a.json:
+    out = human_stream(a.json)
+    print(format_table(res), file=out)
+    if a.json == STDOUT:
+        emit_json({k: v for k, v in res.items() if not k.startswith("_")}, STDOUT, indent=1)
+    elif a.json:
         write_json(res, a.json)
         print(f"wrote {a.json}")
     if a.plot:
         for p in plot_paths(res, a.plot):
-            print(f"wrote {p}")
+            print(f"wrote {p}", file=out)
     return 0
 
 

@@ -8,6 +8,7 @@ same trajectory without DDS in between (a test checks it against the nodes).
 """
 from __future__ import annotations
 
+import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 
@@ -16,7 +17,8 @@ import numpy as np
 from lmc_control.baselines import make_controller
 from lmc_control.executor_core import ExecutorCore
 from lmc_msgs_py.names import FT_WRENCH, TCP_POSE, TCP_TWIST, WORLD_FRAME
-from lmc_sim_bridge.physics import World
+from lmc_sim_bridge.physics import RobotSpec, World
+from lmc_sim_bridge.sensor_noise import parse_noise
 from lmc_sim_bridge.sim_core import SimCore
 from lmc_sim_bridge.worlds import get_world, goal_test
 
@@ -37,6 +39,7 @@ class TrialResult:
     object_offset: list
     path: list = field(default_factory=list)
     switches: list = field(default_factory=list)
+    contact_change: float | None = None
 
     def as_dict(self, with_path=False):
         d = {"start": self.start, "success": self.success, "time": round(self.time, 4),
@@ -44,9 +47,65 @@ class TrialResult:
              "state": self.state, "reason": self.reason, "object_offset": self.object_offset}
         if self.switches:  # phase changes of a multi-phase policy: when, from -> to, filter or sequence
             d["switches"] = self.switches
+        if self.contact_change is not None:  # the world's contact change, s from the start (CONTACT_CHANGE)
+            d["contact_change"] = round(self.contact_change, 4)
         if with_path:
             d["path"] = self.path
         return d
+
+
+SOFT_CONTACT = (1.0e4, 100.0)
+"""``--soft``: contact stiffness (N/m) and damping (N s/m) of every static body (a compliant surface)."""
+
+
+def interface_settings(command_interface="wrench", lag=0.0, delay=0.0, noise="off", soft=False, seed=0):
+    """(robot_options, world_options) for :func:`run_trial` from the benchmark's interface options.
+
+    Parameters
+    ----------
+    command_interface : {"wrench", "velocity"}
+    lag, delay : float
+        s: the velocity robot's first-order lag time constant and command delay.
+    noise : str
+        F/T noise preset (:func:`lmc_sim_bridge.sensor_noise.parse_noise`), ``"off"`` = none.
+    soft : bool
+        Soft contact (:data:`SOFT_CONTACT`) instead of rigid.
+    seed : int
+        Seed of the noise.
+    """
+    robot = {"command_interface": command_interface, "ft_noise": parse_noise(noise, seed=seed)}
+    if command_interface == "velocity":
+        robot.update(velocity_lag=float(lag), command_delay=float(delay))
+    elif lag or delay:
+        raise ValueError("--lag/--delay: only with --interface velocity")
+    RobotSpec(**robot)  # a bad lag or delay is refused here, naming it, not in a worker
+    world = {"contact_stiffness": SOFT_CONTACT[0], "contact_damping": SOFT_CONTACT[1]} if soft else {}
+    return robot, world
+
+
+CONTACT_CHANGE = {"valley_slide": "both plates touch the tool (it is in the V)",
+                  "coupler": "the tool touches the bore floor"}
+"""The contact change the task's phase change follows, per world: the ground truth a switch is timed against."""
+
+
+def contact_change_test(sim, robot):
+    """``f() -> bool``: the world's :data:`CONTACT_CHANGE` has happened (PyBullet contact points of the tool),
+    or None for a world without one."""
+    kind = sim.spec.geometry.get("kind")
+    if kind == "valley_slide":
+        bodies = {sim.body_ids[0], sim.body_ids[1]}  # the two plates
+        need = 2
+    elif kind == "coupler":
+        bodies = {sim.body_ids[i] for i, b in enumerate(sim.spec.bodies) if b.shape == "cylinder"}  # the floor
+        need = 1
+    else:
+        return None
+    client = sim.client
+
+    def test():
+        touched = {cp[2] for cp in client.getContactPoints(bodyA=robot.body, linkIndexA=robot.tool_link)}
+        return len(touched & bodies) >= need
+    return test
 
 
 def feed_state(core, state, stamp):
@@ -54,6 +113,11 @@ def feed_state(core, state, stamp):
     core.feed(TCP_POSE, stamp, WORLD_FRAME, stamp, state.position_world, state.quat_xyzw)
     core.feed(TCP_TWIST, stamp, WORLD_FRAME, stamp, state.linear_velocity_world, state.angular_velocity_world)
     core.feed(FT_WRENCH, stamp, WORLD_FRAME, stamp, state.force_world, state.torque_world)
+
+
+def _clock(seconds):
+    m, s = divmod(int(round(seconds)), 60)
+    return f"{m}:{s:02d}" if m < 60 else f"{m // 60}:{m % 60:02d}:{s:02d}"
 
 
 def run_jobs(fn, jobs, workers, say, tag):
@@ -64,11 +128,14 @@ def run_jobs(fn, jobs, workers, say, tag):
     ``say`` gets one progress line per finished trial, prefixed ``[tag]``.
     """
     results = {}
+    t0 = time.perf_counter()
 
     def record(done, label, r):
         results.setdefault(label, []).append(r)
+        elapsed = time.perf_counter() - t0
+        left = elapsed / done * (len(jobs) - done)  # trials of one bench take about the same time
         say(f"[{tag}] {done}/{len(jobs)} {label}: {'ok' if r['success'] else 'FAIL'} "
-            f"({r['reason']}, {r['time']:.1f} s)")
+            f"({r['reason']}, {r['time']:.1f} s) -- {_clock(elapsed)} elapsed, about {_clock(left)} left")
     if workers > 1 and len(jobs) > 1:
         with ProcessPoolExecutor(max_workers=workers) as pool:
             for done, (label, r) in enumerate(pool.map(fn, jobs), 1):
@@ -121,7 +188,8 @@ def run_lockstep(sim, robot, core, *, max_time, settle_time=0.3, steps_per_comma
         stop = ((done_at is not None and (core.state != "done" or sim.t - done_at >= settle_time))
                 or sim.t - t0 >= max_time)
         # the answer to the newest state steps the world; the last one answers no state (commanded, no step)
-        lock.command(robot.index, wrench, None if stop else lock.last_pub_ns)
+        send = lock.twist if getattr(core, "command_interface", "wrench") == "velocity" else lock.command
+        send(robot.index, wrench, None if stop else lock.last_pub_ns)
         if stop:
             break
         k += 1
@@ -130,7 +198,7 @@ def run_lockstep(sim, robot, core, *, max_time, settle_time=0.3, steps_per_comma
 
 def run_trial(world, policy, start_position, start_quat_xyzw=None, *, method="lmc", demos=None,
               object_offset=(0.0, 0.0, 0.0), max_time=25.0, settle_time=0.3, steps_per_command=2,
-              max_force=80.0, path_every=20, execution=None):
+              max_force=80.0, path_every=20, execution=None, robot_options=None, world_options=None):
     """Run one policy (or baseline) from one start pose and judge it against the world's success test.
 
     Parameters
@@ -143,8 +211,9 @@ def run_trial(world, policy, start_position, start_quat_xyzw=None, *, method="lm
         TCP start position, world frame, m.
     start_quat_xyzw : array, shape (4,), optional
         TCP start orientation (default: the world's start orientation).
-    method : {"lmc", "replay", "dmp", "stiff"}
-        Which controller runs the phases (baselines from ``lmc_control.baselines``).
+    method : str
+        Which controller runs the phases (``lmc_control.baselines.ALL_METHODS``: ``lmc``, ``replay``, ``dmp``,
+        ``stiff``, ``replay+compliance``, ``dmp+compliance``, the oracle ``dmp-oracle``).
     demos : list of Demo, optional
         Needed by ``replay`` and ``dmp``.
     object_offset : (dx, dy, dyaw)
@@ -153,25 +222,38 @@ def run_trial(world, policy, start_position, start_quat_xyzw=None, *, method="lm
         Sim seconds before the trial counts as a timeout.
     settle_time : float
         Sim seconds the controller keeps holding after it reports done, before judging "settled".
+    robot_options : dict, optional
+        :class:`~lmc_sim_bridge.physics.RobotSpec` fields, e.g. ``{"command_interface": "velocity",
+        "velocity_lag": 0.1, "ft_noise": NoiseSpec(...)}``; the executor commands the robot's interface.
+    world_options : dict, optional
+        :class:`~lmc_sim_bridge.physics.World` options, e.g. ``{"contact_stiffness": 1e4,
+        "contact_damping": 100}``.
     """
     spec = get_world(world, object_offset=tuple(object_offset))
     overrides = dict(execution or {})
     factory = None
     if method != "lmc":
         def factory(phase, **kw):
-            return make_controller(method, phase, demos=demos, **kw)
-    with World(spec) as sim:
+            return make_controller(method, phase, demos=demos, object_offset=tuple(object_offset),
+                                   pivot=get_world(world).geometry.get("pivot"), **kw)
+    robot_spec = RobotSpec(**(robot_options or {}))
+    with World(spec, robots=(robot_spec,), **(world_options or {})) as sim:
         robot = sim.robots[0]
         quat = spec.start.quat_xyzw if start_quat_xyzw is None else start_quat_xyzw
         robot.reset(np.asarray(start_position, float), np.asarray(quat, float))
-        core = ExecutorCore(policy, lockstep=True, max_force=max_force, controller_factory=factory, **overrides)
+        core = ExecutorCore(policy, lockstep=True, max_force=max_force, controller_factory=factory,
+                            command_interface=robot_spec.command_interface, **overrides)
         # the sim node's core: the lockstep protocol, and the peak force filtered as the node does
         lock = SimCore(sim, lockstep=True, steps_per_command=steps_per_command)
         path = []
+        touched = contact_change_test(sim, robot)
+        change = []
 
         def observe(k, s):
             if k % path_every == 0:
                 path.append([round(float(v), 5) for v in s.position_world])
+            if touched is not None and not change and touched():
+                change.append(sim.t)
         t0, done_at = run_lockstep(sim, robot, core, max_time=max_time, settle_time=settle_time,
                                    observe=observe, sim_core=lock)
         peak = lock.channels[robot.index].peak_force
@@ -185,4 +267,5 @@ def run_trial(world, policy, start_position, start_quat_xyzw=None, *, method="lm
                            final_position=[round(float(v), 5) for v in s.position_world], state=core.state,
                            reason=reason, object_offset=[float(v) for v in object_offset], path=path,
                            switches=[{**sw, "t": round(float(sw["t"]) - t0, 4)}
-                                     for sw in getattr(core.runner, "switches", [])])
+                                     for sw in getattr(core.runner, "switches", [])],
+                           contact_change=float(change[0] - t0) if change else None)
