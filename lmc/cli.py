@@ -264,6 +264,9 @@ def _add_bench(sub):
     c.add_argument("--delay", type=float, default=0.0, help="--interface velocity: command delay, s")
     c.add_argument("--noise", default="off", help="F/T sensor noise: off or '<white>N+<drift>%%', e.g. 1N+4%%")
     c.add_argument("--soft", action="store_true", help="soft contact (1e4 N/m, 100 N s/m) instead of rigid")
+    c.add_argument("--when-unsure", choices=("likely", "stiff", "compliant"), default="likely",
+                   help="what the benchmark's learner writes for an undetermined compliant-axis count (default: "
+                        "its most probable count); the JSON lists the undetermined parts")
     c.add_argument("--switching", choices=("policy", "thesis"), default="policy",
                    help="multi-phase policies: the phase filter the policy names (default: contact evidence, "
                         "left-to-right) or the thesis' (motion evidence, eq. 6.2, free order)")
@@ -308,7 +311,8 @@ def _cmd_bench_convergence(a):
                                object_offset_scale=a.object_offset, seed=a.seed, workers=a.workers,
                                bags=a.bags, max_time=a.max_time,
                                interface={"command_interface": a.interface, "lag": a.lag, "delay": a.delay,
-                                          "noise": a.noise, "soft": a.soft}, switching=a.switching)
+                                          "noise": a.noise, "soft": a.soft}, switching=a.switching,
+                               when_unsure=a.when_unsure)
     out = human_stream(a.json)
     print(cv.format_table(res), file=out)
     _emit_json(a, res, cv.write_json)

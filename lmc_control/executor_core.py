@@ -242,8 +242,8 @@ class ExecutorCore:
         ``phase_name``, ``time_in_phase`` (s), ``last_fault`` (str or None, kept after a transient fault),
         ``holding`` (zero command now because of stale feedback), ``reason`` (why the phase ended),
         ``saturated``, ``stale_count``, ``switches`` (phase changes since the start, int) and
-        ``last_switch`` (``{"t": s, "from": phase, "to": phase, "source": "filter" | "sequence"}`` or None;
-        see :class:`~lmc_control.runner.PolicyRunner`).
+        ``last_switch`` (``{"t": s, "from": phase, "to": phase, "source": "filter" | "sequence" | "fallback" |
+        "resume"}`` or None; see :class:`~lmc_control.runner.PolicyRunner`).
         """
         r = self.runner
         last = r.last_switch

@@ -249,23 +249,20 @@ class SimCore:
     def command(self, i, wrench6, stamp_ns):
         """A wrench_command (world frame, checked finite) for robot ``i``, answering the state stamped
         ``stamp_ns`` (None: answers no state); held until the next one, clamped to the robot's limits."""
-        ch = self.channels[i]
-        if ch.robot.set_wrench_command(wrench6):
-            ch.count_clamp(names.WRENCH_COMMAND, wrench6, self.warn)
-        ch.last_cmd_wall = time.perf_counter()
-        ch.active = True
-        if ch.holding:
-            self.in_physics(lambda: ch.robot.hold(False))
-            ch.holding = False
-        self._lockstep_tick(names.WRENCH_COMMAND, stamp_ns)
+        self._controller_command(i, names.WRENCH_COMMAND, self.channels[i].robot.set_wrench_command, wrench6,
+                                 stamp_ns)
 
     def twist(self, i, twist6, stamp_ns):
         """A twist_command (world frame, at the TCP, checked finite) for velocity robot ``i``, answering the
         state stamped ``stamp_ns`` (None: answers no state); held until the next one, clamped to the robot's
         speed limits. In lockstep it advances the world as a wrench_command does (a controller's command)."""
+        self._controller_command(i, names.TWIST_COMMAND, self.channels[i].robot.set_twist_command, twist6,
+                                 stamp_ns)
+
+    def _controller_command(self, i, topic, setter, value, stamp_ns):
         ch = self.channels[i]
-        if ch.robot.set_twist_command(twist6):
-            ch.count_clamp(names.TWIST_COMMAND, twist6, self.warn)
+        if setter(value):  # True: clamped
+            ch.count_clamp(topic, value, self.warn)
         ch.last_cmd_wall = time.perf_counter()
         ch.active = True
         if ch.holding:

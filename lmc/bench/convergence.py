@@ -219,14 +219,16 @@ THESIS_FILTER = {"evidence": "motion", "order": "free", "transitions": "input"}
 
 
 def bench_convergence(world, n_starts=36, methods=METHODS, object_offset_scale=1.0, seed=0, workers=None,
-                      bags=None, n_demos=None, max_time=20.0, progress=True, interface=None, switching="policy"):
+                      bags=None, n_demos=None, max_time=20.0, progress=True, interface=None, switching="policy",
+                      when_unsure=BENCH_WHEN_UNSURE):
     """Run the benchmark; returns the JSON-ready result dict (``{"world", "methods": {...}, ...}``).
 
     ``interface``: keyword arguments of :func:`lmc.bench.trials.interface_settings` (the robot's command
     interface, lag, delay, sensor noise, soft contact); None = the torque robot, noise-free, rigid contact.
     The noise of trial ``i`` is seeded ``seed * 1000 + i`` (the same for every method).
     ``switching="thesis"`` runs a multi-phase policy with the thesis' phase filter (:data:`THESIS_FILTER`)
-    instead of the one the policy names."""
+    instead of the one the policy names. ``when_unsure``: what the learner writes for an undetermined
+    compliant-axis count (:func:`learn_for_bench`)."""
     if switching not in ("policy", "thesis"):
         raise ValueError(f"switching: expected 'policy' or 'thesis', got {switching!r}")
     if world not in BENCH_WORLDS:
@@ -237,7 +239,7 @@ def bench_convergence(world, n_starts=36, methods=METHODS, object_offset_scale=1
     say = (lambda m: print(m, file=sys.stderr, flush=True)) if progress else (lambda m: None)
     t_start = time.perf_counter()
     interface_settings(**(interface or {}))  # refused before learning, not in a worker
-    policy, demos = learn_for_bench(world, seed, bags, n_demos, say)
+    policy, demos = learn_for_bench(world, seed, bags, n_demos, say, when_unsure)
     if switching == "thesis" and isinstance(policy.get("hmm"), dict):
         policy["hmm"].setdefault("online", {}).update(THESIS_FILTER)
     starts = start_grid(world, n_starts)
