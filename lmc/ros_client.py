@@ -13,6 +13,9 @@ from std_srvs.srv import Trigger
 
 from lmc_msgs_py.ros_main import ensure_loopback_env
 
+PARAM_RETRY_S = 5.0
+"""s to wait for a parameter-set answer before sending the (idempotent) request again."""
+
 
 class RosClient:
     """Owns a context, a node and a spinning thread; every call blocks with a timeout."""
@@ -55,8 +58,20 @@ class RosClient:
         client = AsyncParameterClient(self.node, node_name)
         if not client.wait_for_services(timeout_sec=timeout):
             raise RuntimeError(f"node {node_name} has no parameter services after {timeout} s")
-        fut = client.set_parameters([Parameter(k, value=v) for k, v in params.items()])
-        self._wait(fut, timeout, f"set parameters of {node_name}")
+        request = [Parameter(k, value=v) for k, v in params.items()]
+        deadline = time.monotonic() + timeout
+        while True:
+            # a response the server sends before it has discovered this client's response reader is lost
+            # (rmw "failed to send response (timeout)", seen on a loaded machine); setting the same values
+            # again is harmless, so ask again rather than wait out the whole timeout for a lost answer
+            fut = client.set_parameters(request)
+            left = deadline - time.monotonic()
+            try:
+                self._wait(fut, min(PARAM_RETRY_S, max(left, 0.0)), f"set parameters of {node_name}")
+                break
+            except TimeoutError:
+                if time.monotonic() >= deadline:
+                    raise TimeoutError(f"timed out after {timeout} s: set parameters of {node_name}") from None
         for r in fut.result().results:
             if not r.successful:
                 raise RuntimeError(f"{node_name}: parameter refused: {r.reason}")
