@@ -166,9 +166,10 @@ def test_extreme_inputs_are_dropped_or_clamped_and_the_sim_lives_on(client, tmp_
         client.wait_for(lambda: all(_status(client)["robots"]["/"][k] == n for k, n in want.items()), 20,
                         f"the sim to count {want}", check=group.check_alive)
         p1 = _status(client)["robots"]["/"]["tcp_position"]
-        # ten 200 N pushes of a few ms each (then the zero-stiffness arm drifts until it holds); unclamped, one
-        # 1e9 N command threw the TCP 1.4 m
-        assert all(math.isfinite(v) for v in p1) and math.dist(p0, p1) < 0.5, (p0, p1)
+        # ten 200 N pushes, each lasting until the next message arrives (a few ms idle, longer on a loaded
+        # machine), then the zero-stiffness arm drifts until it holds: 0.1-0.5 m measured. Unclamped, one 1e9 N
+        # command threw the TCP 1.4 m, to the end of its reach; the counts above prove the clamp itself.
+        assert all(math.isfinite(v) for v in p1) and math.dist(p0, p1) < 1.0, (p0, p1)
         for pose, words in (([0.6, 0.0, 0.2], "7 numbers"), ([0.6] * 8, "7 numbers"),
                             ([1e308, 0.0, 0.2, 1.0, 0.0, 0.0, 0.0], "unreachable"),
                             ([0.6, 0.0, 0.2, 1e-300, 0.0, 0.0, 0.0], "quaternion"),
