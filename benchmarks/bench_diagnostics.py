@@ -54,19 +54,14 @@ def main(argv=None):
 
 
 def bench_recorder(trials):
-    from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     from lmc.procs import NodeGroup
-    from lmc.ros_client import RosClient
 
     ns = f"/bdiag{os.getpid()}"
     name = f"{ns}/recorder: bag"
-    arrivals = []  # (monotonic, level, message)
-    client = RosClient("bench_diag")
-    client.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: arrivals.extend(
-        (time.monotonic(), s.level[0], s.message) for s in m.status if s.name == name), 100)
+    client, arrivals = diagnostics_listener("bench_diag", name)
     pub = client.node.create_publisher(PoseStamped, f"{ns}/tcp_pose",
                                        QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
     bad = PoseStamped()
@@ -94,6 +89,20 @@ def bench_recorder(trials):
     return latencies
 
 
+def diagnostics_listener(node_name, status_name):
+    """A RosClient whose list ``arrivals`` gets (monotonic s, level, message) for every ``/diagnostics`` entry
+    named ``status_name``, as it arrives."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from lmc.ros_client import RosClient
+
+    arrivals = []
+    client = RosClient(node_name)
+    client.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: arrivals.extend(
+        (time.monotonic(), st.level[0], st.message) for st in m.status if st.name == status_name), 100)
+    return client, arrivals
+
+
 def wait_level(arrivals, level, after, timeout=10.0, text=None):
     """The arrival time of the first entry of ``level`` (and, if given, with ``text`` in its message) after
     ``after``; TimeoutError after ``timeout`` s."""
@@ -108,12 +117,10 @@ def wait_level(arrivals, level, after, timeout=10.0, text=None):
 
 
 def bench_executor(trials):
-    from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped
 
     from lmc.execute import ACTIVATE, CONFIGURE, change_state
     from lmc.procs import NodeGroup
-    from lmc.ros_client import RosClient
     from lmc_msgs_py import convert
     from lmc_msgs_py.policy import dump_policy
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
@@ -121,10 +128,7 @@ def bench_executor(trials):
 
     ns = f"/bxdiag{os.getpid()}"
     name = f"{ns}/executor: run"
-    arrivals = []  # (monotonic, level, message)
-    client = RosClient("bench_exec_diag")
-    client.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: arrivals.extend(
-        (time.monotonic(), s.level[0], s.message) for s in m.status if s.name == name), 100)
+    client, arrivals = diagnostics_listener("bench_exec_diag", name)
     pubs = {t: client.node.create_publisher(c, f"{ns}/{t}", 10) for t, c in
             (("tcp_pose", PoseStamped), ("tcp_twist", TwistStamped), ("ft_wrench", WrenchStamped))}
     msgs = {"tcp_pose": PoseStamped(), "tcp_twist": TwistStamped(), "ft_wrench": WrenchStamped()}

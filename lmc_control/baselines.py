@@ -262,7 +262,7 @@ ALL_METHODS = METHODS + ORACLES
 
 def moved_with_object(position, quat_xyzw, object_offset, pivot):
     """A pose carried along with the task object: turned by ``dyaw`` about world z through ``pivot``, then
-    shifted by ``(dx, dy)``.
+    shifted by ``(dx, dy)`` (and ``dz`` when given).
 
     Parameters
     ----------
@@ -270,8 +270,8 @@ def moved_with_object(position, quat_xyzw, object_offset, pivot):
         World, m.
     quat_xyzw : array, shape (4,)
         World orientation.
-    object_offset : (dx, dy, dyaw)
-        m, m, rad (as :func:`lmc_sim_bridge.worlds.perturbed`).
+    object_offset : (dx, dy, dyaw) or (dx, dy, dyaw, dz)
+        m, m, rad, m (as :func:`lmc_sim_bridge.worlds.perturbed`).
     pivot : array, shape (3,)
         World, m.
 
@@ -280,11 +280,11 @@ def moved_with_object(position, quat_xyzw, object_offset, pivot):
     position : array, shape (3,)
     quat_xyzw : array, shape (4,)
     """
-    dx, dy, dyaw = (float(v) for v in object_offset)
+    dx, dy, dyaw, dz = (float(v) for v in (*object_offset, 0.0)[:4])
     c, s = np.cos(dyaw), np.sin(dyaw)
     rel = np.asarray(position, float) - np.asarray(pivot, float)
     out = np.asarray(pivot, float) + np.array([c * rel[0] - s * rel[1], s * rel[0] + c * rel[1], rel[2]])
-    out[:2] += (dx, dy)
+    out += (dx, dy, dz)
     qz = np.array([0.0, 0.0, np.sin(0.5 * dyaw), np.cos(0.5 * dyaw)])
     return out, quat_normalize(quat_multiply(qz, quat_xyzw))
 

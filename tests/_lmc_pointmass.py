@@ -81,6 +81,19 @@ def valley_policy(**execution):
     return {"schema": "lmc-policy/1", "frame": "world", "source": {"bags": []}, "phases": [valley_phase(**execution)]}
 
 
+def hmm_policy(n_phases, hmm_block):
+    """A policy of ``n_phases`` valley LMC phases (``phase0`` ...) that carries ``hmm_block`` (not validated)."""
+    phases = []
+    for i in range(n_phases):
+        ph = valley_phase()
+        ph["name"] = f"phase{i}"
+        phases.append(ph)
+    pol = valley_policy()
+    pol["phases"] = phases
+    pol["hmm"] = hmm_block
+    return pol
+
+
 def descend_then_sideways_policy():
     """Two phases: descend 1 cm (goal_distance), then slide along +x compliant in z (a valid lmc-policy/1)."""
     first = valley_phase(goal_distance=0.01)

@@ -98,7 +98,29 @@ def test_dmp_oracle_goal_moves_with_the_object(valley_demos):
     p, q = bl.moved_with_object([1.0, 0.0, 0.2], [0.0, 0.0, 0.0, 1.0], (0.0, 0.0, np.pi / 2), [0.0, 0.0, 0.0])
     np.testing.assert_allclose(p, [0.0, 1.0, 0.2], atol=1e-12)
     np.testing.assert_allclose(q, [0.0, 0.0, np.sqrt(0.5), np.sqrt(0.5)], atol=1e-12)
+    p, _ = bl.moved_with_object([1.0, 0.0, 0.2], [0.0, 0.0, 0.0, 1.0], (0.0, 0.0, np.pi / 2, -0.02), [0.0, 0.0, 0.0])
+    np.testing.assert_allclose(p, [0.0, 1.0, 0.18], atol=1e-12)
     with pytest.raises(ValueError, match="needs the trial's object_offset"):
         bl.make_controller("dmp-oracle", valley_phase(), valley_demos)
     with pytest.raises(ValueError, match="valid: .*dmp\\+compliance, dmp-oracle"):
         bl.make_controller("dmp+stiffness", valley_phase(), valley_demos)
+
+
+def test_object_raised_or_lowered_moves_its_geometry_and_keeps_the_other_draws():
+    """A 4th offset value raises the task object and every height of its task geometry; the (dx, dy, dyaw)
+    draws of a benchmark are the same with and without it."""
+    from lmc.bench.convergence import object_offsets
+    from lmc_sim_bridge.worlds import get_world
+
+    for name, key in (("valley", "bottom_point"), ("peg_hole", "hole_center"), ("coupler", "top_z")):
+        base, moved = get_world(name).geometry, get_world(name, object_offset=(0.0, 0.0, 0.0, -0.02)).geometry
+        z0 = base[key] if np.ndim(base[key]) == 0 else base[key][2]
+        z1 = moved[key] if np.ndim(moved[key]) == 0 else moved[key][2]
+        assert z1 == pytest.approx(z0 - 0.02, abs=1e-12), name
+    plain, deep = object_offsets("funnel", 8, 3), object_offsets("funnel", 8, 3, depth=0.02)
+    assert [d[:3] for d in deep] == plain and all(abs(d[3]) <= 0.02 for d in deep)
+    assert len({round(d[3], 6) for d in deep}) == 8
+    with pytest.raises(ValueError, match="not perturbed in height"):
+        object_offsets("coupler", 2, 0, depth=0.01)
+    with pytest.raises(ValueError, match="expected \\(dx, dy, dyaw\\)"):
+        get_world("valley", object_offset=(0.0, 0.0))

@@ -7,7 +7,8 @@ import warnings
 import numpy as np
 import pytest
 
-from _lmc_pointmass import descend_then_sideways_policy, free_force, simulate, valley_phase, valley_policy
+from _lmc_pointmass import (descend_then_sideways_policy, free_force, hmm_policy, simulate, valley_phase,
+                            valley_policy)
 from lmc_control import lmc_controller as lc
 from lmc_control.executor_core import ExecutorCore
 from lmc_control.phase_switch import PhaseSwitcher
@@ -25,19 +26,10 @@ Z3 = np.zeros(3)
 def _policy_with(model, n_policy=None, phase_to_policy=None):
     """A valid policy: one (dummy) LMC phase per policy phase + the model's hmm block."""
     k = model.n_phases_
-    n_policy = n_policy or k
-    phases = []
-    for i in range(n_policy):
-        ph = valley_phase()
-        ph["name"] = f"phase{i}"
-        phases.append(ph)
-    pol = valley_policy()
-    pol["phases"] = phases
     block = model.to_dict()
     block["online"] = {"rate_hz": block["rate_hz"],
                        "phase_to_policy": list(phase_to_policy if phase_to_policy is not None else range(k))}
-    pol["hmm"] = block
-    return validate_policy(pol)
+    return validate_policy(hmm_policy(n_policy or k, block))
 
 
 def _online_posteriors(sw, demo):

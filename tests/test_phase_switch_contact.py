@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from _lmc_pointmass import valley_phase, valley_policy
+from _lmc_pointmass import hmm_policy
 from lmc_control.phase_switch import PhaseSwitcher
 from lmc_control.runner import PolicyRunner
 from lmc_learning import hmm
@@ -38,18 +38,10 @@ def _fit(demos, seed=0):
 
 def _policy(model, demos, tau):
     contact, online = execution_blocks(model, demos, tau, list(range(model.n_phases_)))
-    phases = []
-    for i in range(model.n_phases_):
-        ph = valley_phase()
-        ph["name"] = f"phase{i}"
-        phases.append(ph)
-    pol = valley_policy()
-    pol["phases"] = phases
     block = model.to_dict()
     block["contact"] = contact
     block["online"] = {"rate_hz": block["rate_hz"], **online}
-    pol["hmm"] = block
-    return validate_policy(pol)
+    return validate_policy(hmm_policy(model.n_phases_, block))
 
 
 @pytest.fixture(scope="module")

@@ -83,8 +83,10 @@ def start_grid(world, n):
     return [poses[i] for i in idx]
 
 
-def object_offsets(world, n, seed, scale=1.0):
+def object_offsets(world, n, seed, scale=1.0, depth=0.0):
     """Per-trial perturbation of the task object (dx, dy m; dyaw rad), seeded; ``scale=0`` turns it off.
+    ``depth`` > 0 adds a fourth value, dz uniform in +-``depth`` m (the object raised or lowered: along the
+    motion of a task that moves down into it), drawn from its own stream so (dx, dy, dyaw) stay as without it.
 
     valley: +-15 mm across and along, +-10 deg about z. valley_slide: +-15 mm across, +-5 deg, not along the
     groove (there the task ends where the demos ended; no contact tells where the object sits along it).
@@ -94,7 +96,14 @@ def object_offsets(world, n, seed, scale=1.0):
     limits = {"valley": (0.015, 0.015, 10.0), "valley_slide": (0.015, 0.0, 5.0), "funnel": (0.01, 0.01, 5.0),
               "peg_hole": (0.001, 0.001, 0.0), "coupler": (0.001, 0.001, 5.0)}.get(world, (0.0, 0.0, 0.0))
     lim = np.array([limits[0], limits[1], np.deg2rad(limits[2])]) * scale
-    return [tuple(float(v) for v in rng.uniform(-lim, lim)) for _ in range(n)]
+    out = [tuple(float(v) for v in rng.uniform(-lim, lim)) for _ in range(n)]
+    if depth > 0:
+        if world in ("coupler", "valley_slide"):
+            raise ValueError(f"--depth-offset: {world} is not perturbed in height (its task ends by a twist / "
+                             "where the demos ended); use valley, funnel or peg_hole")
+        dz = np.random.default_rng([seed, 1]).uniform(-depth, depth, n)
+        out = [(*o, float(z)) for o, z in zip(out, dz)]
+    return out
 
 
 def _one(args):
@@ -220,7 +229,7 @@ THESIS_FILTER = {"evidence": "motion", "order": "free", "transitions": "input"}
 
 def bench_convergence(world, n_starts=36, methods=METHODS, object_offset_scale=1.0, seed=0, workers=None,
                       bags=None, n_demos=None, max_time=20.0, progress=True, interface=None, switching="policy",
-                      when_unsure=BENCH_WHEN_UNSURE):
+                      when_unsure=BENCH_WHEN_UNSURE, depth_offset=0.0):
     """Run the benchmark; returns the JSON-ready result dict (``{"world", "methods": {...}, ...}``).
 
     ``interface``: keyword arguments of :func:`lmc.bench.trials.interface_settings` (the robot's command
@@ -228,7 +237,10 @@ def bench_convergence(world, n_starts=36, methods=METHODS, object_offset_scale=1
     The noise of trial ``i`` is seeded ``seed * 1000 + i`` (the same for every method).
     ``switching="thesis"`` runs a multi-phase policy with the thesis' phase filter (:data:`THESIS_FILTER`)
     instead of the one the policy names. ``when_unsure``: what the learner writes for an undetermined
-    compliant-axis count (:func:`learn_for_bench`)."""
+    compliant-axis count (:func:`learn_for_bench`). ``depth_offset``: the object also raised or lowered by up
+    to this, m (:func:`object_offsets`)."""
+    if not np.isfinite(depth_offset) or not 0.0 <= depth_offset <= 0.1:
+        raise ValueError(f"--depth-offset: expected 0 .. 0.1 m, got {depth_offset!r}")
     if switching not in ("policy", "thesis"):
         raise ValueError(f"switching: expected 'policy' or 'thesis', got {switching!r}")
     if world not in BENCH_WORLDS:
@@ -239,17 +251,18 @@ def bench_convergence(world, n_starts=36, methods=METHODS, object_offset_scale=1
     say = (lambda m: print(m, file=sys.stderr, flush=True)) if progress else (lambda m: None)
     t_start = time.perf_counter()
     interface_settings(**(interface or {}))  # refused before learning, not in a worker
+    object_offsets(world, 1, seed + 1, object_offset_scale, depth_offset)
     policy, demos = learn_for_bench(world, seed, bags, n_demos, say, when_unsure)
     if switching == "thesis" and isinstance(policy.get("hmm"), dict):
         policy["hmm"].setdefault("online", {}).update(THESIS_FILTER)
     starts = start_grid(world, n_starts)
-    offsets = object_offsets(world, len(starts), seed + 1, object_offset_scale)
+    offsets = object_offsets(world, len(starts), seed + 1, object_offset_scale, depth_offset)
     jobs = [(world, policy, p.tolist(), list(q), m, demos, off, max_time,
              *interface_settings(**{**(interface or {}), "seed": seed * 1000 + i}))
             for m in methods for i, ((p, q), off) in enumerate(zip(starts, offsets))]
     workers = workers or os.cpu_count() or 1
     results = run_jobs(_one, jobs, workers, say, "bench")
-    out = {"world": world, "seed": seed, "object_offset_scale": object_offset_scale,
+    out = {"world": world, "seed": seed, "object_offset_scale": object_offset_scale, "depth_offset": depth_offset,
            "interface": {"command_interface": "wrench", **(interface or {})}, "switching": switching,
            "policy_phase": policy["phases"][0], "undetermined": policy_undetermined(policy),
            "wall_time_s": round(time.perf_counter() - t_start, 1),
@@ -312,7 +325,8 @@ def switching_summary(results, phase_changes):
 
 def format_table(result):
     lines = [f"world {result['world']}: {len(next(iter(result['methods'].values()))['results'])} starts, "
-             f"object offset scale {result['object_offset_scale']}",
+             f"object offset scale {result['object_offset_scale']}"
+             + (f", raised/lowered up to {1e3 * result['depth_offset']:g} mm" if result.get("depth_offset") else ""),
              f"{'method':<18} {'success [Wilson 95 %]':>24} {'mean time s':>12} {'peak force N (max)':>19}"]
     for m, r in result["methods"].items():
         ok = [x for x in r["results"] if x["success"]]

@@ -85,7 +85,8 @@ class WorldSpec:
     start : default start region of the TCP.
     success : plain-words success test; :meth:`goal_reached` implements it.
     params : the builder arguments this spec was made with (for ``get_world(name, **overrides)``).
-    object_offset : (dx, dy, dyaw) applied to the task objects and geometry (m, m, rad about ``pivot``).
+    object_offset : (dx, dy, dyaw) or (dx, dy, dyaw, dz) applied to the task objects and geometry (m, m, rad
+        about ``pivot``, m).
     """
 
     name: str
@@ -136,6 +137,7 @@ def goal_test(spec, position_world, speed=0.0, quat_xyzw=None, angular_speed=0.0
 
 
 POINT_KEYS = ("bottom_point", "goal_point", "hole_center", "pivot")
+Z_KEYS = ("top_z", "groove_z")
 DIR_KEYS = ("bottom_dir", "across_dir", "hole_axis", "slide_dir")
 DIR_LIST_KEYS = ("plate_normals", "side_normals")
 
@@ -180,9 +182,9 @@ def bore_wall(center, r_in, wall, n_segments, ang, z0, z1, rgba):
                 quat_from_axis_angle((0, 0, 1), ang), rgba=rgba)
 
 
-def _transform(point, pivot, dx, dy, c, s):
+def _transform(point, pivot, dx, dy, c, s, dz=0.0):
     x, y = point[0] - pivot[0], point[1] - pivot[1]
-    return (pivot[0] + c * x - s * y + dx, pivot[1] + s * x + c * y + dy, point[2])
+    return (pivot[0] + c * x - s * y + dx, pivot[1] + s * x + c * y + dy, point[2] + dz)
 
 
 def _rotate(vec, c, s):
@@ -191,12 +193,15 @@ def _rotate(vec, c, s):
 
 def perturbed(spec: WorldSpec, object_offset) -> WorldSpec:
     """``spec`` with its task objects and task geometry shifted by (dx, dy) and turned by dyaw about
-    ``geometry["pivot"]`` (world frame, m, rad). The start region is not moved (the teacher's start is
-    relative to the world, so a perturbed world tests generalisation)."""
+    ``geometry["pivot"]`` (world frame, m, rad), and raised by dz (m) when a 4th value is given. The start
+    region is not moved (the teacher's start is relative to the world, so a perturbed world tests
+    generalisation)."""
     if object_offset is None:
         return spec
-    dx, dy, dyaw = (float(v) for v in object_offset)
-    if dx == dy == dyaw == 0.0 and spec.object_offset == (0.0, 0.0, 0.0):
+    if len(object_offset) not in (3, 4):
+        raise ValueError(f"object_offset: expected (dx, dy, dyaw) or (dx, dy, dyaw, dz), got {object_offset!r}")
+    dx, dy, dyaw, dz = (float(v) for v in (*object_offset, 0.0)[:4])
+    if dx == dy == dyaw == dz == 0.0 and spec.object_offset == (0.0, 0.0, 0.0):
         return spec
     if spec.object_offset != (0.0, 0.0, 0.0):
         raise ValueError(f"world {spec.name!r} is already perturbed by {spec.object_offset}")
@@ -206,17 +211,21 @@ def perturbed(spec: WorldSpec, object_offset) -> WorldSpec:
     bodies = []
     for b in spec.bodies:
         if b.task_object:
-            b = dataclasses.replace(b, position=_transform(b.position, pivot, dx, dy, c, s),
+            b = dataclasses.replace(b, position=_transform(b.position, pivot, dx, dy, c, s, dz),
                                     quat_xyzw=quat_multiply_tuple(qyaw, b.quat_xyzw))
         bodies.append(b)
     geom = dict(spec.geometry)
     for k in POINT_KEYS:
         if k in geom:
-            geom[k] = _transform(geom[k], pivot, dx, dy, c, s)
+            geom[k] = _transform(geom[k], pivot, dx, dy, c, s, dz)
+    for k in Z_KEYS:  # heights (world z, m): raised with the object
+        if k in geom:
+            geom[k] = tuple(v + dz for v in geom[k]) if isinstance(geom[k], tuple) else geom[k] + dz
     for k in DIR_KEYS:
         if k in geom:
             geom[k] = _rotate(geom[k], c, s)
     for k in DIR_LIST_KEYS:
         if k in geom:
             geom[k] = tuple(_rotate(v, c, s) for v in geom[k])
-    return dataclasses.replace(spec, bodies=tuple(bodies), geometry=geom, object_offset=(dx, dy, dyaw))
+    return dataclasses.replace(spec, bodies=tuple(bodies), geometry=geom,
+                               object_offset=(dx, dy, dyaw) if dz == 0.0 else (dx, dy, dyaw, dz))
