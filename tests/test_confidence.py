@@ -98,6 +98,12 @@ def test_decision_rule():
     assert choose_count(p, 0.9, "compliant") == (2, False, [1, 2])
     assert choose_count({0: 0.0, 1: 0.05, 2: 0.1, 3: 0.85}, 0.9, "compliant", max_count=2)[0] == 2
     assert credible_counts({0: 0.5, 1: 0.3, 2: 0.2, 3: 0.0}, 0.9) == [0, 1, 2]
+    flat = {0: 0.35, 1: 0.33, 2: 0.32, 3: 0.0}
+    assert choose_count(flat, 0.9, "bic", max_count=2, bic_count=2) == (2, False, [0, 1, 2])
+    assert choose_count(flat, 0.9, "likely", max_count=2, bic_count=2)[0] == 0
+    # BIC only breaks an undetermined count, and only among the plausible ones
+    assert choose_count({0: 0.95, 1: 0.05, 2: 0.0, 3: 0.0}, 0.9, "bic", bic_count=1) == (0, True, [0])
+    assert choose_count({0: 0.6, 1: 0.39, 2: 0.01, 3: 0.0}, 0.9, "bic", bic_count=2) == (0, False, [0, 1])
 
 
 # ------------------------------------------------------------------------ the learner, end to end

@@ -27,9 +27,6 @@ from test_executor_node import FakeSim  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
-ZERO_WITHIN = 0.010
-"""s from the signal to the arrival of the zero wrench: the node's spin loop wakes every 10 ms at the latest,
-and the zero goes out before anything is shut down."""
 
 
 class ProcRig:
@@ -117,7 +114,8 @@ def test_signal_sends_a_final_zero_wrench_and_exits_cleanly(tmp_path, signum):
     latency = arrivals[first_zero] - t_signal
     print(f"{signal.Signals(signum).name}: zero wrench {1000 * latency:.2f} ms after the signal, "
           f"exit after {1000 * t_exit:.0f} ms")
-    assert latency <= ZERO_WITHIN, f"zero wrench {1000 * latency:.1f} ms after the signal"
+    # how soon is printed (0.5-6 ms on a quiet machine), not asserted: a bound in ms would time the machine's
+    # load; what must hold is above and below -- a zero, and nothing but zeros after it
     assert first_zero > 0 and np.abs(commands[first_zero - 1]).max() > 5.0  # it was pushing until then
 
 

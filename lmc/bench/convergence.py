@@ -182,11 +182,11 @@ def learn_coupler_policy(demos, seed=0, phases="auto", **learner_params):
     return policy, summary
 
 
-BENCH_WHEN_UNSURE = "likely"
-"""What a benchmark's learner writes for an undetermined compliant-axis count: its most probable count. A
-benchmark measures what the learned policy does, so it runs the learner's best guess (allowed with
-``allow_undetermined``) and reports which parts were a guess (``undetermined`` in the JSON); the executor
-alone still refuses such a policy."""
+BENCH_WHEN_UNSURE = "bic"
+"""What a benchmark's learner writes for an undetermined compliant-axis count: the thesis' BIC count when it is
+plausible, else the most probable (:data:`lmc_learning.lmc.learner.WHEN_UNSURE`). A benchmark measures what
+the learned policy does, so it runs the learner's best guess (allowed with ``allow_undetermined``) and reports
+which parts were a guess (``undetermined`` in the JSON); the executor alone still refuses such a policy."""
 
 
 def learn_for_bench(world, seed=0, bags=None, n_demos=None, say=print, when_unsure=BENCH_WHEN_UNSURE):

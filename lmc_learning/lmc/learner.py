@@ -23,12 +23,18 @@ __all__ = ["AXIS_NAMES", "WHEN_UNSURE", "MotionLMC", "vote_weights", "part_moved
            "describe_direction", "choose_count", "confidence_dict"]
 
 AXIS_NAMES = ("x", "y", "z")
-WHEN_UNSURE = ("stiff", "compliant", "likely", "fail")
+WHEN_UNSURE = ("stiff", "compliant", "likely", "bic", "fail")
 """What to write when the compliant-axis count is undetermined: the fewest (``stiff``, default: a stiff axis
 that should have been compliant pushes against the environment with a bounded force, a compliant axis that
 should have been stiff lets the tool drift without limit) or the most (``compliant``) compliant axes among
-the plausible counts, the most probable count (``likely``: the learner's best guess, what a benchmark of the
-learner runs), or nothing (``fail``: :class:`~lmc_learning.preprocess.LearningError`)."""
+the plausible counts, the most probable count (``likely``: the learner's best guess), the thesis' count by
+BIC (eqs. 4.5-4.7; ``bic``: what a benchmark of the learner runs) when it is plausible, else the most
+probable, or nothing (``fail``: :class:`~lmc_learning.preprocess.LearningError`).
+
+``likely`` and ``bic`` differ where the probabilities are nearly flat: the probability averages over every
+orientation of the compliant subspace, BIC judges the principal directions the demonstrations moved along
+(a tool pressed into a valley's bottom and slid along it: probabilities 0.35 / 0.33 / 0.32 for 0 / 1 / 2
+axes, BIC 2)."""
 
 
 # ------------------------------------------------------------------------- one part (trans or rot)
@@ -188,7 +194,7 @@ def part_moved(motion, moving, dt, demo_index, n_demos, min_motion_s, min_displa
     return out
 
 
-def choose_count(p, threshold, when_unsure="stiff", max_count=3):
+def choose_count(p, threshold, when_unsure="stiff", max_count=3, bic_count=None):
     """The decision rule for the compliant-axis count.
 
     Parameters
@@ -201,6 +207,8 @@ def choose_count(p, threshold, when_unsure="stiff", max_count=3):
         One of :data:`WHEN_UNSURE`; ``fail`` chooses as ``stiff`` here (the estimator raises).
     max_count : int
         Largest count that can be written (2 with a desired direction).
+    bic_count : int, optional
+        The count BIC chose (``when_unsure="bic"``; without it ``bic`` chooses as ``likely``).
 
     Returns
     -------
@@ -212,7 +220,9 @@ def choose_count(p, threshold, when_unsure="stiff", max_count=3):
     plausible = credible_counts(p, threshold)
     if len(plausible) == 1:
         return min(plausible[0], max_count), True, plausible
-    if when_unsure == "likely":  # ties go to the fewer axes, as "stiff" does
+    if when_unsure == "bic" and bic_count is not None and bic_count in plausible:
+        return min(bic_count, max_count), False, plausible
+    if when_unsure in ("likely", "bic"):  # ties go to the fewer axes, as "stiff" does
         n = max(plausible, key=lambda d: (p.get(d, 0.0), -d))
     else:
         n = max(plausible) if when_unsure == "compliant" else min(plausible)
@@ -339,7 +349,7 @@ def learn_motion(kind, motion, env, labels, use, dt, demo_index, n_demos, *, eps
     post = axis_count_posterior(out.psi_[moved_j], psi_cov, dd, (sigma / 20.0, sigma))
     out.posterior_ = post
     out.p_n_axes_ = {d: p3 * (d == 3) + (1.0 - p3) * post.p.get(d, 0.0) for d in range(4)}
-    n_axes, determined, plausible = choose_count(out.p_n_axes_, p_threshold, when_unsure, post.p_dim)
+    n_axes, determined, plausible = choose_count(out.p_n_axes_, p_threshold, when_unsure, post.p_dim, fit.n_axes)
     out.count_determined_ = determined and n_demos >= 2
     out.plausible_counts_ = plausible if n_demos >= 2 or len(plausible) > 1 else sorted({*plausible, fit.n_axes})
     out.compliant_axes_determined_ = out.count_determined_
@@ -492,7 +502,8 @@ class LMCLearner:
         undetermined and marked so in the policy (the executor refuses such a policy unless told otherwise).
     when_unsure : str
         What an undetermined count writes, one of :data:`WHEN_UNSURE`: ``stiff`` (default) the fewest,
-        ``compliant`` the most compliant axes among the plausible counts; ``fail`` raises LearningError.
+        ``compliant`` the most compliant axes among the plausible counts, ``likely`` the most probable,
+        ``bic`` BIC's count if plausible; ``fail`` raises LearningError.
     cone_scale : float or None
         The desired direction's 95 % cone over its per-demonstration standard error; None:
         :data:`lmc_learning.lmc.confidence.DIRECTION_CONE_SCALE` (docs/LEARNING.md, "Confidence").
