@@ -1,16 +1,20 @@
 """Simulator step rate: raw ``stepSimulation`` vs. ``World.step`` for one robot sliding in the valley.
 
-Not a test. Run: ``python benchmarks/bench_sim.py [--steps N]``. Prints steps/s, real-time factor and the
-ratio to the raw rate, for control at 1 kHz and at 500 Hz (torques re-applied for two 1 ms steps), plus the
-in-process teacher demo rate and the peg_hole effective clearance. CPU time (``time.process_time``) is
-reported next to wall time because the machine may be shared.
+Not a test. Run: ``python benchmarks/bench_sim.py [--steps N] [--json PATH]``. Prints steps/s, real-time
+factor and the ratio to the raw rate, for control at 1 kHz and at 500 Hz (torques re-applied for two 1 ms
+steps), plus the in-process teacher demo rate and the peg_hole effective clearance. CPU time
+(``time.process_time``) is reported next to wall time because the machine may be shared; ``--json`` writes
+the same figures (and ``os.getloadavg()`` at the start and the end) to a file.
 """
 from __future__ import annotations
 
 import argparse
 import functools
+import json
 import math
+import os
 import time
+from pathlib import Path
 
 import numpy as np
 import pybullet
@@ -113,21 +117,34 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=5000)
     ap.add_argument("--repeat", type=int, default=3, help="best of this many runs")
+    ap.add_argument("--json", default=None, help="also write the figures to this file as JSON")
     args = ap.parse_args()
+    out = {"load_average": {"start": os.getloadavg()[0]}, "steps": args.steps, "repeat": args.repeat}
     best = lambda runs: tuple(max(col) for col in zip(*runs))  # noqa: E731 (best of the repeats)
     raw_wall, raw_cpu = best([bench_raw(args.steps) for _ in range(args.repeat)])
     print(f"raw stepSimulation (valley, tool sliding): {raw_wall:8.0f} steps/s wall, {raw_cpu:8.0f} steps/s cpu")
+    out["raw_step"] = {"steps_per_s_wall": raw_wall, "steps_per_s_cpu": raw_cpu}
     for cp in (1, 2):
         sw, sc, moved, F = best([bench_world(args.steps, cp) for _ in range(args.repeat)])
         print(f"World.step, control every {cp} ms:        {sw:8.0f} steps/s wall ({sw / 1000:5.1f}x real time, "
               f"{100 * sw / raw_wall:4.0f} % of raw), {sc:8.0f} cpu ({100 * sc / raw_cpu:4.0f} % of raw); "
               f"slid {1e3 * moved:.0f} mm, |F| {F:.2f} N")
+        out[f"world_step_control_{cp}ms"] = {"steps_per_s_wall": sw, "steps_per_s_cpu": sc,
+                                             "real_time_factor": sw / 1000, "ratio_to_raw": sw / raw_wall,
+                                             "ratio_to_raw_cpu": sc / raw_cpu, "slid_m": moved, "force_n": F}
     dur, wall, cpu = bench_demo()
     print(f"valley demo in-process (teacher at 500 Hz): {dur:.2f} s sim in {wall:.2f} s wall "
           f"({dur / wall:.1f}x), {cpu:.2f} s cpu ({dur / cpu:.1f}x)")
+    out["teacher_demo"] = {"sim_s": dur, "wall_s": wall, "cpu_s": cpu, "real_time_factor": dur / wall,
+                           "real_time_factor_cpu": dur / cpu}
     half, geo = measure_clearance()
     print(f"peg_hole effective clearance (radial, per direction): mean {1e3 * half.mean():.3f} mm, "
           f"min {1e3 * half.min():.3f}, max {1e3 * half.max():.3f} (geometric {1e3 * geo:.3f} mm)")
+    out["peg_hole_clearance_m"] = {"mean": float(half.mean()), "min": float(half.min()), "max": float(half.max()),
+                                   "geometric": geo}
+    out["load_average"]["end"] = os.getloadavg()[0]
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1) + "\n")
 
 
 if __name__ == "__main__":

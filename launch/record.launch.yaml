@@ -22,6 +22,8 @@ launch:
     - {name: lockstep, value: true}
     - {name: lockstep_topic, value: teacher_wrench}
     - {name: steps_per_command, value: 2}
+    # ft_wrench in the F/T sensor's frame, as a driver publishes it; its pose on ft_sensor_pose (recorded)
+    - {name: ft_frame, value: sensor}
 - node:
     pkg: lmc
     exec: teacher
@@ -39,6 +41,9 @@ launch:
     - {name: output_dir, value: $(var out)}
     # sim time for the messages without a header (teacher/phase)
     - {name: use_sim_time, value: true}
+    - name: topics
+      value: [tcp_pose, tcp_twist, ft_wrench, ft_sensor_pose, joint_states, teacher/intent, teacher/phase,
+              teacher_wrench]
 - node:
     pkg: lmc
     exec: demo_driver

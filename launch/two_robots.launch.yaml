@@ -1,7 +1,8 @@
 # Two simulated robots in one world (namespaces robot1 and robot2), a teacher for each and one recorder of
 # both robots' topics. Start a demonstration with the teacher's ~/start, e.g.
 #   ros2 service call /robot1/lmc_teacher/start std_srvs/srv/Trigger
-# and a bag with /lmc_recorder/start and /lmc_recorder/stop.
+# and a bag with /lmc_recorder/start and /lmc_recorder/stop. The bases stand 0.8 m apart on either side of the
+# one task object, both within reach of its start poses: demonstrate with one robot at a time.
 launch:
 - arg: {name: world, default: valley, description: world to simulate}
 - arg: {name: out, default: bags, description: folder for the bags}
@@ -13,6 +14,7 @@ launch:
     param:
     - {name: world, value: $(var world)}
     - {name: robots, value: [robot1, robot2]}
+    - {name: robot_bases, value: [0.0, 0.4, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -0.4, 0.0, 0.0, 0.0, 0.0, 1.0]}
 - node:
     pkg: lmc
     exec: teacher

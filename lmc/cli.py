@@ -105,6 +105,12 @@ def _add_record(sub):
     p.add_argument("--max-rate", type=float, default=0.0, metavar="HZ",
                    help="per topic, record at most one message per 1/HZ s of stamps (default 0: every "
                         "message; the sim still runs at 500 Hz)")
+    p.add_argument("--ft-frame", choices=("world", "sensor"), default=None,
+                   help="frame of the recorded ft_wrench: world (world axes, torque about the TCP) or sensor "
+                        "(the F/T sensor's frame, its pose recorded on ft_sensor_pose); default: the sim's")
+    p.add_argument("--ft-sensor-offset", type=float, nargs=7, default=None, metavar="V",
+                   help="the sensor frame in TCP coordinates, x y z qx qy qz qw (default: all zeros, at the "
+                        "flange)")
     p.set_defaults(func=_cmd_record)
 
 
@@ -113,7 +119,8 @@ def _cmd_record(a):
 
     topics = [t for t in a.topics.split(",") if t] if a.topics else None
     record_demos(a.world, a.count, a.out, seed=a.seed, gui=a.gui, timeout=a.timeout, topics=topics,
-                 compress=a.compress, max_rate=a.max_rate)
+                 compress=a.compress, max_rate=a.max_rate, ft_frame=a.ft_frame,
+                 ft_sensor_offset=a.ft_sensor_offset)
     return 0
 
 
@@ -159,10 +166,11 @@ def _add_learn(sub):
                    help="write PNGs of what was learned (lmc_*.png; existing ones only with --force)")
     p.add_argument("--stiffness", type=float, default=None, help="N/m on the non-compliant axes")
     p.add_argument("--rot-stiffness", type=float, default=None, help="N m/rad on the non-compliant axes")
-    p.add_argument("--when-unsure", choices=("stiff", "compliant", "likely", "fail"), default="stiff",
+    p.add_argument("--when-unsure", choices=("stiff", "compliant", "likely", "bic", "fail"), default="stiff",
                    help="what to write when no compliant-axis count reaches probability 0.9: the fewest (stiff, "
                         "default: safer, a wrong stiff axis pushes with a bounded force while a wrong compliant "
-                        "one drifts), the most (compliant) plausible axes, the most probable count (likely), or "
+                        "one drifts), the most (compliant) plausible axes, the most probable count (likely), the "
+                        "thesis' BIC count if plausible (bic), or "
                         "nothing (fail, exit 2); the policy "
                         "is marked undetermined and the executor refuses it unless allow_undetermined is set")
     add_json_option(p, "the confidence per phase ({\"phases\": [{\"translation\": {\"n_axes\", \"p_n_axes\", "
@@ -264,9 +272,13 @@ def _add_bench(sub):
     c.add_argument("--delay", type=float, default=0.0, help="--interface velocity: command delay, s")
     c.add_argument("--noise", default="off", help="F/T sensor noise: off or '<white>N+<drift>%%', e.g. 1N+4%%")
     c.add_argument("--soft", action="store_true", help="soft contact (1e4 N/m, 100 N s/m) instead of rigid")
-    c.add_argument("--when-unsure", choices=("likely", "stiff", "compliant"), default="likely",
+    c.add_argument("--when-unsure", choices=("bic", "likely", "stiff", "compliant"), default="bic",
                    help="what the benchmark's learner writes for an undetermined compliant-axis count (default: "
-                        "its most probable count); the JSON lists the undetermined parts")
+                        "the thesis' BIC count among the plausible ones, else the most probable); the JSON lists "
+                        "the undetermined parts")
+    c.add_argument("--depth-offset", type=float, default=0.0, metavar="M",
+                   help="also raise or lower the task object by up to M metres (uniform, seeded): a goal that "
+                        "moves along the motion (valley, funnel, peg_hole)")
     c.add_argument("--switching", choices=("policy", "thesis"), default="policy",
                    help="multi-phase policies: the phase filter the policy names (default: contact evidence, "
                         "left-to-right) or the thesis' (motion evidence, eq. 6.2, free order)")
@@ -282,7 +294,37 @@ def _add_bench(sub):
     _add_force(s, "the --json file and the search_*.png plots")
     s.set_defaults(outputs=[OutputFile("json", "--json", "search.json"),
                             PlotDir("plot", "--plot", "search_*.png")])
+    for q in (c, s):
+        q.add_argument("--dask", nargs="?", const="", default=None, metavar="SCHEDULER",
+                       help="run the trials as Dask tasks: on the scheduler at SCHEDULER (e.g. "
+                            "tcp://10.0.0.5:8786), or, without one, on a LocalCluster of --workers processes "
+                            "bound to 127.0.0.1 (needs dask[distributed]; results equal the process pool's "
+                            "trial by trial; docs/TEACHING.md)")
+        q.set_defaults(func=_with_dask(q.get_default("func")))
+    from lmc.bench.low_gravity import add_parser as add_bench_low_gravity
+
+    lg = add_bench_low_gravity(bsub)
+    _add_force(lg, "the --json and --plot files")
+    lg.set_defaults(outputs=[OutputFile("json", "--json", "low_gravity.json"),
+                             OutputFile("plot", "--plot", "low_gravity.png")])
     p.set_defaults(func=lambda a: p.print_help() or 2)
+
+
+def _with_dask(func):
+    """``func(a)`` inside :func:`lmc.bench.trials.use_dask` when ``--dask`` was given."""
+    def run(a):
+        if getattr(a, "dask", None) is None:
+            return func(a)
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            raise ValueError("--dask: dask.distributed is not installed (pip install 'dask[distributed]', or "
+                             "the project's [cluster] extra)") from None
+        from lmc.bench.trials import use_dask
+
+        with use_dask(a.dask):
+            return func(a)
+    return run
 
 
 def _cmd_bench_region(a):
@@ -312,7 +354,7 @@ def _cmd_bench_convergence(a):
                                bags=a.bags, max_time=a.max_time,
                                interface={"command_interface": a.interface, "lag": a.lag, "delay": a.delay,
                                           "noise": a.noise, "soft": a.soft}, switching=a.switching,
-                               when_unsure=a.when_unsure)
+                               when_unsure=a.when_unsure, depth_offset=a.depth_offset)
     out = human_stream(a.json)
     print(cv.format_table(res), file=out)
     _emit_json(a, res, cv.write_json)
@@ -384,7 +426,32 @@ def _cmd_launch(a):
     return launch.run_launch(path, overrides, log_dir=a.log_dir)
 
 
-SUBCOMMANDS = [_add_demo, _add_record, _add_launch, _add_bag_info, _add_plot_demo, _add_learn, _add_export,
+def _add_teach(sub):
+    p = sub.add_parser("teach", help="teach by demonstration from a web page: drag the robot's handle",
+                       description="Start the simulator (real time), a hand on the robot's handle and the "
+                                   "recorder; serve a page (viser) showing the world in 3-D with a handle to "
+                                   "drag, the live contact and hand forces, buttons to start / stop a "
+                                   "recording and reset the world. Bound to 127.0.0.1 unless --host is "
+                                   "given; the address is printed. Bags go to OUT/demo_<date>_<time>/. "
+                                   "docs/TEACHING.md")
+    p.add_argument("--world", default="valley", help="world (default: valley)")
+    p.add_argument("--out", default="lmc-teach-out", help="folder for the bags (default: ./lmc-teach-out)")
+    p.add_argument("--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1: this machine "
+                                                       "only)")
+    p.add_argument("--port", type=int, default=8080, help="port (default 8080)")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: "
+                                                                "until Ctrl-C)")
+    p.set_defaults(func=_cmd_teach)
+
+
+def _cmd_teach(a):
+    from lmc.teach import run_teach
+
+    run_teach(a.world, a.out, host=a.host, port=a.port, duration=a.duration)
+    return 0
+
+
+SUBCOMMANDS = [_add_demo, _add_record, _add_teach, _add_launch, _add_bag_info, _add_plot_demo, _add_learn, _add_export,
                _add_segment, _add_bench]
 
 
@@ -525,6 +592,10 @@ def _dispatch(argv):
     if not getattr(a, "func", None):
         parser.print_help()
         return 2
+    if getattr(a, "json", None) == STDOUT:  # the JSON is the output: no progress bars beside it
+        from lmc import progress
+
+        progress.quiet()
     try:
         check_outputs(a)
         return a.func(a)

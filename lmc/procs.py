@@ -17,6 +17,7 @@ from pathlib import Path
 NODE_MODULES = {
     "sim": "lmc_sim_bridge.nodes.sim_node",
     "teacher": "lmc_sim_bridge.nodes.teacher_node",
+    "handle_teacher": "lmc_sim_bridge.nodes.handle_teacher_node",
     "recorder": "lmc_learning.nodes.recorder_node",
     "learner": "lmc_learning.nodes.learner_node",
     "executor": "lmc_control.nodes.executor_node",

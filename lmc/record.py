@@ -16,7 +16,7 @@ COMPRESSED_FLUSH_INTERVAL = 1.0
 
 
 def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=True, log_dir=None, topics=None,
-                 compress=False, max_rate=0.0, first=0):
+                 compress=False, max_rate=0.0, first=0, ft_frame=None, ft_sensor_offset=None):
     """Record ``count`` demonstrations of ``world`` into ``out/<world>_<i>/``, ``i = first, first + 1, ...``
     (the teacher's demonstration index); returns the bag paths.
 
@@ -27,12 +27,16 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
     the recorded topics. ``compress``: the recorder writes zstd-compressed MCAP chunks of
     ``COMPRESSED_FLUSH_INTERVAL`` s (default: uncompressed, 10 ms flushes). ``max_rate`` (Hz, 0 = every
     message): the recorder's ``max_rate_hz``, per topic at most one message per 1/``max_rate`` s of stamps
-    (the sim, teacher and lockstep still run at 500 Hz; only the bag is thinner).
+    (the sim, teacher and lockstep still run at 500 Hz; only the bag is thinner). ``ft_frame`` (``world`` or
+    ``sensor``; default: the sim's) and ``ft_sensor_offset`` (7 numbers, the sensor frame in TCP coordinates)
+    are the sim's settings of the same names (docs/FRAMES.md); with the sensor frame ``ft_sensor_pose`` is
+    recorded too, so the bags carry what reads their wrench in the world.
     """
     from std_msgs.msg import Bool
 
     from lmc_msgs_py.bag_writer import check_max_rate
     from lmc_msgs_py.bags import bag_info, summary_line
+    from lmc_sim_bridge.sim_core import DEFAULT_FT_FRAME, parse_ft_frame, parse_ft_sensor_offset
     from lmc.procs import NodeGroup
     from lmc.ros_client import RosClient
 
@@ -43,6 +47,15 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
         max_rate = check_max_rate(max_rate)
     except ValueError as exc:
         raise ValueError(f"--max-rate: {exc}") from None
+    ft_frame = parse_ft_frame(DEFAULT_FT_FRAME if ft_frame is None else ft_frame)
+    sim = {"world": world, "gui": gui, "lockstep": True, "lockstep_topic": names.TEACHER_WRENCH,
+           "steps_per_command": 2, "ft_frame": ft_frame}
+    if ft_sensor_offset is not None:
+        parse_ft_sensor_offset(ft_sensor_offset, 0.0)  # a bad offset: one line, before anything starts
+        sim["ft_sensor_offset"] = [float(v) for v in ft_sensor_offset]
+    recorded = [str(t).strip("/") for t in (topics or names.DEFAULT_RECORD_TOPICS)]
+    if ft_frame == "sensor" and names.FT_WRENCH in recorded and names.FT_SENSOR_POSE not in recorded:
+        topics = [*(topics or names.DEFAULT_RECORD_TOPICS), names.FT_SENSOR_POSE]  # what reads the wrench
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out: {out} is not a folder; expected a folder for the bags")
@@ -59,8 +72,7 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
         # DDS delay and a (world, seed) gives nearly the same demonstrations on any machine load: re-recorded
         # bags of the non-search worlds agreed within 3e-6 m (1.5e-4 m for peg_hole_1); a blind search, whose
         # contacts amplify such differences, can diverge (one plug_socket demo searched 9.5 s vs 27.5 s)
-        group.start("sim", "sim", {"world": world, "gui": gui, "lockstep": True,
-                                   "lockstep_topic": names.TEACHER_WRENCH, "steps_per_command": 2})
+        group.start("sim", "sim", sim)
         group.start("teacher", "teacher", {"world": world, "seed": int(seed)})
         rec = {"output_dir": str(out.resolve()), "use_sim_time": True}
         if topics:

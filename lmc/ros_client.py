@@ -42,13 +42,20 @@ class RosClient:
         except Exception:  # shutdown races
             pass
 
-    def trigger(self, service, timeout=10.0):
-        """Call a std_srvs/Trigger service; returns (success, message)."""
+    def prepare(self, service, timeout=10.0):
+        """The (cached) client of a std_srvs/Trigger service, once the service is there: calling this early
+        takes its discovery (seconds on a loaded machine) out of the first call. RuntimeError after
+        ``timeout`` s."""
         cli = self._clients.get(service)
         if cli is None:
             cli = self._clients[service] = self.node.create_client(Trigger, service)
         if not cli.wait_for_service(timeout_sec=timeout):
             raise RuntimeError(f"service {service} not available after {timeout} s")
+        return cli
+
+    def trigger(self, service, timeout=10.0):
+        """Call a std_srvs/Trigger service; returns (success, message)."""
+        cli = self.prepare(service, timeout)
         fut = cli.call_async(Trigger.Request())
         self._wait(fut, timeout, f"service {service}")
         res = fut.result()

@@ -18,12 +18,15 @@ rules do not change.
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from lmc_control.execution import parse_overrides
 from lmc_control.runner import PolicyRunner
 from lmc_control.safety import FAULT, OK, STOP, ZERO, Watchdog
 from lmc_control.velocity import check_damping, check_interface, controller_damping, velocity_reference
+from lmc_msgs_py.frames import FramePoses, wrench_to_tcp_world
 from lmc_msgs_py.names import FT_WRENCH, TCP_POSE, TCP_TWIST, WORLD_FRAME
 from lmc_msgs_py.policy import load_policy
 
@@ -69,12 +72,24 @@ class ExecutorCore:
     command_interface : {"wrench", "velocity"}
         What :meth:`step` returns: the wrench, or the twist of eq. 2.4 (ValueError naming the phase's damping
         when it is not positive definite).
+    warn : callable (str) -> None, optional
+        Told (at most once a second) when an ft_wrench sample is skipped for a frame without a known pose.
     **overrides
         Execution settings for every phase (``lmc_control.execution.DEFAULT_EXECUTION`` keys).
+
+    Notes
+    -----
+    The ft_wrench may come in ``frame`` (world axes, torque about the TCP, as the simulator publishes it by
+    default) or in any frame whose world pose the core is fed (:meth:`feed_frame_pose`, e.g. an F/T sensor's
+    frame from ``ft_sensor_pose``): it is then expressed in world axes about the TCP at each :meth:`step`
+    (:func:`lmc_msgs_py.frames.wrench_to_tcp_world`) with the frame's pose of the wrench's stamp (the newest
+    one if that stamp is not kept). A sample in a frame without a pose is skipped and counted
+    (``skipped_wrenches`` in the status): the step commands zero. The over-force rule reads the force norm,
+    the same in every frame.
     """
 
     def __init__(self, policy, *, max_force=50.0, stale_timeout=0.05, startup_timeout=1.0, frame="world",
-                 lockstep=False, controller_factory=None, command_interface="wrench", **overrides):
+                 lockstep=False, controller_factory=None, command_interface="wrench", warn=None, **overrides):
         self.runner = PolicyRunner(policy, controller_factory, **overrides)
         self.command_interface = check_interface(command_interface)
         self._damping = None  # per phase (D_f, D_o), checked positive definite, in velocity mode
@@ -92,13 +107,18 @@ class ExecutorCore:
         self.holding = False  # the last step commanded zero because of stale feedback
         self.feedback = dict.fromkeys(FEEDBACK_TOPICS)  # topic -> (stamp, a, b)
         self._fresh = set()
+        self.frames = FramePoses()  # world poses of the frames a wrench may come in
+        self.wrench_frame = frame  # frame of the newest ft_wrench
+        self.skipped_wrenches = 0
+        self.warn = warn or (lambda text: None)
+        self._warned_at = None
 
     @property
     def last_fault(self):
         return self.watchdog.last_fault
 
     @classmethod
-    def from_settings(cls, settings):
+    def from_settings(cls, settings, warn=None):
         """The core the executor node's parameters describe, its policy loaded from the file they name.
 
         Parameters
@@ -107,6 +127,8 @@ class ExecutorCore:
             ``policy`` (path), ``rate`` (Hz, only checked here), ``max_force``, ``stale_timeout``,
             ``startup_timeout``, ``frame``, ``lockstep``, ``execution`` (YAML overrides, see
             :func:`~lmc_control.execution.parse_overrides`) and ``command_interface`` (default wrench).
+        warn : callable (str) -> None, optional
+            As the constructor's.
 
         Raises
         ------
@@ -124,7 +146,7 @@ class ExecutorCore:
             return cls(load_policy(path), max_force=settings["max_force"], stale_timeout=settings["stale_timeout"],
                        startup_timeout=settings["startup_timeout"], frame=settings["frame"],
                        lockstep=settings["lockstep"],
-                       command_interface=settings.get("command_interface", "wrench"), **overrides)
+                       command_interface=settings.get("command_interface", "wrench"), warn=warn, **overrides)
         except Exception as exc:  # noqa: BLE001 -- any failure is a refusal that names the file
             text = " ".join(str(exc).split())
             if not isinstance(exc, ValueError):  # YAMLError, MemoryError, RecursionError, ...
@@ -138,6 +160,7 @@ class ExecutorCore:
         self.watchdog.start(now)
         self.feedback = dict.fromkeys(FEEDBACK_TOPICS)
         self._fresh.clear()
+        self.skipped_wrenches = 0
         self.state = "waiting"
 
     def stop(self, fault=None):
@@ -154,7 +177,8 @@ class ExecutorCore:
         ----------
         topic : str
             ``TCP_POSE`` (a = position (3,), b = quat_xyzw (4,)), ``TCP_TWIST`` (linear, angular velocity,
-            world) or ``FT_WRENCH`` (force, torque, world, at the TCP).
+            world) or ``FT_WRENCH`` (force, torque: world axes about the TCP when ``frame_id`` is the core's
+            ``frame``, else in ``frame_id`` about its origin; see the class notes).
         now : float
             Arrival time, monotonic s.
         frame_id : str
@@ -164,14 +188,54 @@ class ExecutorCore:
             The node's clock at arrival, s (real time: stamps are judged against it); None in lockstep.
         """
         a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        if topic == FT_WRENCH:  # its frame is resolved at the step; the force norm is the same in any frame
+            self.wrench_frame = frame_id
+            frame_id = self.watchdog.frame
         self.watchdog.observe(topic, now, frame_id, a, b, force=a if topic == FT_WRENCH else None, stamp=stamp,
                               clock=clock, pose=(a, b) if topic == TCP_POSE else None)
         self.feedback[topic] = (float(stamp), a, b)
         self._fresh.add(topic)
 
+    def feed_frame_pose(self, frame, stamp, position, quat_xyzw, frame_id=WORLD_FRAME):
+        """The world pose of ``frame`` (e.g. ``robot1/ft_sensor`` from ``robot1/ft_sensor_pose``) at ``stamp``
+        (s); a pose not in the world frame (``frame_id``, its header's) or not finite is ignored: the wrench in
+        ``frame`` stays without a pose and is skipped."""
+        position, quat = np.asarray(position, dtype=float), np.asarray(quat_xyzw, dtype=float)
+        if (frame_id.lstrip("/") == self.watchdog.frame.lstrip("/") and np.all(np.isfinite(position))
+                and np.all(np.isfinite(quat)) and np.linalg.norm(quat) > 1e-6):
+            self.frames.update(frame, stamp, position, quat)
+
+    def _in_frame(self):
+        return self.wrench_frame.lstrip("/") == self.watchdog.frame.lstrip("/")
+
     def set_complete(self):
-        """True once every feedback topic has a message newer than the last :meth:`step` (lockstep trigger)."""
-        return len(self._fresh) == len(FEEDBACK_TOPICS)
+        """True once every feedback topic has a message newer than the last :meth:`step` (lockstep trigger)
+        and, for a wrench in a frame whose pose is known, that frame's pose of the wrench's stamp."""
+        if len(self._fresh) != len(FEEDBACK_TOPICS):
+            return False
+        if self._in_frame() or not self.frames.knows(self.wrench_frame):
+            return True
+        return self.frames.has_stamp(self.wrench_frame, self.feedback[FT_WRENCH][0])
+
+    def _wrench_tcp_world(self, position_tcp):
+        """(force, torque) of the newest ft_wrench in world axes about the TCP; None when its frame has no
+        pose (counted, told)."""
+        stamp, force, torque = self.feedback[FT_WRENCH]
+        if self._in_frame():
+            return force, torque
+        pose = self.frames.pose(self.wrench_frame, stamp)
+        if pose is None:
+            self.skipped_wrenches += 1
+            now = time.monotonic()
+            if self._warned_at is None or now - self._warned_at >= 1.0:
+                self._warned_at = now
+                frame = self.wrench_frame[:60]
+                self.warn(f"ft_wrench in frame {frame!r} skipped ({self.skipped_wrenches} so far): no pose of "
+                          f"that frame; expected {self.watchdog.frame!r} or a frame whose world pose arrives "
+                          f"(e.g. on ft_sensor_pose)")
+            return None
+        w = wrench_to_tcp_world(np.concatenate([force, torque]), pose[0], pose[1], position_tcp)
+        return w[:3], w[3:]
 
     def _verdict(self, now):
         v = self.watchdog.check(now)
@@ -213,7 +277,11 @@ class ExecutorCore:
             return ZERO_WRENCH.copy()
         stamp, position, quat = self.feedback[TCP_POSE]
         _, lin, ang = self.feedback[TCP_TWIST]
-        _, force, torque = self.feedback[FT_WRENCH]
+        wrench = self._wrench_tcp_world(position)
+        if wrench is None:  # skipped: nothing to act on
+            self.holding = True
+            return ZERO_WRENCH.copy()
+        force, torque = wrench
         t = stamp if t is None else float(t)
         try:
             if self.state == "waiting":
@@ -241,7 +309,8 @@ class ExecutorCore:
         Keys: ``state`` (run state), ``command_interface`` (wrench or velocity), ``phase`` (index),
         ``phase_name``, ``time_in_phase`` (s), ``last_fault`` (str or None, kept after a transient fault),
         ``holding`` (zero command now because of stale feedback), ``reason`` (why the phase ended),
-        ``saturated``, ``stale_count``, ``switches`` (phase changes since the start, int) and
+        ``saturated``, ``stale_count``, ``skipped_wrenches`` (ft_wrench samples in a frame without a pose),
+        ``switches`` (phase changes since the start, int) and
         ``last_switch`` (``{"t": s, "from": phase, "to": phase, "source": "filter" | "sequence" | "fallback" |
         "resume"}`` or None; see :class:`~lmc_control.runner.PolicyRunner`).
         """
@@ -252,7 +321,8 @@ class ExecutorCore:
                 "time_in_phase": round(float(r.phase_time), 4), "last_fault": self.last_fault,
                 "reason": r.current.reason if self.state in ("running", "done") else None,
                 "holding": self.holding, "saturated": bool(getattr(r.current, "saturated", False)),
-                "stale_count": self.watchdog.stale_count, "switches": len(r.switches),
+                "stale_count": self.watchdog.stale_count, "skipped_wrenches": self.skipped_wrenches,
+                "switches": len(r.switches),
                 "last_switch": None if last is None else {"t": round(float(last["t"]), 4),
                                                           "from": int(last["from"]), "to": int(last["to"]),
                                                           "source": last["source"]}}

@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from lmc_control.execution import DEFAULT_EXECUTION
+from lmc_control.execution import DEFAULT_EXECUTION, lmc_overrides
 from lmc_control.lmc_controller import LMCController
+from lmc_control.low_gravity import ContactForceController
 from lmc_control.phase_switch import PhaseSwitcher, policy_has_hmm
 from lmc_control.search_controller import search_controller_factory
 
-__all__ = ["PolicyRunner", "default_controller_factory"]
+__all__ = ["PolicyRunner", "default_controller_factory", "force_phases"]
 
 _END = -1  # a fallback entered after the last regular phase: its end ends the run
 
@@ -24,10 +25,26 @@ _END = -1  # a fallback entered after the last regular phase: its end ends the r
 def default_controller_factory(policy):
     """The ``controller_factory`` of a policy when none is given: :func:`search_controller_factory` if a phase
     is ``kind: search`` (it also takes the LMC phases, with the LMC's overrides only), else
-    :class:`LMCController` itself (which then refuses an override it does not know)."""
-    if any(ph.get("kind", "lmc") == "search" for ph in policy["phases"]):
-        return search_controller_factory
-    return LMCController
+    :class:`LMCController` itself (which then refuses an override it does not know). Phases with
+    ``controller: force`` or ``low_gravity`` get a
+    :class:`~lmc_control.low_gravity.ContactForceController` over their own LMC (which runs until first
+    contact), see :func:`force_phases`."""
+    base = search_controller_factory if any(ph.get("kind", "lmc") == "search" for ph in policy["phases"]) \
+        else LMCController
+    if any(ph.get("controller", "impedance") != "impedance" for ph in policy["phases"]):
+        return force_phases(base)
+    return base
+
+
+def force_phases(factory):
+    """``factory`` with the phases whose ``controller`` is ``force`` or ``low_gravity`` built as a
+    :class:`~lmc_control.low_gravity.ContactForceController` (the phase's LMC as its approach)."""
+    def make(phase, **overrides):
+        if phase.get("controller", "impedance") == "impedance" or phase.get("kind", "lmc") != "lmc":
+            return factory(phase, **overrides)
+        kw = lmc_overrides(overrides)
+        return ContactForceController(phase, approach=LMCController(phase, **kw), **kw)
+    return make
 
 
 class PolicyRunner:

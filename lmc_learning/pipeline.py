@@ -23,8 +23,8 @@ class LearnResult:
 
 def reading_summary(demos) -> str:
     """One line on what reading the bags dropped: samples with NaN/inf values and repeated messages (same
-    stamp and values), in total and per topic, from each Demo's ``meta``
-    (:func:`lmc_msgs_py.bags.read_demo`)."""
+    stamp and values), in total and per topic, and wrench samples in a frame without a pose in the bag, from
+    each Demo's ``meta`` (:func:`lmc_msgs_py.bags.read_demo`)."""
     def per_topic(key):
         total = {}
         for d in demos:
@@ -38,7 +38,16 @@ def reading_summary(demos) -> str:
         counts = per_topic(key)
         detail = f" ({', '.join(f'{t} {n}' for t, n in counts.items())})" if counts else ""
         parts.append(f"{sum(counts.values())} {what}{detail}")
-    return f"read {len(demos)} bag(s); dropped " + " and ".join(parts)
+    line = f"read {len(demos)} bag(s); dropped " + " and ".join(parts)
+    unknown = {}
+    for d in demos:
+        for frame, n in d.meta.get("dropped_unknown_frame_by_frame", {}).items():
+            unknown[frame] = unknown.get(frame, 0) + int(n)
+    if unknown:  # the bag reader left them out: nothing relates their frame to the world
+        line += (f"; skipped {sum(unknown.values())} wrench samples in frame(s) without a pose "
+                 f"({', '.join(f'{f!r} {n}' for f, n in sorted(unknown.items()))}; expected 'world' or a frame F "
+                 f"whose pose the bag holds on /F_pose)")
+    return line
 
 
 def _count_read_drops(learner, demos):
@@ -72,7 +81,8 @@ def learn_from_bags(bags, output, *, phases=1, pose_topic=None, wrench_topic=Non
     Parameters
     ----------
     bags : sequence of str or Path
-        rosbag2 bag directories (world-frame pose and wrench topics).
+        rosbag2 bag directories (world-frame pose topic; the wrench in world axes about the TCP, or in any
+        frame whose pose the bag holds, see :func:`lmc_msgs_py.bags.read_demo`).
     output : str or Path
         Policy file to write.
     phases : int or "auto"

@@ -30,38 +30,54 @@ def plot_disc(part, path, title=None):
     vote = part.vote_
     if vote is None:
         raise ValueError(f"{part.kind_}: no sector vote to plot (no motion or 3-DoF compliant)")
-    fig, ax = plt.subplots(figsize=(6.4, 6.4))
+    # left: every demo's sectors; right: the votes around the winner (where the answer is decided)
+    fig, (ax, az) = plt.subplots(1, 2, figsize=(11.5, 6.0))
     ext = [vote.grid_x[0], vote.grid_x[-1], vote.grid_y[0], vote.grid_y[-1]]
-    ax.imshow(vote.votes, origin="lower", extent=ext, cmap="Greys", alpha=0.5, aspect="auto")
-    ax.add_patch(plt.Circle((0, 0), 1.0, fill=False, color="k", lw=0.8))
     cmap = plt.get_cmap("tab10")
-    for j in np.unique(vote.demo_index):
-        for free, ls in ((False, "-"), (True, "--")):
-            m = (vote.demo_index == j) & (vote.is_free == free)
-            if m.any():
-                ax.add_collection(PolyCollection(vote.quads[m], facecolors="none", edgecolors=cmap(j % 10),
-                                                 linewidths=0.3, linestyles=ls, alpha=0.5))
-        ax.plot([], [], color=cmap(j % 10), label=f"demo {j}")
     h = vote.cell / 2
     wx, wy = vote.winner
-    ax.add_patch(plt.Rectangle((wx - h, wy - h), 2 * h, 2 * h, color="orange", zorder=5, label="winning cell"))
     poly = vote.intersection_polygon()
-    if len(poly) >= 3:
-        ax.fill(poly[:, 0], poly[:, 1], color="red", alpha=0.35, zorder=4, label="intersection of inliers")
-    ax.plot(*vote.center, marker="*", color="darkred", ms=14, zorder=6, label="Chebyshev centre")
+    handles = []
+    for a in (ax, az):
+        a.add_patch(plt.Circle((0, 0), 1.0, fill=False, color="k", lw=0.8))
+        for j in np.unique(vote.demo_index):
+            for free, ls in ((False, "-"), (True, "--")):
+                m = (vote.demo_index == j) & (vote.is_free == free)
+                if m.any():
+                    a.add_collection(PolyCollection(vote.quads[m], facecolors="none", edgecolors=cmap(j % 10),
+                                                    linewidths=0.3, linestyles=ls, alpha=0.35))
+        if len(poly) >= 3:
+            a.fill(poly[:, 0], poly[:, 1], facecolor="red", alpha=0.3, edgecolor="red", lw=1.5, zorder=4)
+        a.add_patch(plt.Rectangle((wx - h, wy - h), 2 * h, 2 * h, fill=False, edgecolor="orange", lw=2.5,
+                                  zorder=5))
+        a.plot(*vote.center, marker="*", color="darkred", ms=14, mec="white", zorder=6)
+        a.set_aspect("equal")
+        a.set_xlabel("disc e1")
+        a.set_ylabel("disc e2")
+    handles += [plt.Line2D([], [], color=cmap(j % 10), label=f"demo {j} sectors (dashed: free space)")
+                for j in np.unique(vote.demo_index)]
+    handles += [plt.Rectangle((0, 0), 1, 1, fill=False, edgecolor="orange", lw=2.5, label="winning cell"),
+                plt.Rectangle((0, 0), 1, 1, facecolor="red", alpha=0.3, edgecolor="red",
+                              label="intersection of inliers"),
+                plt.Line2D([], [], marker="*", color="darkred", ls="none", ms=12, label="Chebyshev centre")]
     lo = np.minimum(vote.quads.reshape(-1, 2).min(0), vote.center) - 0.05
     hi = np.maximum(vote.quads.reshape(-1, 2).max(0), vote.center) + 0.05
     ax.set_xlim(max(lo[0], -1.05), min(hi[0], 1.05))
     ax.set_ylim(max(lo[1], -1.05), min(hi[1], 1.05))
-    ax.set_aspect("equal")
-    ax.set_xlabel("disc e1")
-    ax.set_ylabel("disc e2")
+    ax.set_title("all sectors")
+    im = az.imshow(vote.votes, origin="lower", extent=ext, cmap="viridis", aspect="auto", zorder=0,
+                   interpolation="nearest")
+    fig.colorbar(im, ax=az, shrink=0.8, label="votes")
+    r = max(8 * vote.cell, 1.5 * float(np.ptp(poly, axis=0).max()) if len(poly) >= 3 else 0.0)
+    az.set_xlim(wx - r, wx + r)
+    az.set_ylim(wy - r, wy + r)
+    az.set_title("votes near the winning cell")
     status = "desired direction" if part.desired_direction_ is not None else "NO desired direction"
-    ax.set_title(title or f"{part.kind_}: {status}, inliers {vote.inlier_fraction:.2f}, "
+    fig.suptitle(title or f"{part.kind_}: {status}, inliers {vote.inlier_fraction:.2f}, "
                           f"eps {np.rad2deg(part.eps_ or 0):.1f} deg")
-    ax.legend(loc="upper right", fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.legend(handles=handles, loc="lower center", ncol=3, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.08, 1, 0.95))
+    fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
 

@@ -14,6 +14,9 @@ from pathlib import Path
 from lmc_msgs_py.bag_writer import (RateLimiter, ThreadedBagWriter, cdr_header_stamp_ns, check_compression,
                                     check_max_rate)
 from lmc_msgs_py.diagnostics import ERROR, OK, WARN, Entry
+from lmc_msgs_py.frames import frame_of_pose_topic, is_world, pose_topic_of
+
+WRENCH_TYPE = "geometry_msgs/msg/WrenchStamped"
 
 
 def make_limiter(max_rate_hz) -> RateLimiter:
@@ -82,6 +85,16 @@ def header_stamp_ns(data):
     return cdr_header_stamp_ns(data)
 
 
+def header_frame_id(data):
+    """The header frame_id of a serialized message whose first field is a std_msgs/Header (bytes checked by
+    :func:`header_stamp_ns` first), or None when it does not decode as text."""
+    (n,) = struct.unpack_from("<I" if data[1] else ">I", data, 12)
+    try:
+        return bytes(data[16:16 + n - 1]).decode()
+    except UnicodeDecodeError:
+        return None
+
+
 def plain_cdr(data) -> bool:
     """True when ``data`` starts with a plain CDR encapsulation header (what every ROS 2 message has)."""
     return len(data) >= 4 and data[0] == 0 and data[1] in (0, 1)
@@ -94,6 +107,8 @@ def describe_result(result: dict) -> str:
             + (f", skipped for a negative stamp {result['negative_stamps']}" if "negative_stamps" in result
                else "")
             + (f", skipped as malformed {result['malformed']}" if "malformed" in result else "")
+            + (f", skipped for a frame without a recorded pose {result['unknown_frames']}"
+               if "unknown_frames" in result else "")
             + (f", lost in transport {result['lost']}" if "lost" in result else ""))
 
 
@@ -103,7 +118,8 @@ class RecorderCore:
     Parameters
     ----------
     topics : sequence of str
-        Topics to record (only checked to be non-empty here; the node subscribes).
+        Topics to record, absolute names (checked to be non-empty; the node subscribes). Their ``*_pose``
+        topics name the frames a wrench may be recorded in.
     queue_depth : int
         Subscription queue depth, >= 1 (checked here).
     flush_interval : float
@@ -115,7 +131,10 @@ class RecorderCore:
     warn : callable (str) -> None, optional
         Told the first time a topic has a message a bag cannot hold: a negative stamp (MCAP log times are
         unsigned) or bytes that are no CDR message (:func:`header_stamp_ns`, :func:`plain_cdr`); such
-        messages are skipped and counted (``negative_stamps`` and ``malformed`` of :meth:`stop`).
+        messages are skipped and counted (``negative_stamps`` and ``malformed`` of :meth:`stop`); and a
+        WrenchStamped in a frame that is neither ``world`` nor one whose pose is among ``topics`` (frame F:
+        topic ``/F_pose``, :mod:`lmc_msgs_py.frames`): no reader could put it in the world
+        (``unknown_frames``).
 
     Raises
     ------
@@ -136,6 +155,8 @@ class RecorderCore:
         self.warn = warn or (lambda text: None)
         self.negative_stamps = {}  # topic -> messages of the open bag skipped for a negative stamp
         self.malformed = {}  # topic -> messages of the open bag skipped as no CDR message
+        self.unknown_frames = {}  # topic -> wrenches of the open bag skipped for a frame without a pose
+        self.pose_frames = {f for f in (frame_of_pose_topic("/" + str(t).strip("/")) for t in topics) if f}
         self.lost = {}  # topic -> messages the transport reported lost while the bag was open
         self.last_bag = None
 
@@ -167,7 +188,7 @@ class RecorderCore:
         self.writer = ThreadedBagWriter(path, flush_interval=self.flush_interval,
                                         compression=self.compression, offered_qos=offered_qos)
         self.limiter = limiter
-        self.negative_stamps, self.malformed, self.lost = {}, {}, {}
+        self.negative_stamps, self.malformed, self.lost, self.unknown_frames = {}, {}, {}, {}
         return path
 
     def note_lost(self, topic, count):
@@ -186,17 +207,20 @@ class RecorderCore:
         if w is None:
             return Entry(OK, "idle" + (f"; last bag {self.last_bag}" if self.last_bag else ""),
                          {"recording": False})
-        skipped = sum(self.negative_stamps.values()) + sum(self.malformed.values())
+        skipped = (sum(self.negative_stamps.values()) + sum(self.malformed.values())
+                   + sum(self.unknown_frames.values()))
         lost = sum(self.lost.values())
         values = {"recording": True, "bag": str(w.path), "written": sum(w.counts.values()),
                   "queued": w.qsize(),
                   "lost_in_transport": lost, "skipped_negative_stamp": sum(self.negative_stamps.values()),
                   "skipped_malformed": sum(self.malformed.values()),
+                  "skipped_unknown_frame": sum(self.unknown_frames.values()),
                   "thinned_by_max_rate": sum(self.limiter.dropped.values())}
         if w.error is not None:
             return Entry(ERROR, f"bag writer failed: {w.error!r}", values)
         if lost or skipped:
-            where = sorted(set(self.lost) | set(self.negative_stamps) | set(self.malformed))
+            where = sorted(set(self.lost) | set(self.negative_stamps) | set(self.malformed)
+                           | set(self.unknown_frames))
             return Entry(WARN, f"dropped {lost + skipped} message(s) of {', '.join(where)} "
                                f"({lost} lost in transport, {skipped} skipped)", values)
         if values["queued"] > self.BACKLOG_WARN:
@@ -224,6 +248,14 @@ class RecorderCore:
         if stamp_ns < 0:
             return self._skip(self.negative_stamps, topic, f"skipping messages stamped before 0 (first: "
                                                            f"{stamp_ns / 1e9:.9g} s); bags hold stamps >= 0")
+        if msgtype == WRENCH_TYPE:
+            frame = header_frame_id(data)
+            if frame is None or not (is_world(frame) or frame.strip("/") in self.pose_frames):
+                shown = repr(frame[:60]) if frame is not None else "(not text)"
+                return self._skip(self.unknown_frames, topic,
+                                  f"skipping wrenches in frame {shown}: no pose of that frame is recorded; "
+                                  f"expected 'world' or a frame F whose pose topic is recorded (for "
+                                  f"{shown}: {pose_topic_of(frame or '?')[:70]})")
         if self.limiter.keep(topic, stamp_ns):
             writer.put(topic, msgtype, data, stamp_ns)
 
@@ -242,6 +274,8 @@ class RecorderCore:
             result["negative_stamps"] = dict(self.negative_stamps)
         if self.malformed:
             result["malformed"] = dict(self.malformed)
+        if self.unknown_frames:
+            result["unknown_frames"] = dict(self.unknown_frames)
         if self.lost:
             result["lost"] = dict(self.lost)
         return result

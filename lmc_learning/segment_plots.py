@@ -34,7 +34,7 @@ def save_segment_plots(model, demos, segments, out_dir):
     paths = []
     for i, (d, segs) in enumerate(zip(demos, segments)):
         gamma = model.predict_proba(d)
-        fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+        fig, axes = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
         for ax, data, label in ((axes[0], d.position_world, "position (m, world)"),
                                 (axes[1], d.force_world, "force (N, world)")):
             for s in segs:
@@ -42,19 +42,19 @@ def save_segment_plots(model, demos, segments, out_dir):
             for k, name in enumerate("xyz"):
                 ax.plot(d.t, data[:, k], lw=1, label=name)
             ax.set_ylabel(label)
-            ax.legend(loc="upper right", fontsize=7)
+            ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)  # off the data
         for k in range(gamma.shape[1]):
             axes[2].plot(d.t, gamma[:, k], color=cmap(k % 10), lw=1.2, label=f"HMM phase {k}")
         axes[2].set_ylabel("posterior γ")
         axes[2].set_ylim(-0.05, 1.05)
         axes[2].set_xlabel("t (s from the first pose message)")
-        axes[2].legend(loc="upper right", fontsize=7)
+        axes[2].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
         axes[0].set_title(f"{d.name}: " + ", ".join(f"{s['phase']}@{s['t_start']:.2f}s" for s in segs),
                           fontsize=9)
         fig.tight_layout()
         stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", Path(str(d.name)).name or f"demo{i}")
         p = out_dir / f"segments_{i:02d}_{stem}.png"
-        fig.savefig(p, dpi=90)
+        fig.savefig(p, dpi=90, bbox_inches="tight")
         plt.close(fig)
         paths.append(p)
     return paths

@@ -199,17 +199,13 @@ def _unreadable(path, n, exc):
                     f"{' '.join(str(exc).split())[:160]}); `lmc bag-info --repair {path}` keeps what is intact")
 
 
-def _read_stamped(raw, conns, path, frame=names.WORLD_FRAME):
-    """Stamps (ns, int64, strictly increasing) and values (m, k) of a Header+float64 topic.
-
-    Rows with NaN/inf are dropped (counted in the third return value), then the time rule of
-    :func:`~lmc_msgs_py.bag_checks.check_time_order` applies (repeats dropped and counted in the fourth).
-    """
+def _decode_rows(raw, conns, path):
+    """Stamps (ns), value rows and frame ids of every message of a Header+float64 topic, as recorded."""
     msgtype = conns[0].msgtype
     topic = conns[0].topic
     if msgtype not in N_DOUBLES:
         raise BagError(f"{path}: topic {topic} has type {msgtype}, expected one of {sorted(N_DOUBLES)}")
-    stamps, rows, frames = [], [], set()
+    stamps, rows, frames = [], [], []
     for i, (_, data) in enumerate(raw[topic]):
         try:
             st, fr, vals = _decode(data, msgtype)
@@ -218,13 +214,13 @@ def _read_stamped(raw, conns, path, frame=names.WORLD_FRAME):
                            f"{' '.join(str(exc).split())[:120]})") from exc
         stamps.append(st)
         rows.append(vals)
-        frames.add(fr)
-    bad = {f for f in frames if f.lstrip("/") != frame}
-    if bad:
-        raise BagError(f"{path}: topic {topic} is in frame(s) {sorted(bad)}, expected {frame!r}")
-    n_doubles = N_DOUBLES[msgtype]
-    st = np.asarray(stamps, dtype=np.int64)
-    vals = np.asarray(rows, dtype=float).reshape(-1, n_doubles)
+        frames.append(fr)
+    return (np.asarray(stamps, dtype=np.int64), np.asarray(rows, dtype=float).reshape(-1, N_DOUBLES[msgtype]),
+            frames)
+
+
+def _clean(st, vals, topic, path):
+    """Rows with NaN/inf dropped (counted), then the time rule (repeats dropped and counted)."""
     ok = np.isfinite(vals).all(axis=1)
     dropped = int((~ok).sum())
     try:
@@ -232,6 +228,63 @@ def _read_stamped(raw, conns, path, frame=names.WORLD_FRAME):
     except SampleError as exc:
         raise BagError(f"{path}: {exc}") from None
     return st, vals, dropped, repeated
+
+
+def _read_stamped(raw, conns, path, frame=names.WORLD_FRAME):
+    """Stamps (ns, int64, strictly increasing) and values (m, k) of a Header+float64 topic in ``frame``.
+
+    Rows with NaN/inf are dropped (counted in the third return value), then the time rule of
+    :func:`~lmc_msgs_py.bag_checks.check_time_order` applies (repeats dropped and counted in the fourth).
+    """
+    st, vals, frames = _decode_rows(raw, conns, path)
+    bad = {f for f in frames if f.lstrip("/") != frame}
+    if bad:
+        raise BagError(f"{path}: topic {conns[0].topic} is in frame(s) {sorted(bad)}, expected {frame!r}")
+    return _clean(st, vals, conns[0].topic, path)
+
+
+def _wrench_rows_tcp_world(raw, wconns, frame_pose_conns, tp, pose, path):
+    """The wrench topic's rows in world axes about the TCP, whatever frame each was recorded in.
+
+    A row in ``world`` is taken as it is (world axes, torque about the TCP: the bags' convention); a row in
+    a frame F is transformed with the pose of F on the bag's topic ``/F_pose``
+    (:func:`lmc_msgs_py.frames.pose_topic_of`) and the TCP position (``tp``, ``pose``), both interpolated to
+    the row's stamp. Rows in a frame without a pose topic are left out.
+
+    Returns
+    -------
+    stamps : array of int64, shape (m,)
+    values : array, shape (m, 6)
+    unknown : dict
+        {frame: rows left out} for the frames without a pose topic.
+    frames_seen : list of str
+    """
+    from .frames import interpolate_poses, is_world, pose_topic_of, wrench_to_tcp_world
+    st, vals, row_frames = _decode_rows(raw, wconns, path)
+    frame_arr = np.asarray(row_frames, dtype=object)
+    keep = np.ones(len(st), dtype=bool)
+    unknown = {}
+    for fr in sorted(set(row_frames)):
+        if is_world(fr):
+            continue
+        rows = np.flatnonzero(frame_arr == fr)
+        conns = frame_pose_conns.get(pose_topic_of(fr))
+        tf, fpose = (np.zeros(0, dtype=np.int64), None) if conns is None else _read_stamped(raw, conns, path)[:2]
+        if len(tf):
+            try:  # the same bounds as the TCP pose's (unit quaternions, positions within reach)
+                check_pose_samples(tf, fpose, conns[0].topic)
+            except SampleError as exc:
+                raise BagError(f"{path}: {exc}") from None
+        if len(tf) == 0:
+            keep[rows] = False
+            unknown[fr] = len(rows)
+            continue
+        t0 = int(tp[0])
+        ts = (st[rows] - t0) / NS  # float seconds near 0: nanosecond stamps as floats would lose precision
+        at = interpolate_poses((tf - t0) / NS, fpose, ts)
+        tcp = interpolate_poses((tp - t0) / NS, pose, ts)[:, :3]
+        vals[rows] = wrench_to_tcp_world(vals[rows], at[:, :3], at[:, 3:], tcp)
+    return st[keep], vals[keep], unknown, sorted(set(row_frames))
 
 
 def _hold(t_src_ns, values, t_ns):
@@ -258,16 +311,22 @@ def read_demo(bag_path, pose_topic=None, wrench_topic=None, intent_topic=None, p
     Demo
         ``t`` in s from the first (finite) pose message; the wrench linearly interpolated to the pose stamps
         (held constant outside its range); intent and phase held from their last message (zero-order hold).
-        All stamps are header stamps, except the phase's (Int32 has no header: bag log time). ``meta`` holds
-        ``bag``, ``topics``, ``stamp0_ns`` (absolute stamp of t = 0), ``dropped_nan`` (samples dropped for
-        NaN/inf, all topics), ``dropped_nan_by_topic``, ``dropped_repeated`` (messages sent twice, same stamp
-        and values), ``dropped_repeated_by_topic``, ``n_wrench``, ``rate_hz`` (pose rate).
+        All stamps are header stamps, except the phase's (Int32 has no header: bag log time). The wrench is
+        in world axes about the TCP: a wrench recorded in ``world`` is that already (the convention of our
+        bags); one recorded in another frame F (an F/T sensor's) is transformed with F's pose on the bag's
+        ``/F_pose`` topic (:mod:`.frames`), and samples in a frame without one are left out and counted.
+        ``meta`` holds ``bag``, ``topics``, ``stamp0_ns`` (absolute stamp of t = 0), ``dropped_nan``
+        (samples dropped for NaN/inf, all topics), ``dropped_nan_by_topic``, ``dropped_repeated`` (messages
+        sent twice, same stamp and values), ``dropped_repeated_by_topic``, ``n_wrench``, ``rate_hz`` (pose
+        rate), ``wrench_frames`` (the frames the wrench was recorded in), ``dropped_unknown_frame`` and
+        ``dropped_unknown_frame_by_frame`` (wrench samples in a frame without a pose topic).
 
     Raises
     ------
     BagError
         Not a bag; a damaged MCAP file (byte offset and topics); no pose or wrench topic (the message names
-        the topics present); a frame other than ``world``; no finite pose or wrench sample; a message that
+        the topics present); a pose in a frame other than ``world``, or every wrench sample in frames without
+        a pose topic; no finite pose or wrench sample; a message that
         does not decode; stamps against the time rule or a sample beyond the plausibility bounds
         (:mod:`.bag_checks`; the sample is named).
     """
@@ -278,13 +337,24 @@ def read_demo(bag_path, pose_topic=None, wrench_topic=None, intent_topic=None, p
         wconns = _find_topic(reader, wrench_topic, names.FT_WRENCH, True, "wrench", path)
         iconns = _find_topic(reader, intent_topic, names.TEACHER_INTENT, False, "intent", path)
         phconns = _find_topic(reader, phase_topic, names.TEACHER_PHASE, False, "phase", path)
-        raw = _read_raw(reader, [pconns, wconns, iconns, phconns], path)
-        dropped, repeated = {}, {}
         ptopic, wtopic = pconns[0].topic, wconns[0].topic
+        # poses of other frames (e.g. /ft_sensor_pose), for a wrench recorded in one of them
+        frame_pose_conns = {}
+        for c in reader.connections:
+            if c.msgtype == T_POSE and c.topic != ptopic and c.topic.endswith("_pose"):
+                frame_pose_conns.setdefault(c.topic, []).append(c)
+        raw = _read_raw(reader, [pconns, wconns, iconns, phconns, *frame_pose_conns.values()], path)
+        frame_pose_conns[ptopic] = pconns  # a wrench in the TCP frame itself (e.g. /tcp_pose: frame "tcp")
+        dropped, repeated = {}, {}
         tp, pose, dropped[ptopic], repeated[ptopic] = _read_stamped(raw, pconns, path)
-        tw, wrench, dropped[wtopic], repeated[wtopic] = _read_stamped(raw, wconns, path)
         if len(tp) == 0:
             raise BagError(f"{path}: pose topic {ptopic} has no finite message")
+        tw, wrench, unknown_frames, wrench_frames = _wrench_rows_tcp_world(raw, wconns, frame_pose_conns, tp,
+                                                                           pose, path)
+        if unknown_frames and len(tw) == 0:
+            raise BagError(f"{path}: topic {wtopic} is in frame(s) {sorted(unknown_frames)}, expected 'world' or "
+                           f"a frame F whose pose the bag holds (topic /F_pose, PoseStamped in world)")
+        tw, wrench, dropped[wtopic], repeated[wtopic] = _clean(tw, wrench, wtopic, path)
         if len(tw) == 0:
             raise BagError(f"{path}: wrench topic {wtopic} has no finite message")
         try:
@@ -326,7 +396,9 @@ def read_demo(bag_path, pose_topic=None, wrench_topic=None, intent_topic=None, p
     rate = (len(tp) - 1) / t[-1] if len(tp) > 1 and t[-1] > 0 else float("nan")
     meta = {"bag": str(path), "topics": topics, "stamp0_ns": t0, "dropped_nan": sum(dropped.values()),
             "dropped_nan_by_topic": dropped, "dropped_repeated": sum(repeated.values()),
-            "dropped_repeated_by_topic": repeated, "n_wrench": int(len(tw)), "rate_hz": float(rate)}
+            "dropped_repeated_by_topic": repeated, "n_wrench": int(len(tw)), "rate_hz": float(rate),
+            "wrench_frames": wrench_frames, "dropped_unknown_frame": int(sum(unknown_frames.values())),
+            "dropped_unknown_frame_by_frame": unknown_frames}
     return Demo(t=t, position_world=pose[:, :3], quat_xyzw=pose[:, 3:7], force_world=wrench_on_pose[:, :3],
                 torque_world=wrench_on_pose[:, 3:], intent_world=intent, phase=phase, name=str(path),
                 meta=meta)
@@ -374,7 +446,7 @@ def _ns_topic(namespace: str, name: str) -> str:
 
 
 def write_demo_bag(demo: Demo, bag_dir, rate_hz: float | None = None, namespace: str = "", *,
-                   stamp0_ns: int | None = None) -> Path:
+                   stamp0_ns: int | None = None, ft_sensor_offset=None) -> Path:
     """Write a Demo as a rosbag2 v9 MCAP bag, as the recorder would have recorded it.
 
     Parameters
@@ -392,6 +464,11 @@ def write_demo_bag(demo: Demo, bag_dir, rate_hz: float | None = None, namespace:
         Robot namespace prefixed to the topic names ("" gives ``/tcp_pose`` ...).
     stamp0_ns : int, optional
         Header stamp of t = 0 in ns; default ``demo.meta['stamp0_ns']`` or 1 000 s.
+    ft_sensor_offset : (position (3,), quat_xyzw (4,)), optional
+        Write ``ft_wrench`` as an F/T sensor in this pose relative to the TCP (TCP coordinates, m) reads it:
+        in frame ``<namespace>/ft_sensor``, torque about its origin, with the frame's world pose on
+        ``ft_sensor_pose`` (what the simulator publishes with ``ft_frame:=sensor``). None: world axes, torque
+        about the TCP.
 
     Returns
     -------
@@ -411,6 +488,14 @@ def write_demo_bag(demo: Demo, bag_dir, rate_hz: float | None = None, namespace:
     frame = names.WORLD_FRAME
     streams = [(names.TCP_POSE, T_POSE, np.hstack([demo.position_world, demo.quat_xyzw]).tolist()),
                (names.FT_WRENCH, T_WRENCH, np.hstack([demo.force_world, demo.torque_world]).tolist())]
+    frames = {}  # stream name -> frame id other than world
+    if ft_sensor_offset is not None:
+        from .frames import FT_SENSOR, robot_frame, sensor_pose, tcp_world_to_frame
+        ps, qs = sensor_pose(demo.position_world, demo.quat_xyzw, *ft_sensor_offset)
+        streams[1] = (names.FT_WRENCH, T_WRENCH,
+                      tcp_world_to_frame(demo.wrench_world, demo.position_world, ps, qs).tolist())
+        streams.append((names.FT_SENSOR_POSE, T_POSE, np.hstack([ps, qs]).tolist()))
+        frames[names.FT_WRENCH] = robot_frame(namespace, FT_SENSOR)
     if demo.intent_world is not None:
         streams.append((names.TEACHER_INTENT, T_VECTOR3, np.asarray(demo.intent_world, dtype=float).tolist()))
     if demo.phase is not None:
@@ -421,8 +506,9 @@ def write_demo_bag(demo: Demo, bag_dir, rate_hz: float | None = None, namespace:
         conns = [writer.add_connection(_ns_topic(namespace, name), mt, typestore=ts)
                  for name, mt, _ in streams]
         for i, st in enumerate(stamps):
-            for conn, (_, mt, rows) in zip(conns, streams):
-                data = encode_int32(rows[i]) if mt == T_INT32 else encode_stamped(st, frame, rows[i])
+            for conn, (name, mt, rows) in zip(conns, streams):
+                data = (encode_int32(rows[i]) if mt == T_INT32
+                        else encode_stamped(st, frames.get(name, frame), rows[i]))
                 writer.write(conn, st, data)
     finally:
         writer.close()

@@ -14,6 +14,9 @@ Layout::
         rotation:    {desired_direction: [...] or null, speed: rad/s, compliant_axes: [...],
                       stiffness: 3x3 N m/rad, damping: 3x3 N m s/rad}
         pitch: m/rad or null
+        controller: impedance  # optional: impedance (the LMC, default), force (eq. 2.2), low_gravity (eq. 2.6)
+        force_gains: {...}   # optional, force / low_gravity only: FORCE_GAIN_BOUNDS keys (plain numbers, or
+                             # direction: [x, y, z], object_mass / contact_stiffness: null)
         diagnostics: {...}   # free-form plain types
         execution: {...}     # optional executor settings (leash, timeout, ...), plain numbers
       - name: ...
@@ -78,6 +81,23 @@ EXECUTION_BOUNDS = {
 origin), each with its (low, high) bounds: m, rad, N, N m, s, m/s, rad/s, and fractions
 (``allow_undetermined``: 1 runs a phase whose compliant-axis count the learner marked undetermined). The force and
 torque limits are the saturation of the commanded wrench: a bound keeps a file from switching it off."""
+
+
+CONTROLLER_TYPES = ("impedance", "force", "low_gravity")
+"""The values of an ``lmc`` phase's optional ``controller:`` (lmc_control.runner picks the controller by it)."""
+
+FORCE_GAIN_BOUNDS = {
+    "force": (0.0, 200.0), "kp": (0.0, 100.0), "ki": (0.0, 1e4), "integral_limit": (0.0, 200.0),
+    "damping": (0.0, 1e4), "k_ri": (0.0, 1e3), "damping_orthogonal": (0.0, 1e4), "engage_force": (0.0, 200.0),
+    "loop_rate": (1.0, 1e5), "apparent_mass": (1e-3, 1e3), "object_mass": (1e-3, 1e4),
+    "contact_stiffness": (1.0, 1e9), "contact_damping": (0.0, 1e7),
+}
+"""The numeric keys of a ``force_gains:`` block (besides ``direction``) with their (low, high) bounds: N,
+N/N, 1/s, N s/m, Hz, kg, N/m (see lmc_control.low_gravity.DEFAULT_FORCE_GAINS for their meaning); the
+stability bound of ``k_ri`` at the loop rate is checked when the controller is built."""
+
+NULLABLE_GAINS = ("object_mass", "contact_stiffness")
+"""``force_gains`` keys where null means "a fixed environment" / "a rigid contact"."""
 
 
 class PolicyError(ValueError):
@@ -181,7 +201,7 @@ def _check_motion(block, where, part="translation"):
         _check_confidence(block["confidence"], f"{where}.confidence", len(axes_arr))
 
 
-CONFIDENCE_WHEN_UNSURE = ("stiff", "compliant", "fail")
+CONFIDENCE_WHEN_UNSURE = ("stiff", "compliant", "likely", "bic", "fail")
 """What a learner writes for an undetermined compliant-axis count (= lmc_learning.lmc.WHEN_UNSURE)."""
 
 
@@ -501,6 +521,7 @@ def validate_policy(policy) -> dict:
             pitch = _number(ph.get("pitch"), f"{where}.pitch", allow_null=True)
             if pitch is not None and abs(pitch) > 1.0:
                 raise PolicyError(f"{where}.pitch: expected |pitch| <= 1 m/rad, got {pitch:.6g}")
+            _check_controller(ph, where)
         elif kind == "search":
             if "search" not in ph:
                 raise PolicyError(f"{where}.search: missing (SearchLearner.to_dict())")
@@ -514,6 +535,35 @@ def validate_policy(policy) -> dict:
         _check_hmm_block(policy["hmm"])
     _check_numbers(policy, "")
     return policy
+
+
+def _check_controller(ph, where):
+    """An ``lmc`` phase's optional ``controller:`` and ``force_gains:`` (absent: impedance, as before)."""
+    kind = ph.get("controller", "impedance")
+    if kind not in CONTROLLER_TYPES:
+        raise PolicyError(f"{where}.controller: expected one of {list(CONTROLLER_TYPES)}, got {_describe(kind)}")
+    gains = ph.get("force_gains")
+    if gains is None:
+        gains = {}
+    elif kind == "impedance":
+        raise PolicyError(f"{where}.force_gains: only for controller force or low_gravity, got controller "
+                          f"{kind!r}")
+    gains = _mapping(gains, f"{where}.force_gains")
+    for key, value in gains.items():
+        at = f"{where}.force_gains.{key}"
+        if key == "direction":
+            d = _vec3(value, at, allow_null=True)
+            if d is not None and not np.linalg.norm(d) > 0:
+                raise PolicyError(f"{at}: expected a non-zero direction, got {d.tolist()}")
+        elif key in FORCE_GAIN_BOUNDS:
+            lo, hi = FORCE_GAIN_BOUNDS[key]
+            _number(value, at, minimum=lo, maximum=hi, allow_null=key in NULLABLE_GAINS)
+        else:
+            raise PolicyError(f"{at}: unknown gain; valid: {sorted([*FORCE_GAIN_BOUNDS, 'direction'])}")
+    if kind != "impedance" and gains.get("direction") is None and (ph.get("translation") or {}).get(
+            "desired_direction") is None:
+        raise PolicyError(f"{where}.force_gains.direction: controller {kind} needs a force-controlled direction "
+                          f"(W); expected force_gains.direction or a translation.desired_direction, got none")
 
 
 def _check_hmm_block(block):

@@ -10,7 +10,13 @@ done, and stops spinning; ``close()`` and ``destroy_node()`` follow as on any ex
 shutdown by signal is 0: the node stopped the way it was asked to. Another signal within
 ``DUPLICATE_SIGNAL_WINDOW`` s of the first is the same request again (``ros2 launch`` forwards the Ctrl-C its
 nodes already got) and is ignored; one after it takes the default action (Ctrl-C twice ends a node whose
-``close`` hangs)."""
+``close`` hangs).
+
+Executors: :func:`make_executor`. ``events`` (rclpy's EventsExecutor) took a half to a third of the CPU per
+callback of the SingleThreadedExecutor in a ping-pong (docs/PERFORMANCE.md); with the Jazzy 7.1 wheels it
+mishandles a coroutine callback (it hands the coroutine to ``send_response`` as if it were the answer, and
+the spin loop raises), so a node whose service callback is ``async`` wraps that service with
+:func:`serve_coroutines`."""
 from __future__ import annotations
 
 import os
@@ -42,6 +48,62 @@ SPIN_TIMEOUT = 0.01
 """s one ``spin_once`` waits at most: the longest a signal waits for the node to act on it when idle."""
 
 
+EXECUTORS = ("single", "multi", "events")
+"""The executor kinds :func:`make_executor` builds."""
+
+
+def make_executor(kind, context=None):
+    """A new rclpy executor of ``kind`` (one of :data:`EXECUTORS`) on ``context`` (None: the default one).
+
+    ``single``: SingleThreadedExecutor; ``multi``: MultiThreadedExecutor with 4 threads (for nodes whose
+    callbacks block); ``events``: rclpy.experimental.EventsExecutor. The EventsExecutor of the Jazzy 7.1
+    wheels runs no callback in ``spin()`` or in ``spin_once()`` without a timeout: poll it with
+    ``spin_once(timeout_sec=...)`` (:func:`run_node` does). It has no guard conditions and ignores callback
+    groups; services with plain callbacks and coroutine tasks (``create_task``) work, services with a
+    coroutine callback through :func:`serve_coroutines`.
+    """
+    if kind not in EXECUTORS:
+        raise ValueError(f"executor: expected one of {', '.join(map(repr, EXECUTORS))}, got {kind!r}")
+    from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+    from rclpy.experimental import EventsExecutor
+
+    if kind == "events":
+        return EventsExecutor(context=context)
+    if kind == "single":
+        return SingleThreadedExecutor(context=context)
+    return MultiThreadedExecutor(num_threads=4, context=context)
+
+
+def serve_coroutines(node, service):
+    """Let ``service`` of ``node`` (an rclpy Service whose callback may be a coroutine function) be answered
+    under every executor, the EventsExecutor of the Jazzy 7.1 wheels included.
+
+    That executor calls the callback and passes what it returns, a coroutine for an ``async`` callback, to
+    ``service.send_response(result, header)``; the stock method refuses a coroutine (TypeError, out of the
+    spin loop: the node dies). The method is replaced on this one service: a coroutine becomes a task of the
+    node's executor (it may await futures while other callbacks run) and its result is sent with the request's
+    header when it finishes. A response (every other executor awaits the coroutine itself) goes out unchanged.
+    Returns ``service``.
+    """
+    import inspect
+
+    send = service.send_response
+
+    def send_response(result, header):
+        if not inspect.iscoroutine(result):
+            return send(result, header)
+
+        async def finish():
+            response = await result
+            if response is not None:
+                send(response, header)
+        node.executor.create_task(finish)
+        return None
+
+    service.send_response = send_response
+    return service
+
+
 def run_node(factory, prog, description, parameters=(), args=None, executor="single"):
     """Create the node with ``factory()`` and spin it until Ctrl-C / SIGTERM / external shutdown.
 
@@ -53,13 +115,10 @@ def run_node(factory, prog, description, parameters=(), args=None, executor="sin
     parameters : sequence of (name, default, description)
         Shown by ``--help``.
     executor : {"single", "multi", "events"}
-        ``single``: SingleThreadedExecutor; ``multi``: MultiThreadedExecutor (for nodes whose callbacks
-        block); ``events``: rclpy.experimental.EventsExecutor (its ``spin()`` and ``spin_once()`` without a
-        timeout never run a callback with the Jazzy 7.1 wheels; here it is always polled with one).
-        ``events`` is for the recorder: ~5x the message rate of the SingleThreadedExecutor (docs:
-        RCLPY_PERF). Other nodes keep the other two: under EventsExecutor a node with these wheels left
-        service requests unanswered (measured: a Trigger call timed out, the same node answered under
-        SingleThreadedExecutor).
+        See :func:`make_executor`. ``events`` (~5x the message rate of the SingleThreadedExecutor,
+        ../shared/docs/RCLPY_PERF.md; docs/PERFORMANCE.md) suits every node whose callbacks do not block
+        and whose coroutine service callbacks are wrapped with :func:`serve_coroutines` (without that, such a
+        service is not answered and the spin loop raises).
 
     Returns
     -------
@@ -71,8 +130,8 @@ def run_node(factory, prog, description, parameters=(), args=None, executor="sin
     ``on_signal()`` (optional) runs on SIGINT / SIGTERM before anything is shut down; its ``close()``
     (optional) runs on every exit, before ``destroy_node()``.
     """
-    if executor not in ("single", "multi", "events"):
-        raise ValueError(f"executor: expected 'single', 'multi' or 'events', got {executor!r}")
+    if executor not in EXECUTORS:
+        raise ValueError(f"executor: expected one of {', '.join(map(repr, EXECUTORS))}, got {executor!r}")
     argv = sys.argv[1:] if args is None else list(args)
     user_args = argv[:argv.index("--ros-args")] if "--ros-args" in argv else argv
     if "-h" in user_args or "--help" in user_args:
@@ -81,8 +140,7 @@ def run_node(factory, prog, description, parameters=(), args=None, executor="sin
     ensure_loopback_env()
     import rclpy
     from rclpy.exceptions import ParameterException
-    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
-    from rclpy.experimental import EventsExecutor
+    from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
     rclpy.init(args=[prog] + argv, signal_handler_options=SignalHandlerOptions.NO)
@@ -100,12 +158,7 @@ def run_node(factory, prog, description, parameters=(), args=None, executor="sin
     node = ex = None
     try:
         node = factory()
-        if executor == "events":
-            ex = EventsExecutor()
-        elif executor == "single":
-            ex = SingleThreadedExecutor()
-        else:
-            ex = MultiThreadedExecutor(num_threads=4)
+        ex = make_executor(executor)
         ex.add_node(node)
         while not signalled and rclpy.ok():
             ex.spin_once(timeout_sec=SPIN_TIMEOUT)

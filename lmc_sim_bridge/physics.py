@@ -37,6 +37,7 @@ import pybullet_data
 from pybullet_utils import bullet_client
 
 from lmc_msgs_py.rotations import cross_tuple, quat_to_matrix_tuple
+from lmc_sim_bridge.moving_bodies import add_moving_body, body_pose
 from lmc_sim_bridge.sensor_noise import FTNoise, NoiseSpec
 from lmc_sim_bridge.worlds import ToolSpec, WorldSpec, get_world, perturbed
 
@@ -794,6 +795,8 @@ class World:
             c.resetDebugVisualizerCamera(0.6, 60, -25, (0.6, 0.0, 0.15))
         self._stepSimulation = functools.partial(pybullet.stepSimulation, physicsClientId=c._client)
         self.body_ids = [self._add_body(b, gui) for b in spec.bodies]
+        # bodies with a mass (worlds/floating.py): free objects whose pose is ground truth (object_pose)
+        self.moving_ids = [add_moving_body(c, m, self.soft_contact) for m in getattr(spec, "moving", ())]
         self._tmp = tempfile.TemporaryDirectory(prefix="lmc_urdf_")
         self.robots: list[Robot] = []
         for i, rs in enumerate(robots):
@@ -870,6 +873,12 @@ class World:
     def contact_wrench_truth(self, i=0):
         """(force3, torque3): summed contact forces on robot i's tool, world frame, torque about the TCP."""
         return self.robots[i].contact_wrench_truth()
+
+    def object_pose(self, i=0):
+        """Pose of moving body ``i``'s frame, world: (position (3,), quat_xyzw (4,)); None without one."""
+        if i >= len(self.moving_ids):
+            return None
+        return body_pose(self.client, self.moving_ids[i], self.spec.moving[i])
 
     def task_geometry(self) -> dict:
         """The actual (possibly perturbed) task geometry of the spec, world frame."""

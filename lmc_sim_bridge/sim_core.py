@@ -35,6 +35,7 @@ import threading
 import time
 
 from lmc_msgs_py import names
+from lmc_msgs_py.frames import sensor_pose_tuple, tcp_world_to_frame_tuple
 
 #: s of sim time a real-time loop may fall behind the wall clock before it forgets the backlog
 MAX_BACKLOG = 0.2
@@ -126,6 +127,135 @@ def parse_start_pose(values):
         raise ValueError(f"start_pose: expected 7 numbers x y z qx qy qz qw (finite, quaternion norm > 0), "
                          f"got {pose}")
     return pose[:3] + [q / big / (n / big) for q in pose[3:]]
+
+
+FT_FRAMES = ("world", "sensor")
+"""What ``ft_wrench`` is expressed in: ``world`` (world axes, torque about the TCP) or ``sensor`` (the robot's
+``ft_sensor`` frame, torque about its origin, as an F/T driver publishes it; its pose on ``ft_sensor_pose``)."""
+
+DEFAULT_FT_FRAME = "sensor"
+"""The simulator's ``ft_frame`` when none is given (its parameter table and ``lmc record-demos`` read it)."""
+
+#: m between two robot bases below which they are taken to overlap (twice the iiwa base's radius)
+MIN_BASE_DISTANCE = 0.3
+
+
+def parse_ft_frame(value):
+    """The ``ft_frame`` setting checked: one of :data:`FT_FRAMES`; ValueError naming it otherwise."""
+    if value not in FT_FRAMES:
+        raise ValueError(f"ft_frame: expected one of {list(FT_FRAMES)}, got {value!r}")
+    return value
+
+
+def parse_ft_sensor_offset(values, tcp_offset):
+    """The ``ft_sensor_offset`` setting as the F/T sensor frame's pose in TCP coordinates.
+
+    Parameters
+    ----------
+    values : sequence of 7 float
+        ``x y z qx qy qz qw``: the sensor frame's origin (m) and orientation in the TCP frame. All zeros:
+        where the sensor is mounted, at the flange (``0 0 -tcp_offset``, the TCP's axes: the tool frame is the
+        flange frame moved along its z).
+    tcp_offset : float
+        Flange -> TCP along the tool z, m.
+
+    Returns
+    -------
+    position : tuple of 3 float
+    quat_xyzw : tuple of 4 float
+        Normalised.
+
+    Raises
+    ------
+    ValueError
+        Not 7 finite numbers, or a quaternion of norm below 1e-6 (the line names ``ft_sensor_offset``).
+    """
+    pose = [float(v) for v in values]
+    if len(pose) == 7 and not any(abs(v) > 0 for v in pose):
+        return (0.0, 0.0, -float(tcp_offset)), (0.0, 0.0, 0.0, 1.0)
+    try:
+        pose = parse_start_pose(pose)
+    except ValueError:
+        raise ValueError(f"ft_sensor_offset: expected 7 numbers x y z qx qy qz qw (the sensor frame in the "
+                         f"TCP frame; finite, quaternion norm > 0; all zeros = at the flange), got {pose}") \
+            from None
+    return tuple(pose[:3]), tuple(pose[3:])
+
+
+def ft_sensor_reading(state, offset_position, offset_quat):
+    """What a robot's F/T sensor frame gives for one state: its world pose and the wrench in it.
+
+    Parameters
+    ----------
+    state : lmc_sim_bridge.physics.RobotState
+        ``position_world``, ``quat_xyzw`` (the TCP), ``force_world`` and ``torque_world`` (about the TCP).
+    offset_position, offset_quat : tuple
+        The sensor frame in TCP coordinates (:func:`parse_ft_sensor_offset`).
+
+    Returns
+    -------
+    position_s : tuple of 3 float
+        Sensor frame origin, world frame, m.
+    quat_s : tuple of 4 float
+        Sensor frame orientation in the world, (x, y, z, w).
+    wrench_s : tuple of 6 float
+        Force (N) and torque about the sensor origin (N m), sensor axes.
+    """
+    p_tcp = _floats(state.position_world)
+    position_s, quat_s = sensor_pose_tuple(p_tcp, _floats(state.quat_xyzw), offset_position, offset_quat)
+    wrench_s = tcp_world_to_frame_tuple(_floats(state.force_world), _floats(state.torque_world), p_tcp,
+                                        position_s, quat_s)
+    return position_s, quat_s, wrench_s
+
+
+def _floats(v):
+    """Plain floats of a small vector (``tolist`` for an array: iterating numpy scalars costs ~10x more)."""
+    return v.tolist() if hasattr(v, "tolist") else [float(x) for x in v]
+
+
+def parse_robot_bases(values, n_robots):
+    """The ``robot_bases`` setting as one base pose per robot.
+
+    Parameters
+    ----------
+    values : sequence of float
+        ``x y z qx qy qz qw`` of each robot's base in the world, one after the other (7 * n_robots numbers);
+        all zeros (any length): every base at the world origin, as one robot has it.
+    n_robots : int
+
+    Returns
+    -------
+    list of (position tuple (3,), quat_xyzw tuple (4,)), or None for the default
+
+    Raises
+    ------
+    ValueError
+        The wrong count, a bad number or quaternion, or two bases closer than :data:`MIN_BASE_DISTANCE`
+        (they would overlap); one line naming ``robot_bases``.
+    """
+    vals = [float(v) for v in values]
+    if not any(abs(v) > 0 for v in vals):
+        return None
+    if len(vals) != 7 * n_robots:
+        raise ValueError(f"robot_bases: expected 7 numbers (x y z qx qy qz qw) per robot, {7 * n_robots} for "
+                         f"{n_robots} robot(s), got {len(vals)}")
+    bases = []
+    for i in range(n_robots):
+        try:
+            pose = parse_start_pose(vals[7 * i:7 * i + 7])
+        except ValueError:
+            pose = None
+        if pose is None:
+            raise ValueError(f"robot_bases: robot {i}: expected finite x y z and a quaternion of norm > 0, got "
+                             f"{vals[7 * i:7 * i + 7]}")
+        bases.append((tuple(pose[:3]), tuple(pose[3:])))
+    for i in range(n_robots):
+        for j in range(i):
+            d = math.dist(bases[i][0], bases[j][0])
+            if d < MIN_BASE_DISTANCE:
+                raise ValueError(f"robot_bases: robots {j} and {i} are {d:.3g} m apart, they would overlap; "
+                                 f"expected bases at least {MIN_BASE_DISTANCE:g} m apart")
+    return bases
 
 
 def _check_settings(steps_per_command, lockstep_topic, command_timeout, real_time_factor, publish_rate):

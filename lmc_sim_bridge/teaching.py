@@ -15,6 +15,7 @@ import numpy as np
 
 from lmc_msgs_py.bag_checks import PLAUSIBLE
 from lmc_msgs_py.demo import Demo
+from lmc_msgs_py.frames import is_world, wrench_to_tcp_world
 from lmc_msgs_py.names import WORLD_FRAME
 from lmc_msgs_py.rotations import quat_to_matrix_tuple
 from lmc_sim_bridge.worlds import get_world
@@ -52,6 +53,7 @@ def step_inputs(teacher, t, state):
 
 SAMPLE_LIMITS = {
     "tcp_pose": [(slice(0, 3), PLAUSIBLE["position_m"], "m")],
+    "ft_sensor_pose": [(slice(0, 3), PLAUSIBLE["position_m"], "m")],
     "tcp_twist": [(slice(0, 3), 100.0, "m/s"), (slice(3, 6), 100.0, "rad/s")],  # no arm moves so fast
     "ft_wrench": [(slice(0, 3), PLAUSIBLE["force_N"], "N"), (slice(3, 6), PLAUSIBLE["torque_Nm"], "N m")],
 }
@@ -71,9 +73,46 @@ def unusable_sample(kind, values, frame_id, frame=WORLD_FRAME):
         v = values[part]
         if np.abs(v).max() > bound or np.linalg.norm(v) > bound:  # (the max first: a norm of 1e308 overflows)
             return f"{kind} beyond the plausible {bound:g} {unit}"
-    if kind == "tcp_pose" and abs(float(np.dot(values[3:], values[3:])) - 1.0) > 1e-3:
-        return f"tcp_pose with a quaternion of norm {np.linalg.norm(values[3:]):.3g}, expected 1"
+    if kind.endswith("_pose") and abs(float(np.dot(values[3:], values[3:])) - 1.0) > 1e-3:
+        return f"{kind} with a quaternion of norm {np.linalg.norm(values[3:]):.3g}, expected 1"
     return None
+
+
+def wrench_at_tcp(wrench, frame_id, stamp, poses, position_tcp):
+    """An ``ft_wrench`` sample as a teacher reads it: world axes, torque about the TCP; or why it cannot be.
+
+    Parameters
+    ----------
+    wrench : array, shape (6,)
+        Force (N) and torque (N m) as received: in ``world`` about the TCP, or in ``frame_id`` about its
+        origin (an F/T sensor's frame).
+    frame_id : str
+        The sample's header frame.
+    stamp : float
+        The sample's stamp, s: the frame's pose of that stamp is used when kept, else its newest.
+    poses : lmc_msgs_py.frames.FramePoses
+        World poses of the frames a wrench may come in (``ft_sensor_pose``).
+    position_tcp : array, shape (3,)
+        TCP position, world frame, m.
+
+    Returns
+    -------
+    wrench_tcp_world : array, shape (6,), or None
+        Force, world axes; torque about the TCP, world axes.
+    why : str or None
+        What is wrong with the sample (None when usable), in the words of :func:`unusable_sample`.
+    """
+    w = np.asarray(wrench, float)
+    if not np.all(np.isfinite(w)):
+        return None, "ft_wrench with a NaN/inf value"
+    if not is_world(frame_id):
+        pose = poses.pose(frame_id, stamp)
+        if pose is None:
+            return None, (f"ft_wrench in frame {frame_id[:40]!r}, expected {WORLD_FRAME!r} or a frame whose "
+                          "pose arrives on ft_sensor_pose")
+        w = wrench_to_tcp_world(w, pose[0], pose[1], position_tcp)
+    why = unusable_sample("ft_wrench", w, WORLD_FRAME)
+    return (None, why) if why is not None else (w, None)
 
 
 def demo_rng(seed, demo_index):

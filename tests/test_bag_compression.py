@@ -163,5 +163,8 @@ def test_record_demos_compress(tmp_path):
     assert len(d) > 1000 and d.phase is not None
     assert 0.2 <= (np.linalg.norm(d.force_world, axis=1) > 1.0).mean() <= 0.99
     info = bags.bag_info(bag)
-    assert {t["name"] for t in info["topics"]} == {"/tcp_pose", "/ft_wrench", "/teacher/phase"}
+    from lmc_sim_bridge.sim_core import DEFAULT_FT_FRAME  # a sensor-frame wrench comes with its pose
+
+    pose = {"/ft_sensor_pose"} if DEFAULT_FT_FRAME == "sensor" else set()
+    assert {t["name"] for t in info["topics"]} == {"/tcp_pose", "/ft_wrench", "/teacher/phase"} | pose
     assert "compression zstd" in (tmp_path / ".logs" / "recorder.log").read_text()

@@ -246,3 +246,14 @@ def test_cli_learn_json(tmp_path, capsys):
     assert main(["learn", *bags, "-o", str(tmp_path / "q.yaml"), "--when-unsure", "fail"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "undetermined" in err[0] and not (tmp_path / "q.yaml").exists()
+
+
+def test_every_rule_the_learner_writes_is_one_the_policy_schema_takes():
+    """A policy learned under any ``when_unsure`` rule validates (the schema's list is the learner's)."""
+    from lmc_learning.lmc.learner import WHEN_UNSURE
+    from lmc_msgs_py.policy import CONFIDENCE_WHEN_UNSURE, validate_policy
+
+    assert set(CONFIDENCE_WHEN_UNSURE) == set(WHEN_UNSURE)
+    demos = synthetic.valley(seed=0)
+    for rule in ("likely", "bic"):
+        validate_policy(LMCLearner(when_unsure=rule).fit(demos).to_policy(name="valley"))

@@ -15,7 +15,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 def recorded(tmp_path_factory):
     out = tmp_path_factory.mktemp("demos")
     cmd = [sys.executable, "-m", "lmc", "record-demos", "--world", "valley", "--count", "2",
-           "--out", str(out), "--seed", "3"]
+           "--out", str(out), "--seed", "3", "--ft-frame", "world"]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
     return out, res
@@ -98,6 +98,77 @@ def test_demonstrations_are_repeatable(recorded, tmp_path):
     np.testing.assert_allclose(a.position_world[ia:ia + m], b.position_world[ib:ib + m], atol=1e-4)
 
 
+def _first_push(d):
+    """Index of the teacher's first push: the robot rests (in lockstep) for as long as the services take."""
+    return int(np.argmax(np.linalg.norm(d.position_world - d.position_world[0], axis=1) > 1e-4))
+
+
+def test_moved_sensor_frame_through_the_nodes_learns_the_same_policy(recorded, tmp_path):
+    """The same demonstrations recorded with the sim's ft_wrench in a moved, turned F/T sensor frame (the
+    teacher node reads it through ft_sensor_pose, the recorder keeps it as sent) learn the valley policy of
+    the world-frame recording: the same compliant-axis count, direction and compliant axis within the
+    learner's own confidence cones. The sensor's numbers taken as world learn another policy."""
+    import dataclasses
+    import math
+
+    from scipy.spatial.transform import Rotation
+
+    from lmc_learning.lmc import LMCLearner
+    from lmc_learning.pipeline import learn_from_bags
+    from lmc_msgs_py import frames
+    from lmc_sim_bridge.sim_core import parse_ft_sensor_offset
+    from lmc_sim_bridge.worlds import get_world
+
+    turn = Rotation.from_rotvec(np.deg2rad(40.0) * np.array([1.0, 2.0, 0.5]) / math.sqrt(5.25)).as_quat()
+    offset = [0.03, -0.02, -0.15, *turn]  # 3 cm, 2 cm sideways, 15 cm up the tool, turned 40 deg
+    cmd = [sys.executable, "-m", "lmc", "record-demos", "--world", "valley", "--count", "2", "--out",
+           str(tmp_path), "--seed", "3", "--ft-frame", "sensor", "--ft-sensor-offset", *map(str, offset)]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "skipped" not in (tmp_path / ".logs" / "teacher.log").read_text()  # every sample was usable
+    world_dir, _ = recorded
+    world_bags = [world_dir / f"valley_{i}" for i in (0, 1)]
+    sensor_bags = [tmp_path / f"valley_{i}" for i in (0, 1)]
+    sensor_offset = parse_ft_sensor_offset(offset, get_world("valley").tool.tcp_offset)
+    raw = []
+    for wb, sb in zip(world_bags, sensor_bags):
+        assert "/ft_sensor_pose" in {t["name"] for t in bag_info(sb)["topics"]}
+        a, b = read_demo(wb), read_demo(sb)
+        assert b.meta["wrench_frames"] == ["ft_sensor"] and b.meta["dropped_unknown_frame"] == 0
+        ia, ib = _first_push(a), _first_push(b)
+        m = min(len(a) - ia, len(b) - ib)
+        assert m > 0.8 * (len(a) - ia)  # the same demonstration, as a re-recording in world repeats it
+        np.testing.assert_allclose(a.position_world[ia:ia + m], b.position_world[ib:ib + m], atol=1e-4)
+        # what the sensor sent, and the same numbers taken as world: the test has something to undo
+        ps, qs = frames.sensor_pose(b.position_world, b.quat_xyzw, *sensor_offset)
+        sent = frames.tcp_world_to_frame(b.wrench_world, b.position_world, ps, qs)
+        contact = np.linalg.norm(b.force_world, axis=1) > 2.0
+        cos = np.einsum("ij,ij->i", sent[contact, :3], b.force_world[contact]) / (
+            np.linalg.norm(sent[contact, :3], axis=1) * np.linalg.norm(b.force_world[contact], axis=1))
+        assert np.degrees(np.arccos(np.clip(cos, -1, 1))).min() > 20.0
+        raw.append(dataclasses.replace(b, force_world=sent[:, :3], torque_world=sent[:, 3:]))
+    world = learn_from_bags(world_bags, tmp_path / "world.yaml").policy["phases"][0]["translation"]
+    sensor = learn_from_bags(sensor_bags, tmp_path / "sensor.yaml").policy["phases"][0]["translation"]
+    naive = LMCLearner().fit(raw).to_policy(name="naive", bags=[])["phases"][0]["translation"]
+
+    def angles(p, q):
+        """Direction angle (deg, None without a direction) and the largest compliant-axis angle (deg)."""
+        d = None if p["desired_direction"] is None or q["desired_direction"] is None else math.degrees(
+            math.acos(np.clip(np.dot(p["desired_direction"], q["desired_direction"]), -1.0, 1.0)))
+        axes = max(math.degrees(math.acos(min(1.0, abs(float(np.dot(u, v))))))
+                   for u, v in zip(p["compliant_axes"], q["compliant_axes"]))
+        return d, axes
+
+    assert len(world["compliant_axes"]) == len(sensor["compliant_axes"]) == 1
+    direction_deg, axes_deg = angles(world, sensor)
+    cone = world["confidence"]
+    assert direction_deg < cone["direction_cone_deg"] and axes_deg < cone["axes_cone_deg"], (
+        direction_deg, axes_deg, cone)
+    wrong = angles(world, naive)
+    assert (len(naive["compliant_axes"]) != 1 or wrong[0] is None or wrong[0] > cone["direction_cone_deg"]
+            or wrong[1] > cone["axes_cone_deg"]), wrong
+
+
 def test_refuses_to_overwrite(recorded):
     out, _ = recorded
     cmd = [sys.executable, "-m", "lmc", "record-demos", "--world", "valley", "--count", "1",
@@ -105,6 +176,15 @@ def test_refuses_to_overwrite(recorded):
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert res.returncode == 2
     assert "refusing to overwrite" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_a_bad_sensor_offset_is_refused_before_anything_starts(tmp_path):
+    cmd = [sys.executable, "-m", "lmc", "record-demos", "--out", str(tmp_path / "o"), "--ft-frame", "sensor",
+           "--ft-sensor-offset", "0.1", "0", "0", "0", "0", "0", "0"]  # no rotation: a zero quaternion
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    lines = res.stderr.strip().splitlines()
+    assert res.returncode == 2 and len(lines) == 1 and "ft_sensor_offset: expected 7 numbers" in lines[0], res.stderr
+    assert not (tmp_path / "o").exists()
 
 
 def test_unknown_world_lists_the_worlds(tmp_path):

@@ -125,7 +125,10 @@ def test_record_demos_max_rate(tmp_path):
     bag = tmp_path / "valley_0"
     info = bags.bag_info(bag)
     rates = {t["name"]: t["rate_hz"] for t in info["topics"]}
-    assert set(rates) == {"/tcp_pose", "/ft_wrench"}
+    from lmc_sim_bridge.sim_core import DEFAULT_FT_FRAME  # a sensor-frame wrench comes with its pose
+
+    pose = {"/ft_sensor_pose"} if DEFAULT_FT_FRAME == "sensor" else set()
+    assert set(rates) == {"/tcp_pose", "/ft_wrench"} | pose
     assert all(90 <= r <= 110 for r in rates.values()), rates
     d = bags.read_demo(bag)
     # every 10 ms of the demo is there once (its length varies with where the teacher lets go)

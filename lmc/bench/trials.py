@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -120,29 +121,99 @@ def _clock(seconds):
     return f"{m}:{s:02d}" if m < 60 else f"{m // 60}:{m % 60:02d}:{s:02d}"
 
 
+DASK_ENV = {"distributed.worker.daemon": False, "distributed.admin.system-monitor.gil.enabled": False}
+"""Dask settings for the benchmark's workers: they may start processes of their own (a bench's demos), and
+no GIL sampler runs beside the physics."""
+
+_DASK = []  # the scheduler address while use_dask() is active ("" = a LocalCluster on 127.0.0.1)
+
+
+@contextmanager
+def use_dask(address=""):
+    """Inside, :func:`run_jobs` runs its trials as Dask tasks: on the scheduler at ``address`` (e.g.
+    ``tcp://10.0.0.5:8786``, a ``dask scheduler`` with ``dask worker`` processes on any machines), or on a
+    ``LocalCluster`` of ``workers`` one-thread worker processes bound to 127.0.0.1 when ``address`` is ""."""
+    _DASK.append(str(address or ""))
+    try:
+        yield
+    finally:
+        _DASK.pop()
+
+
+def _dask_results(fn, jobs, workers, address):
+    """``(index, fn(jobs[index]))`` as Dask finishes them (any order)."""
+    import logging
+
+    import dask
+    from distributed import Client, LocalCluster, as_completed
+
+    with dask.config.set(DASK_ENV):
+        if address:
+            cluster = None
+            client = Client(address)
+        else:
+            # loopback only, no dashboard (nothing listens beyond this machine, nothing is fetched); the
+            # workers' logs stay quiet (a worker's heartbeat racing the shutdown logs a harmless traceback)
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                   dashboard_address=None, silence_logs=logging.CRITICAL)
+            client = Client(cluster)
+        try:
+            futures = client.map(fn, jobs, pure=False)
+            index = {f.key: i for i, f in enumerate(futures)}
+            for f in as_completed(futures):
+                yield index[f.key], f.result()
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+
+
 def run_jobs(fn, jobs, workers, say, tag):
-    """Run independent trials, in worker processes when ``workers`` > 1 (each builds its own physics client).
+    """Run independent trials, in worker processes when ``workers`` > 1 (each builds its own physics client),
+    or as Dask tasks inside :func:`use_dask`.
 
     ``fn(job) -> (label, result)`` must be a module-level function; ``result`` a dict with ``success``,
-    ``reason`` and ``time``. Returns ``{label: [result, ...]}`` in job order, the same as a serial run.
-    ``say`` gets one progress line per finished trial, prefixed ``[tag]``.
+    ``reason`` and ``time``. Returns ``{label: [result, ...]}`` in job order, the same as a serial run (a
+    Dask run too: its results are put back in job order). ``say`` gets one progress line per finished
+    trial, prefixed ``[tag]``; where a person watches (:mod:`lmc.progress`) a bar with the count and the time
+    left stays below those lines.
     """
-    results = {}
-    t0 = time.perf_counter()
+    from lmc import progress
 
-    def record(done, label, r):
+    t0 = time.perf_counter()
+    done = [0]
+    with progress.bar(len(jobs), tag) as bar:
+        tell = bar.write if bar.drawn else say
+
+        def record(label, r):
+            done[0] += 1
+            elapsed = time.perf_counter() - t0
+            left = elapsed / done[0] * (len(jobs) - done[0])  # trials of one bench take about the same time
+            tell(f"[{tag}] {done[0]}/{len(jobs)} {label}: {'ok' if r['success'] else 'FAIL'} "
+                 f"({r['reason']}, {r['time']:.1f} s) -- {_clock(elapsed)} elapsed, "
+                 f"about {_clock(left)} left")
+            bar.update()
+        if _DASK:
+            by_index = {}
+            for i, (label, r) in _dask_results(fn, jobs, max(1, workers), _DASK[-1]):
+                by_index[i] = (label, r)
+                record(label, r)
+            ordered = [by_index[i] for i in range(len(jobs))]
+        elif workers > 1 and len(jobs) > 1:
+            ordered = []
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                for label, r in pool.map(fn, jobs):
+                    ordered.append((label, r))
+                    record(label, r)
+        else:
+            ordered = []
+            for job in jobs:
+                label, r = fn(job)
+                ordered.append((label, r))
+                record(label, r)
+    results = {}
+    for label, r in ordered:
         results.setdefault(label, []).append(r)
-        elapsed = time.perf_counter() - t0
-        left = elapsed / done * (len(jobs) - done)  # trials of one bench take about the same time
-        say(f"[{tag}] {done}/{len(jobs)} {label}: {'ok' if r['success'] else 'FAIL'} "
-            f"({r['reason']}, {r['time']:.1f} s) -- {_clock(elapsed)} elapsed, about {_clock(left)} left")
-    if workers > 1 and len(jobs) > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for done, (label, r) in enumerate(pool.map(fn, jobs), 1):
-                record(done, label, r)
-    else:
-        for done, job in enumerate(jobs, 1):
-            record(done, *fn(job))
     return results
 
 

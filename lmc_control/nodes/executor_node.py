@@ -34,6 +34,7 @@ from lmc_control.nodes.lifecycle_guard import attempt, guard_transitions
 from lmc_msgs_py import convert as cv
 from lmc_msgs_py import names
 from lmc_msgs_py.diagnostics import DiagnosticsPublisher, executor_entry
+from lmc_msgs_py.frames import frame_of_pose_topic
 from lmc_msgs_py.params import declare_from_table, from_rows, help_rows
 from lmc_msgs_py.ros_main import run_node
 
@@ -70,7 +71,8 @@ class ExecutorNode(LifecycleNode):
         guard_transitions(self, self._load)  # configure loads on a thread; invalid transitions are refused
 
     def _load(self):
-        return ExecutorCore.from_settings({key: self.get_parameter(key).value for key in PARAMS})
+        return ExecutorCore.from_settings({key: self.get_parameter(key).value for key in PARAMS},
+                                          warn=self.get_logger().warn)
 
     def on_configure(self, state):
         core, exc = self.prepared or attempt(self._load)  # prepared on the guard's thread, if it came that way
@@ -87,6 +89,9 @@ class ExecutorNode(LifecycleNode):
             self.create_subscription(cls, topic, lambda m, t=topic: self._feedback(t, m), qos)
             for cls, topic in ((PoseStamped, names.TCP_POSE), (TwistStamped, names.TCP_TWIST),
                                (WrenchStamped, names.FT_WRENCH))]
+        sensor = frame_of_pose_topic(self.resolve_topic_name(names.FT_SENSOR_POSE))  # a wrench may be in it
+        self._io.append(self.create_subscription(PoseStamped, names.FT_SENSOR_POSE,
+                                                 lambda m: self._frame_pose(sensor, m), qos))
         rate = self.get_parameter("rate").value
         self._control_timer = None if self.lockstep else self.create_timer(1.0 / rate, self._control_tick)
         self.last_fault = None
@@ -147,6 +152,13 @@ class ExecutorNode(LifecycleNode):
         if self.lockstep and self.active and self.core.set_complete():
             self._send(self.core.step(time.monotonic()), self.core.feedback[names.TCP_POSE][0])
         self._diag_check()
+
+    def _frame_pose(self, frame, msg):
+        if self.core is not None:
+            self.core.feed_frame_pose(frame, cv.stamp_to_sec(msg.header.stamp), *cv.pose_to_numpy(msg),
+                                      frame_id=msg.header.frame_id)
+            if self.lockstep and self.active and self.core.set_complete():  # it may complete a feedback set
+                self._send(self.core.step(time.monotonic()), self.core.feedback[names.TCP_POSE][0])
 
     def _control_tick(self):
         if self.active:

@@ -15,8 +15,9 @@ place that
 * then triggers the transition through the public ``trigger_*`` calls of ``LifecycleNode``.
 
 The handler's callback group is reentrant so that awaiting does not hold up the node's other callbacks;
-under a SingleThreadedExecutor (``run_node``'s default, the executor node's) that lets nothing run at the
-same time, it only lets the others run while the handler waits.
+under a SingleThreadedExecutor that lets nothing run at the same time, it only lets the others run while the
+handler waits. Under the EventsExecutor (the executor node's, ``run_node``) the handler runs as a task of
+the executor (``lmc_msgs_py.ros_main.serve_coroutines``), with the same effect.
 """
 from __future__ import annotations
 
@@ -27,6 +28,8 @@ from lifecycle_msgs.msg import Transition
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.task import Future
+
+from lmc_msgs_py.ros_main import serve_coroutines
 
 NAMES = {Transition.TRANSITION_CONFIGURE: "configure", Transition.TRANSITION_CLEANUP: "cleanup",
          Transition.TRANSITION_ACTIVATE: "activate", Transition.TRANSITION_DEACTIVATE: "deactivate",
@@ -105,6 +108,7 @@ def guard_transitions(node, prepare=None):
 
     srv = node._service_change_state
     srv.callback = change_state
+    serve_coroutines(node, srv)  # the handler is a coroutine: answered under the EventsExecutor too
     # a group of its own: a handler awaiting ``prepare`` holds its group, and the node's default group (the
     # one rclpy gives the lifecycle services) is every other callback's
     srv.callback_group.entities.discard(weakref.ref(srv))

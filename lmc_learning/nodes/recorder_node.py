@@ -76,7 +76,8 @@ class RecorderNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         topics = list(self._param("topics"))
         depth = int(self._param("queue_depth"))
-        self.core = RecorderCore(topics, depth, self._param("flush_interval"), self._param("compression"),
+        self.core = RecorderCore([self.resolve_topic_name(t) for t in topics], depth,  # absolute: frames
+                                 self._param("flush_interval"), self._param("compression"),
                                  self._param("max_rate_hz"), warn=self._warn)
         self.diag = DiagnosticsPublisher(self, self.get_fully_qualified_name(),
                                          self._param("diagnostics_period"))

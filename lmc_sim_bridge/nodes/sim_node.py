@@ -4,7 +4,10 @@ Subscribes ``wrench_command`` and ``teacher_wrench`` (WrenchStamped, world), or 
 ``command_interface:=velocity`` ``twist_command`` (TwistStamped, world, at the TCP: a velocity-controlled
 robot, optionally with a lag and a delay) instead of ``wrench_command``; publishes ``tcp_pose``,
 ``tcp_twist``, ``ft_wrench``, ``joint_states`` at ``publish_rate``, ``sim_status`` (JSON) at 10 Hz and
-``/clock``. Real time by default; ``lockstep:=true`` advances ``steps_per_command`` physics steps per
+``/clock``. With ``ft_frame:=sensor`` (the default, ``sim_core.DEFAULT_FT_FRAME``) ``ft_wrench`` is in
+the robot's ``<ns>ft_sensor`` frame (torque about its origin, as an F/T driver publishes it) and the frame's
+world pose goes on ``ft_sensor_pose`` (PoseStamped, same stamp; docs/FRAMES.md); ``ft_frame:=world``: world
+axes, about the TCP. Real time by default; ``lockstep:=true`` advances ``steps_per_command`` physics steps per
 received ``wrench_command`` and publishes the new state at once (deterministic, faster than real time).
 """
 from __future__ import annotations
@@ -24,11 +27,13 @@ from std_srvs.srv import Trigger
 
 from lmc_msgs_py import convert, names
 from lmc_msgs_py.diagnostics import DiagnosticsPublisher, rate_entry
+from lmc_msgs_py.frames import FT_SENSOR, robot_frame
 from lmc_msgs_py.params import declare_from_table, from_rows, help_rows
 from lmc_msgs_py.ros_main import run_node
-from lmc_sim_bridge.physics import RobotSpec, World
+from lmc_sim_bridge.physics import ARM_JOINT_NAMES, RobotSpec, World
 from lmc_sim_bridge.sensor_noise import parse_noise
-from lmc_sim_bridge.sim_core import SimCore, parse_start_pose
+from lmc_sim_bridge.sim_core import (DEFAULT_FT_FRAME, SimCore, ft_sensor_reading, parse_ft_frame,
+                                     parse_ft_sensor_offset, parse_robot_bases, parse_start_pose)
 from lmc_sim_bridge.worlds import get_world
 
 PARAMS = [
@@ -65,6 +70,13 @@ PARAMS = [
     ("noise_seed", 0, "seed of the F/T noise"),
     ("contact_stiffness", 0.0, "N/m, soft contact of the world's bodies (0 with contact_damping 0 = rigid)"),
     ("contact_damping", 0.0, "N s/m, soft contact damping (with contact_stiffness)"),
+    # frames (lmc_msgs_py.frames, docs/FRAMES.md)
+    ("ft_frame", DEFAULT_FT_FRAME, "ft_wrench in: world (world axes, torque about the TCP) or sensor (<ns>ft_sensor, torque "
+                          "about its origin, its pose on ft_sensor_pose)"),
+    ("ft_sensor_offset", [0.0] * 7, "F/T sensor frame in the TCP frame, x y z qx qy qz qw (all zeros = at the "
+                                    "flange, TCP axes)"),
+    ("robot_bases", [0.0] * 7, "base pose per robot, x y z qx qy qz qw each, 7 per robot (all zeros = every base "
+                               "at the origin); bases closer than 0.3 m are refused"),
 ]
 ROBOT_PARAMS = ("max_command_force", "max_command_torque", "command_interface", "velocity_lag", "command_delay",
                 "servo_bandwidth", "max_command_speed", "max_command_angular_speed")  # to RobotSpec as they are
@@ -96,8 +108,11 @@ class SimNode(Node):
                 robot_kw[k] = p[k]
         namespaces = list(p["robots"]) or [""]
         noise = [parse_noise(p["ft_noise"], p["noise_seed"] + i) for i in range(len(namespaces))]
-        world = World(spec, robots=[RobotSpec(namespace=ns, ft_noise=nz, **robot_kw)
-                                    for ns, nz in zip(namespaces, noise)],
+        sensor_frame = parse_ft_frame(p["ft_frame"]) == "sensor"
+        bases = (parse_robot_bases(p["robot_bases"], len(namespaces))
+                 or [((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))] * len(namespaces))
+        world = World(spec, robots=[RobotSpec(namespace=ns, ft_noise=nz, base_position=b[0], base_quat_xyzw=b[1],
+                                              **robot_kw) for ns, nz, b in zip(namespaces, noise, bases)],
                       gui=p["gui"], dt=p["dt"], object_offset=tuple(p["object_offset"]),
                       control_period=int(p["control_period"]), contact_stiffness=p["contact_stiffness"],
                       contact_damping=p["contact_damping"])
@@ -107,9 +122,14 @@ class SimNode(Node):
                             on_publish=self.publish_all, warn=self.get_logger().warn)
         reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         js_every = int(p["joint_states_every"])
-        self.ports = [_RobotPort(self, ch, reliable, js_every) for ch in self.core.channels]
+        self.ports = [_RobotPort(self, ch, reliable, js_every, parse_ft_sensor_offset(
+            p["ft_sensor_offset"], ch.robot.tcp_offset) if sensor_frame else None) for ch in self.core.channels]
         self.clock_pub = self.create_publisher(Clock, names.CLOCK, 10)
         self.clock_msg = Clock()
+        # a world with a moving task object: its pose, ground truth for benchmarks and bags
+        self.object_pub = (self.create_publisher(PoseStamped, names.OBJECT_POSE, reliable)
+                           if world.moving_ids else None)
+        self.object_msg = convert.new_pose_stamped()
         self.status_pub = self.create_publisher(String, names.SIM_STATUS, 10)
         self.create_service(Trigger, names.SRV_RESET, self.on_reset)
         self.create_timer(0.1, self.publish_status)
@@ -128,6 +148,10 @@ class SimNode(Node):
         self.clock_pub.publish(self.clock_msg)
         for port in self.ports:
             port.publish(sec, nsec)
+        if self.object_pub is not None:
+            self.object_msg.header.stamp.sec, self.object_msg.header.stamp.nanosec = sec, nsec
+            convert.fill_pose(self.object_msg, *self.core.world.object_pose())
+            self.object_pub.publish(self.object_msg)
 
     def publish_status(self):
         self.status_pub.publish(String(data=json.dumps(self.core.status())))
@@ -159,8 +183,9 @@ class SimNode(Node):
 class _RobotPort:
     """Publishers, subscriptions and reusable messages of one robot (its RobotChannel in the core)."""
 
-    def __init__(self, node, channel, qos, js_every):
+    def __init__(self, node, channel, qos, js_every, sensor=None):
         self.node, self.ch, self.pre = node, channel, channel.prefix
+        self.sensor = sensor  # (position, quat) of the F/T sensor frame in the TCP frame; None: world-frame F/T
         self._last_drop_log = 0.0
         pre = self.pre
         self.pose_pub = node.create_publisher(PoseStamped, pre + names.TCP_POSE, qos)
@@ -180,11 +205,21 @@ class _RobotPort:
         self._n_pub = -1
         for m in (self.pose, self.twist, self.ft, self.js):
             m.header.frame_id = names.WORLD_FRAME
+        if sensor is not None:
+            self.ft.header.frame_id = robot_frame(pre, FT_SENSOR)
+            self.sensor_pose = convert.new_pose_stamped()
+            self.sensor_pose_pub = node.create_publisher(PoseStamped, pre + names.FT_SENSOR_POSE, qos)
+        # the hot path fills these sub-messages in place (one attribute walk at start, not per message)
+        self._stamps = [m.header.stamp for m in (self.pose, self.twist, self.ft, self.js)]
+        self._vecs = (self.pose.pose.position, self.pose.pose.orientation, self.twist.twist.linear,
+                      self.twist.twist.angular, self.ft.wrench.force, self.ft.wrench.torque)
+        self.js.name = list(ARM_JOINT_NAMES)  # fixed: set once, not validated per message
 
     def on_wrench(self, msg, deliver, kind="wrench"):
         """A wrench_command or teacher_wrench (or a twist_command, ``kind="twist"``): to the core
         (``deliver``) if finite and in the world frame."""
-        values = convert.twist_to_numpy(msg) if kind == "twist" else convert.wrench_to_numpy(msg)
+        a, b = (msg.twist.linear, msg.twist.angular) if kind == "twist" else (msg.wrench.force, msg.wrench.torque)
+        values = (a.x, a.y, a.z, b.x, b.y, b.z)  # a tuple: the core takes any 6 floats, numpy costs more here
         if not all(math.isfinite(v) for v in values):
             return self.count_drop("a NaN/inf value", kind)
         if not convert.has_frame(msg, names.WORLD_FRAME):
@@ -203,23 +238,33 @@ class _RobotPort:
 
     def publish(self, sec, nsec):
         s = self.ch.robot.state()
-        for m in (self.pose, self.twist, self.ft, self.js):
-            m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
-        convert.fill_pose(self.pose, s.position_world, s.quat_xyzw)
-        convert.fill_twist(self.twist, s.linear_velocity_world, s.angular_velocity_world)
-        convert.fill_wrench(self.ft, s.force_world, s.torque_world)
+        for st in self._stamps:
+            st.sec, st.nanosec = sec, nsec
+        pp, po, tl, ta, ff, fq = self._vecs
+        pp.x, pp.y, pp.z = s.position_world.tolist()  # tolist: Python floats, as the message fields want
+        po.x, po.y, po.z, po.w = s.quat_xyzw.tolist()
+        tl.x, tl.y, tl.z = s.linear_velocity_world.tolist()
+        ta.x, ta.y, ta.z = s.angular_velocity_world.tolist()
+        if self.sensor is None:
+            ff.x, ff.y, ff.z = s.force_world.tolist()
+            fq.x, fq.y, fq.z = s.torque_world.tolist()
+        else:  # the sensor's pose first: a reader of the wrench finds it
+            position_s, quat_s, wrench_s = ft_sensor_reading(s, *self.sensor)
+            convert.fill_wrench(self.ft, wrench_s)
+            self.sensor_pose.header.stamp.sec, self.sensor_pose.header.stamp.nanosec = sec, nsec
+            self.sensor_pose_pub.publish(convert.fill_pose(self.sensor_pose, position_s, quat_s))
         self.pose_pub.publish(self.pose)
         self.twist_pub.publish(self.twist)
         self.ft_pub.publish(self.ft)
         self._n_pub += 1
         if self._n_pub % self.js_every == 0:
-            self.js.name = list(s.joint_names)
-            self.js.position = [float(v) for v in s.q]
-            self.js.velocity = [float(v) for v in s.qdot]
+            self.js.position = s.q.tolist()
+            self.js.velocity = s.qdot.tolist()
             self.js_pub.publish(self.js)
 
 
 def main(args=None):
+    # the SingleThreadedExecutor: the EventsExecutor measured no faster here (docs/PERFORMANCE.md)
     return run_node(SimNode, "lmc-sim", __doc__.strip(), help_rows(TABLE), args=args)
 
 

@@ -8,10 +8,17 @@ publishes its ground truth, ``teacher/intent`` and ``teacher/phase``, and latche
 scenario's goal is reached (then it lets go). ``~/stop`` lets go at once; ``~/start`` while a demonstration
 runs is refused.
 
-Inputs it cannot use (:func:`lmc_sim_bridge.teaching.unusable_sample`: not finite, not in frame ``world``,
-implausible, a quaternion that is not a unit one; or a sample stamped before the previous one or more than
-``MAX_STAMP_JUMP`` s after it) are skipped, counted and named in a warning at most once a second. Every
-``ft_wrench`` is answered all the same (the last wrench again): a simulator in lockstep never waits.
+``ft_wrench`` may come in ``world`` (world axes, torque about the TCP) or, as an F/T driver and the
+simulator's ``ft_frame:=sensor`` publish it, in the sensor frame whose world pose arrives on
+``ft_sensor_pose`` (``<ns>ft_sensor``): it is taken into world axes about the TCP
+(:func:`lmc_sim_bridge.teaching.wrench_at_tcp`) with the pose of its stamp, or the newest pose when that
+stamp's has not arrived yet (DDS does not order topics; the sensor moves less than a millimetre in 2 ms).
+
+Inputs it cannot use (:func:`lmc_sim_bridge.teaching.unusable_sample`: not finite, in a frame that is not
+``world`` and whose pose has not arrived, implausible, a quaternion that is not a unit one; or a sample
+stamped before the previous one or more than ``MAX_STAMP_JUMP`` s after it) are skipped, counted and named
+in a warning at most once a second. Every ``ft_wrench`` is answered all the same (the last wrench again): a
+simulator in lockstep never waits.
 """
 from __future__ import annotations
 
@@ -27,10 +34,11 @@ from std_msgs.msg import Bool, Int32
 from std_srvs.srv import Trigger
 
 from lmc_msgs_py import convert, names
+from lmc_msgs_py.frames import FramePoses, frame_of_pose_topic
 from lmc_msgs_py.params import Param, declare_from_table, help_rows
 from lmc_msgs_py.ros_main import run_node
 from lmc_sim_bridge.teacher import make_teacher
-from lmc_sim_bridge.teaching import demo_rng, unusable_sample
+from lmc_sim_bridge.teaching import demo_rng, unusable_sample, wrench_at_tcp
 from lmc_sim_bridge.worlds import get_world
 
 PARAMS = [
@@ -61,6 +69,12 @@ class TeacherNode(Node):
         self.done_pub = self.create_publisher(Bool, names.TEACHER_DONE, latched)
         self.create_subscription(PoseStamped, names.TCP_POSE, self.on_pose, qos)
         self.create_subscription(TwistStamped, names.TCP_TWIST, self.on_twist, qos)
+        # the sensor frame's name follows from its pose topic: <ns>ft_sensor on <ns>ft_sensor_pose;
+        # subscribed before ft_wrench, as tcp_pose is: the executor serves ready subscriptions in that
+        # order, so a pose and the wrench of its stamp that arrive together are read pose first
+        self.sensor_frame = frame_of_pose_topic(self.resolve_topic_name(names.FT_SENSOR_POSE))
+        self.frames = FramePoses()
+        self.create_subscription(PoseStamped, names.FT_SENSOR_POSE, self.on_sensor_pose, qos)
         self.create_subscription(WrenchStamped, names.FT_WRENCH, self.on_wrench, qos)
         self.create_service(Trigger, names.SRV_START, self.on_start)
         self.create_service(Trigger, names.SRV_STOP, self.on_stop)
@@ -119,6 +133,11 @@ class TeacherNode(Node):
         if self.usable(msg, np.concatenate([position, quat]), "tcp_pose"):
             self.state.position_world, self.state.quat_xyzw = position, quat
 
+    def on_sensor_pose(self, msg):
+        position, quat = convert.pose_to_numpy(msg)
+        if self.usable(msg, np.concatenate([position, quat]), "ft_sensor_pose"):
+            self.frames.update(self.sensor_frame, convert.stamp_to_sec(msg.header.stamp), position, quat)
+
     def on_twist(self, msg):
         tw = convert.twist_to_numpy(msg)
         if self.usable(msg, tw, "tcp_twist"):
@@ -129,8 +148,12 @@ class TeacherNode(Node):
         if self.teacher is None or self.state.position_world is None:  # hands off
             self.wrench_pub.publish(self.wmsg)
             return
-        w, t = convert.wrench_to_numpy(msg), convert.stamp_to_sec(msg.header.stamp)
-        if self.usable(msg, w, "ft_wrench"):
+        t = convert.stamp_to_sec(msg.header.stamp)
+        w, why = wrench_at_tcp(convert.wrench_to_numpy(msg), msg.header.frame_id, t, self.frames,
+                               self.state.position_world)
+        if why is not None:
+            self.skip(why)
+        else:
             if self.t_last is not None and not 0.0 <= t - self.t_last <= MAX_STAMP_JUMP:
                 self.skip(f"ft_wrench stamped {t - self.t_last:+.6g} s after the previous one "
                           f"(expected 0 to {MAX_STAMP_JUMP:g} s)")

@@ -6,6 +6,7 @@ import inspect
 from lmc_sim_bridge.worlds.base import WorldSpec, perturbed
 from lmc_sim_bridge.worlds.basic import make_free, make_table
 from lmc_sim_bridge.worlds.bores import make_coupler, make_peg_hole
+from lmc_sim_bridge.worlds.floating import make_floating_funnel
 from lmc_sim_bridge.worlds.plates import make_funnel, make_valley, make_valley_slide
 from lmc_sim_bridge.worlds.search import make_peg_hole_search, make_plug_socket
 
@@ -20,6 +21,7 @@ BUILDERS = {
     "peg_hole_search": make_peg_hole_search,
     "coupler": make_coupler,
     "plug_socket": make_plug_socket,
+    "floating_funnel": make_floating_funnel,
 }
 
 #: world name -> the spec built with the default parameters

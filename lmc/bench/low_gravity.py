@@ -1,0 +1,312 @@
+"""``lmc bench low-gravity``: the learned funnel LMC (impedance control) against the low-gravity controller
+(eq. 2.6) on a funnel that floats on the table (``floating_funnel``), at several table frictions and masses.
+
+Both methods run the same learned policy and the same approach; at first contact (``|F_m| > 1 N``) the
+low-gravity phase takes over (``controller: low_gravity``), the impedance phase carries on. Per trial:
+
+* ``success``: the TCP inside the hole of the funnel *where it is at the end*, settled;
+* ``contact_losses``: after first contact, episodes of ``|F_m| < 0.3 N`` lasting at least 20 ms that begin
+  and end (contact again) with the TCP above the funnel's rim: the tool left the funnel and came back. The
+  drop of the ball over the rim into the tube, which ends the alignment, is not one;
+* ``displacement_mm`` and ``yaw_change_deg``: how far the funnel moved and turned from the start to the end;
+* ``peak_force``: the sim's peak-force filter (the smaller of two consecutive samples, so a one-step impact
+  spike of the rigid contact does not count);
+* ``time``: sim seconds from the start to the end of the run (the controller done).
+
+Everything runs in one process per trial (the sim node's core and the executor's core, no DDS).
+"""
+from __future__ import annotations
+
+import copy
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from lmc.bench.stats import rate_with_ci
+
+# the physics, the executor and the learner are imported where they are used: ``lmc --help`` builds this
+# module's parser without them
+
+METHODS = ("impedance", "low_gravity")
+ENGAGE_FORCE = 1.0  # N, first contact: the low-gravity controller takes over
+LOSS_FORCE = 0.3  # N, below it after first contact the contact is lost ...
+LOSS_TIME = 0.020  # s ... if it stays below that long
+APPARENT_MASS = 0.8
+"""kg, the arm's Cartesian mass across the funnel axis at the start pose with the tool free to turn (the
+smallest eigenvalue of (J_v M^-1 J_v^T)^-1 of the iiwa there, measured 0.78-0.95 kg); the low-gravity gains'
+``apparent_mass``."""
+
+LOW_GRAVITY_GAINS = {"force": 3.0, "kp": 0.9, "ki": 5.0, "integral_limit": 5.0, "damping": 10.0,
+                     "damping_orthogonal": 10.0, "engage_force": ENGAGE_FORCE, "loop_rate": 500.0,
+                     "apparent_mass": APPARENT_MASS}
+"""The low-gravity phase's gains besides ``k_ri`` and ``object_mass`` (:func:`low_gravity_policy`): 3 N of
+contact force; ``kp`` below 1 (against a rigid contact the sampled force loop has the gain ``kp`` per
+sample); little damping along W, so the tool can follow a surface that gives way; as much across W, so the
+tool does not coast off the side it was pushed along."""
+
+K_RI_FRACTION = 0.8
+"""``k_ri`` = this fraction of the rigid-contact stability bound ``1 + Λ / m`` for the condition's mass."""
+
+
+def low_gravity_policy(policy, mass, k_ri=None):
+    """``policy`` (one learned LMC phase) with ``controller: low_gravity``: PI force control of 3 N along the
+    LMC's desired direction, positive feedback ``k_ri`` across it (default :data:`K_RI_FRACTION` of the
+    rigid-contact bound for an object of ``mass`` kg, :func:`lmc_control.low_gravity.k_ri_bound`)."""
+    from lmc_control.low_gravity import k_ri_bound
+
+    out = copy.deepcopy(policy)
+    bound = k_ri_bound(LOW_GRAVITY_GAINS["loop_rate"], APPARENT_MASS, None, mass)
+    for ph in out["phases"]:
+        ph["controller"] = "low_gravity"
+        ph["force_gains"] = {**LOW_GRAVITY_GAINS, "object_mass": float(mass),
+                             "k_ri": float(K_RI_FRACTION * bound if k_ri is None else k_ri)}
+    return out
+
+
+def check_k_ri(k_ri, masses):
+    """Refuse, before any work, a ``--k-ri`` the controller would refuse for one of ``masses`` (kg): the
+    controller's own check and message (:func:`lmc_control.low_gravity.force_gains`)."""
+    from lmc_control.low_gravity import force_gains
+
+    if not (math.isfinite(k_ri) and k_ri >= 0):
+        raise ValueError(f"--k-ri: expected a number >= 0, got {k_ri}")
+    for m in masses:
+        force_gains({"controller": "low_gravity", "translation": {"desired_direction": [0.0, 0.0, -1.0]},
+                     "force_gains": {**LOW_GRAVITY_GAINS, "object_mass": float(m), "k_ri": float(k_ri)}})
+
+
+def start_offsets(n, seed):
+    """``n`` TCP start offsets from the funnel axis (dx, dy, m): radius uniform in 10-25 mm, azimuth uniform."""
+    rng = np.random.default_rng(seed)
+    r = rng.uniform(0.010, 0.025, n)
+    a = rng.uniform(0.0, 2 * math.pi, n)
+    return [(float(ri * math.cos(ai)), float(ri * math.sin(ai))) for ri, ai in zip(r, a)]
+
+
+def run_floating_trial(policy, friction, mass, offset, max_time=15.0, settle_time=0.3):
+    """One trial on ``floating_funnel`` (table friction ``friction``, funnel ``mass`` kg), the TCP starting
+    ``offset`` (dx, dy, m) off the funnel axis at the world's start height. Returns the result dict of the
+    module doc."""
+    from lmc.bench.trials import run_lockstep
+    from lmc_control.executor_core import ExecutorCore
+    from lmc_msgs_py.rotations import yaw_of
+    from lmc_sim_bridge.physics import World
+    from lmc_sim_bridge.sim_core import SimCore
+    from lmc_sim_bridge.worlds import get_world
+    from lmc_sim_bridge.worlds.floating import goal_in_object
+
+    spec = get_world("floating_funnel", mass=float(mass), table_friction=float(friction))
+    axis = spec.geometry["hole_center"]
+    start = np.array([axis[0] + offset[0], axis[1] + offset[1], spec.start.center[2]])
+    with World(spec) as sim:
+        robot = sim.robots[0]
+        robot.reset(start, np.asarray(spec.start.quat_xyzw, float))
+        p0, q0 = sim.object_pose()
+        core = ExecutorCore(policy, lockstep=True, max_force=80.0)
+        lock = SimCore(sim, lockstep=True, steps_per_command=2)
+        track = {"contact": None, "below_since": None, "losses": 0}
+
+        def observe(k, s):
+            f = float(np.linalg.norm(s.force_world))
+            if track["contact"] is None:
+                if f > ENGAGE_FORCE:
+                    track["contact"] = sim.t
+                return
+            pos, _ = sim.object_pose()
+            above = s.position_world[2] > pos[2]
+            if f < LOSS_FORCE:
+                if track["below_since"] is None and above:
+                    track["below_since"] = sim.t
+            elif track["below_since"] is not None:  # contact again: a loss if it was long and still above
+                if above and sim.t - track["below_since"] >= LOSS_TIME - 1e-9:
+                    track["losses"] += 1
+                track["below_since"] = None
+        t0, done_at = run_lockstep(sim, robot, core, max_time=max_time, settle_time=settle_time, observe=observe,
+                                   sim_core=lock)
+        s = robot.state()
+        p1, q1 = sim.object_pose()
+        yaw = math.degrees(yaw_of(q1) - yaw_of(q0))
+        yaw = (yaw + 180.0) % 360.0 - 180.0
+        speed = float(np.linalg.norm(s.linear_velocity_world))
+        ok = core.state in ("done", "running") and goal_in_object(spec, s.position_world, p1, yaw_of(q1), speed)
+        return {"success": bool(ok), "contact_losses": int(track["losses"]),
+                "displacement_mm": round(1e3 * math.hypot(p1[0] - p0[0], p1[1] - p0[1]), 3),
+                "yaw_change_deg": round(abs(yaw), 3),
+                "peak_force": round(float(lock.channels[robot.index].peak_force), 3),
+                "time": round(float((done_at or sim.t) - t0), 4),
+                "first_contact": None if track["contact"] is None else round(track["contact"] - t0, 4),
+                "reason": core.runner.current.reason if core.state == "done" else (core.last_fault or "timeout"),
+                "start_offset_mm": [round(1e3 * v, 2) for v in offset]}
+
+
+def _one(job):
+    label, policy, friction, mass, offset, max_time = job
+    return label, run_floating_trial(policy, friction, mass, offset, max_time)
+
+
+def summarize(results):
+    """``{"success_rate", "ci95", ...medians...}`` of one method's trial results."""
+    n = len(results)
+    k = sum(r["success"] for r in results)
+    out = rate_with_ci(k, n)
+
+    def med(key):
+        return round(float(np.median([r[key] for r in results])), 3) if results else None
+    out.update({"successes": k, "trials": n,
+                "trials_without_contact_loss": sum(r["contact_losses"] == 0 for r in results),
+                "median_displacement_mm": med("displacement_mm"), "median_yaw_change_deg": med("yaw_change_deg"),
+                "median_peak_force": med("peak_force"), "median_time": med("time")})
+    return out
+
+
+def bench_low_gravity(policy, frictions=(0.3, 0.005), masses=(0.5, 2.0, 8.0), trials=10, seed=0, workers=1,
+                      max_time=15.0, say=print, k_ri=None):
+    """Every (friction, mass) condition, both methods, ``trials`` seeded start offsets each (the same offsets
+    for both methods and every condition).
+
+    Returns
+    -------
+    result : dict
+        ``{"conditions": [{"friction", "mass", "k_ri", "methods": {"impedance": {"success_rate", "ci95", ...,
+        "results": [...]}, "low_gravity": {...}}}], "trials", "seed", "wall_time"}``.
+    """
+    from lmc.bench.trials import run_jobs
+
+    offsets = start_offsets(trials, seed)
+    jobs, meta = [], []
+    for f in frictions:
+        for m in masses:
+            lg = low_gravity_policy(policy, m, k_ri)
+            meta.append((f, m, lg["phases"][0]["force_gains"]["k_ri"]))
+            for method, pol in (("impedance", policy), ("low_gravity", lg)):
+                for off in offsets:
+                    jobs.append(((f, m, method), pol, f, m, off, max_time))
+    t0 = time.perf_counter()
+    out = run_jobs(_one, jobs, workers, say, "low-gravity")
+    conditions = []
+    for f, m, kr in meta:
+        methods = {}
+        for method in METHODS:
+            res = out.get((f, m, method), [])
+            methods[method] = {**summarize(res), "results": res}
+        conditions.append({"friction": f, "mass": m, "k_ri": round(kr, 4), "methods": methods})
+    return {"conditions": conditions, "trials": trials, "seed": seed,
+            "wall_time": round(time.perf_counter() - t0, 1)}
+
+
+def format_table(result):
+    """A plain-text table of the conditions (rates with their 95 % Wilson intervals, medians)."""
+    lines = [f"{'friction':>8} {'mass':>5} {'method':>12} {'success':>16} {'no loss':>7} {'disp mm':>8} "
+             f"{'yaw deg':>8} {'peak N':>7} {'time s':>7}"]
+    for c in result["conditions"]:
+        for method in METHODS:
+            s = c["methods"][method]
+            lo, hi = s["ci95"]
+            lines.append(f"{c['friction']:>8g} {c['mass']:>5g} {method:>12} "
+                         f"{s['successes']:>2}/{s['trials']:<2} [{lo:.2f},{hi:.2f}] "
+                         f"{s['trials_without_contact_loss']:>4}/{s['trials']:<2} {s['median_displacement_mm']:>8.2f} "
+                         f"{s['median_yaw_change_deg']:>8.2f} {s['median_peak_force']:>7.2f} {s['median_time']:>7.2f}")
+    return "\n".join(lines)
+
+
+def plot_result(result, path):
+    """Median displacement, contact losses and peak force per condition, both methods side by side."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    conds = result["conditions"]
+    labels = [f"μ {c['friction']:g}\n{c['mass']:g} kg" for c in conds]
+    x = np.arange(len(conds))
+    fig, axes = plt.subplots(1, 5, figsize=(18, 3.8))
+    panels = [("successes", "successes"), ("median_displacement_mm", "object displacement, mm (median, log)"),
+              ("median_yaw_change_deg", "object yaw change, deg (median, log)"),
+              ("median_peak_force", "peak force, N (median)"),
+              ("trials_without_contact_loss", "trials without contact loss")]
+    for ax, (key, title) in zip(axes, panels):
+        for j, (method, color) in enumerate((("impedance", "tab:blue"), ("low_gravity", "tab:orange"))):
+            vals = [c["methods"][method][key] for c in conds]
+            ax.bar(x + (j - 0.5) * 0.38, vals, 0.38, label=method, color=color)
+        if "log" in title:  # millimetres next to hundreds of millimetres
+            ax.set_yscale("log")
+        ax.set_xticks(x)
+        ax.set_xticklabels(labels, fontsize=7)
+        ax.set_title(title, fontsize=9)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"floating funnel, {result['trials']} trials per bar (lmc bench low-gravity)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def write_json(result, path):
+    Path(path).write_text(json.dumps(result, indent=1) + "\n")
+    return Path(path)
+
+
+def _parse_numbers(text, flag, positive):
+    """``"0.3,0.005"`` -> [0.3, 0.005]; ValueError naming ``flag`` for anything else."""
+    try:
+        values = [float(v) for v in str(text).split(",") if v.strip()]
+    except ValueError:
+        raise ValueError(f"{flag}: expected comma-separated numbers, got {text!r}") from None
+    if not values or not all(math.isfinite(v) and (v > 0 if positive else v >= 0) for v in values):
+        raise ValueError(f"{flag}: expected comma-separated numbers {'> 0' if positive else '>= 0'}, got {text!r}")
+    return values
+
+
+def add_parser(bench_subparsers):
+    """Add ``low-gravity`` to the ``lmc bench`` subparsers."""
+    from lmc_msgs_py.json_output import add_json_option
+
+    c = bench_subparsers.add_parser(
+        "low-gravity", help="impedance (the learned funnel LMC) vs the low-gravity controller on a floating funnel",
+        description="Learn the funnel LMC from demonstrations, then align the tool with a funnel that floats on "
+                    "the table (world floating_funnel), with impedance control and with the low-gravity "
+                    "controller (eq. 2.6) taking over at first contact, per table friction and funnel mass.")
+    c.add_argument("--friction", default="0.3,0.005", help="funnel-table friction coefficients (default 0.3,0.005)")
+    c.add_argument("--mass", default="0.5,2,8", help="funnel masses, kg (default 0.5,2,8)")
+    c.add_argument("--trials", type=int, default=10, help="start offsets per condition and method (default 10)")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--workers", type=int, default=1, help="parallel trials (default 1)")
+    c.add_argument("--max-time", type=float, default=15.0, help="sim seconds per trial (default 15)")
+    c.add_argument("--k-ri", type=float, default=None,
+                   help=f"positive feedback gain (default {K_RI_FRACTION} of the rigid-contact bound per mass); "
+                        "one at or beyond the bound is refused")
+    c.add_argument("--bags", nargs="*", default=None, help="learn the funnel LMC from these bags instead of demos")
+    add_json_option(c, "the results")
+    c.add_argument("--plot", default=None, metavar="FILE.png", help="bar chart of the conditions")
+    c.set_defaults(func=_cmd)
+    return c
+
+
+def _cmd(a):
+    from lmc.bench.convergence import learn_for_bench
+    from lmc_msgs_py.json_output import STDOUT, emit_json, human_stream
+
+    frictions = _parse_numbers(a.friction, "--friction", positive=False)
+    masses = _parse_numbers(a.mass, "--mass", positive=True)
+    if a.trials < 1:
+        raise ValueError(f"--trials: expected at least 1, got {a.trials}")
+    if a.workers < 1:
+        raise ValueError(f"--workers: expected at least 1, got {a.workers}")
+    if a.k_ri is not None:
+        check_k_ri(a.k_ri, masses)
+    out = human_stream(a.json)
+    say = (lambda s: print(s, file=out, flush=True))
+    policy, _ = learn_for_bench("funnel", seed=a.seed, bags=a.bags, say=say)
+    res = bench_low_gravity(policy, frictions, masses, trials=a.trials, seed=a.seed, workers=a.workers,
+                            max_time=a.max_time, say=say, k_ri=a.k_ri)
+    print(format_table(res), file=out)
+    if a.json == STDOUT:
+        emit_json(res, STDOUT, indent=1)
+    elif a.json:
+        write_json(res, a.json)
+        print(f"wrote {a.json}", file=out)
+    if a.plot:
+        plot_result(res, a.plot)
+        print(f"wrote {a.plot}", file=out)
+    return 0

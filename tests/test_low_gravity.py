@@ -1,0 +1,167 @@
+"""The low-gravity controller (eq. 2.6): apparent inertia on the real PyBullet arm, the stability bound of
+K_RI (model and refusal at configure), the floating funnel and its pose."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pybullet
+import pytest
+
+from lmc_control.low_gravity import (ContactForceController, apparent_inertia, closed_loop_radius, k_ri_bound,
+                                     rigid_k_ri_bound)
+from lmc_control.runner import PolicyRunner
+from lmc_msgs_py.policy import new_policy, validate_policy
+from lmc_sim_bridge.physics import World
+from lmc_sim_bridge.worlds import get_world
+from lmc_sim_bridge.worlds.floating import goal_in_object
+
+
+def _phase(**gains):
+    eye = np.eye(3)
+    return {"name": "lg", "kind": "lmc", "controller": "low_gravity",
+            "force_gains": {"engage_force": 0.0, "force": 0.0, "damping_orthogonal": 0.0, **gains},
+            "translation": {"desired_direction": [0.0, 0.0, -1.0], "speed": 0.0, "compliant_axes": [],
+                            "stiffness": np.zeros((3, 3)).tolist(), "damping": (20 * eye).tolist()},
+            "rotation": {"desired_direction": None, "speed": 0.0, "compliant_axes": [],
+                         "stiffness": (20 * eye).tolist(), "damping": (2 * eye).tolist()},
+            "pitch": None}
+
+
+def _cartesian_mass(robot, axis):
+    """1 / (e^T J_v M^-1 J_v^T e) at the robot's state: the TCP's mass along ``axis`` for a pure force."""
+    c = robot.world.client
+    q = [float(v) for v in robot.state().q]
+    M = np.array(c.calculateMassMatrix(robot.body, q))
+    Jl = np.array(robot._Jl)
+    e = np.asarray(axis, float)
+    return 1.0 / float(e @ Jl @ np.linalg.solve(M, Jl.T) @ e)
+
+
+def _push_and_measure(k_ri, force=2.0, cycles=6):
+    """Push the tool along world x with a known force (an external force on the tool link, which the F/T
+    sensor sees) under the low-gravity law with W = z; returns (apparent mass F / a, Cartesian mass), kg.
+
+    The acceleration is the change of the TCP velocity from the end of the first control cycle (the law has
+    seen the force once) to the end of the last, ``cycles`` 2 ms cycles after the push began.
+    """
+    with World("free") as sim:
+        robot = sim.robots[0]
+        spec = sim.spec
+        robot.reset(np.array(spec.start.center, float), np.array(spec.start.quat_xyzw, float))
+        lam = _cartesian_mass(robot, (1.0, 0.0, 0.0))
+        phase = _phase(k_ri=k_ri, object_mass=1e-3 if k_ri >= 1 else None)
+        # no rotational gains: the law's wrench is a pure force at the TCP, which is what Λ is the mass for
+        phase["rotation"]["stiffness"] = phase["rotation"]["damping"] = np.zeros((3, 3)).tolist()
+        ctrl = ContactForceController(phase)
+        s = robot.state()
+        ctrl.reset(s.position_world, s.quat_xyzw, sim.t)
+        marks = []
+        for _ in range(cycles):  # the lockstep protocol: one command per state, two 1 ms steps each
+            s = robot.state()
+            w = ctrl.update(sim.t, s.position_world, s.quat_xyzw, s.linear_velocity_world,
+                            s.angular_velocity_world, s.force_world, s.torque_world)
+            robot.set_wrench_command(w)
+            for _ in range(2):
+                sim.client.applyExternalForce(robot.body, robot.tool_link, [force, 0.0, 0.0],
+                                              [float(v) for v in robot.tcp_position], pybullet.WORLD_FRAME)
+                sim.step(1)
+            marks.append((sim.t, float(robot.state().linear_velocity_world[0])))
+        (t1, v1), (t2, v2) = marks[1], marks[-1]
+        return force / ((v2 - v1) / (t2 - t1)), lam
+
+
+def test_a_known_force_on_the_tool_meets_the_inertia_reduced_by_one_plus_k_ri():
+    measured0, lam = _push_and_measure(0.0)
+    # without feedback the arm answers with its own Cartesian mass
+    assert measured0 == pytest.approx(lam, rel=0.10)
+    for k_ri in (1.0, 3.0):
+        measured, _ = _push_and_measure(k_ri)
+        expected = apparent_inertia(lam, k_ri)
+        assert measured == pytest.approx(expected, rel=0.10), (k_ri, measured, expected)
+
+
+def test_stability_bound_rigid_limit_and_rate():
+    # rigid contact: 1 against a fixed world, 1 + Λ/m against a free object of mass m
+    assert rigid_k_ri_bound(3.0) == 1.0
+    assert rigid_k_ri_bound(3.0, 2.0) == pytest.approx(2.5)
+    # a very stiff, well damped contact sampled slowly looks rigid to the loop
+    k = 1e9
+    c = 2 * 0.7 * math.sqrt(k * 3.0)
+    assert k_ri_bound(100.0, 3.0, k, None, c) == pytest.approx(1.0, rel=0.05)
+    assert k_ri_bound(100.0, 3.0, k, 2.0, c) == pytest.approx(2.5, rel=0.05)
+    # a softer contact: the faster the loop, the larger the stable gain
+    k = 1e5
+    c = 2 * 0.2 * math.sqrt(k * 3.0)
+    bounds = [k_ri_bound(rate, 3.0, k, None, c) for rate in (250.0, 500.0, 1000.0, 2000.0)]
+    assert all(b2 > b1 for b1, b2 in zip(bounds, bounds[1:]))
+    kb = bounds[1]
+    assert closed_loop_radius(0.95 * kb, 500.0, 3.0, k, None, c) < 1.0 < closed_loop_radius(1.05 * kb, 500.0,
+                                                                                             3.0, k, None, c)
+
+
+def test_an_unstable_k_ri_is_refused_at_configure_naming_the_bound():
+    ok = validate_policy(new_policy([_phase(k_ri=0.9)]))
+    PolicyRunner(ok)
+    bad = validate_policy(new_policy([_phase(k_ri=1.2)]))
+    with pytest.raises(ValueError) as exc:
+        PolicyRunner(bad)
+    msg = str(exc.value)
+    assert "\n" not in msg and "phases[0]" in msg and "k_ri" in msg and "k_ri < 1" in msg and "500 Hz" in msg
+    soft = validate_policy(new_policy([_phase(k_ri=20.0, contact_stiffness=1e5, contact_damping=220.0,
+                                              apparent_mass=3.0, loop_rate=250.0)]))
+    with pytest.raises(ValueError, match=r"unstable at 250 Hz; expected k_ri < \d"):
+        PolicyRunner(soft)
+
+
+def test_floating_funnel_stands_still_moves_when_pushed_and_reports_its_pose():
+    spec = get_world("floating_funnel", mass=1.0, table_friction=0.005)
+    with World(spec) as sim:
+        sim.robots[0].reset(np.array(spec.start.center, float), np.array(spec.start.quat_xyzw, float))
+        p0, q0 = sim.object_pose()
+        assert np.allclose(p0, spec.geometry["hole_center"], atol=1e-4)
+        sim.step(300)
+        p1, _ = sim.object_pose()
+        assert np.linalg.norm(np.subtract(p1, p0)) < 1e-4  # resting on the table
+        bid = sim.moving_ids[0]
+        for _ in range(300):  # 1 N along +y for 0.3 s on 1 kg with friction 0.005: it slides
+            sim.client.applyExternalForce(bid, -1, [0.0, 1.0, 0.0], [0.0, 0.0, 0.0], pybullet.LINK_FRAME)
+            sim.step(1)
+        p2, q2 = sim.object_pose()
+        a = (1.0 - 0.005 * 9.81 * 1.0) / 1.0
+        assert p2[1] - p0[1] == pytest.approx(0.5 * a * 0.3 ** 2, rel=0.15)
+        inside = np.array([p2[0], p2[1], p2[2] - 0.02])
+        assert goal_in_object(spec, inside, p2, 0.0)
+        assert not goal_in_object(spec, inside, p0, 0.0) or abs(p2[1] - p0[1]) < spec.geometry["hole_half"]
+    with World(get_world("floating_funnel", table_friction=0.3)) as sim:
+        sim.robots[0].reset(np.array(spec.start.center, float), np.array(spec.start.quat_xyzw, float))
+        bid = sim.moving_ids[0]
+        p0, _ = sim.object_pose()
+        for _ in range(300):  # the same push cannot overcome 0.3 x 2 kg x g
+            sim.client.applyExternalForce(bid, -1, [0.0, 1.0, 0.0], [0.0, 0.0, 0.0], pybullet.LINK_FRAME)
+            sim.step(1)
+        assert np.linalg.norm(np.subtract(sim.object_pose()[0], p0)) < 2e-4
+
+
+@pytest.mark.ros
+def test_sim_node_publishes_the_object_pose(tmp_path):
+    from geometry_msgs.msg import PoseStamped
+
+    from lmc.procs import NodeGroup
+    from lmc.ros_client import RosClient
+
+    client = RosClient("test_object_pose")
+    try:
+        got = []
+        client.node.create_subscription(PoseStamped, "/object_pose", got.append, 10)
+        with NodeGroup(log_dir=tmp_path) as group:
+            group.start("sim", "sim", {"world": "floating_funnel"})
+            client.wait_for(lambda: len(got) >= 5, 60, "object_pose messages", check=group.check_alive)
+        msg = got[-1]
+        hole = get_world("floating_funnel").geometry["hole_center"]
+        p = msg.pose.position
+        assert msg.header.frame_id == "world"
+        assert np.linalg.norm(np.subtract([p.x, p.y, p.z], hole)) < 2e-3  # the funnel stands where it was put
+        assert got[-1].header.stamp != got[0].header.stamp  # one per feedback set, stamped with sim time
+    finally:
+        client.close()
