@@ -39,7 +39,7 @@ from lmc_msgs_py.rotations import orientation_error, quat_normalize, rotate_worl
 
 __all__ = ["DEFAULT_EXECUTION", "REASONS", "LMCController", "admitted_fraction", "advance_orientation",
            "advance_position", "execution_params", "goal_reached", "is_stall_sample", "motion_gains",
-           "saturate_wrench"]
+           "saturate_wrench", "stall_or_timeout"]
 
 
 # ------------------------------------------------------------------------------------------- functions
@@ -174,6 +174,35 @@ def goal_reached(position_world, progress, params, direction=None):
     return params["goal_distance"] is not None and progress >= params["goal_distance"]
 
 
+def stall_or_timeout(t, stalled_now, stall_since, phase_time, params):
+    """Why a phase ends short of its goal: ``stalled`` once stall samples have lasted ``params["stall_time"]``
+    s without a break, ``timeout`` once ``phase_time`` reaches ``params["timeout"]``.
+
+    Parameters
+    ----------
+    t : float
+        Now, s.
+    stalled_now : bool
+        This sample looks stalled.
+    stall_since : float or None
+        When the current run of stall samples began (None: not stalled at the previous sample).
+    phase_time : float
+        s in the phase.
+    params : dict
+        :func:`execution_params`.
+
+    Returns
+    -------
+    reason : str or None
+    stall_since : float or None
+        To pass in at the next sample.
+    """
+    since = (t if stall_since is None else stall_since) if stalled_now else None
+    if since is not None and t - since >= params["stall_time"]:
+        return "stalled", since
+    return ("timeout" if phase_time >= params["timeout"] else None), since
+
+
 def saturate_wrench(wrench, force_limit, torque_limit):
     """Scale force and torque of a wrench (shape (6,)) to their limits; returns (wrench, saturated)."""
     f, sf = saturate(wrench[:3], force_limit)
@@ -258,17 +287,10 @@ class LMCController:
             self.progress = float(self.trans["direction"] @ (np.asarray(position) - self._start))
         if goal_reached(position, self.progress, p, self.trans["direction"]):
             return "goal"
-        if is_stall_sample(np.linalg.norm(linear_velocity), np.linalg.norm(angular_velocity),
-                           np.linalg.norm(force), np.linalg.norm(torque), self._taut(), p):
-            if self._stall_since is None:
-                self._stall_since = t
-            if t - self._stall_since >= p["stall_time"]:
-                return "stalled"
-        else:
-            self._stall_since = None
-        if self.phase_time >= p["timeout"]:
-            return "timeout"
-        return None
+        stalled = is_stall_sample(np.linalg.norm(linear_velocity), np.linalg.norm(angular_velocity),
+                                  np.linalg.norm(force), np.linalg.norm(torque), self._taut(), p)
+        reason, self._stall_since = stall_or_timeout(t, stalled, self._stall_since, self.phase_time, p)
+        return reason
 
     def update(self, t, position, quat_xyzw, linear_velocity, angular_velocity, force, torque,
                force_ff=None, torque_ff=None):

@@ -40,7 +40,7 @@ from scipy.linalg import expm
 from lmc_control.execution import execution_params
 from lmc_control.force_control import PIForce, force_error, selection_matrix
 from lmc_control.impedance import check_gain, impedance_torque, saturate
-from lmc_control.lmc_controller import goal_reached
+from lmc_control.lmc_controller import goal_reached, stall_or_timeout
 from lmc_msgs_py.rotations import quat_normalize
 
 __all__ = ["CONTROLLER_TYPES", "DEFAULT_FORCE_GAINS", "ContactForceController", "apparent_inertia",
@@ -338,17 +338,10 @@ class ContactForceController:
         progress = float(np.linalg.norm(W @ (np.asarray(position) - self._start)))
         if goal_reached(position, progress, p, self.gains["force_desired"] / max(self.gains["force"], 1e-12)):
             return "goal"
-        in_contact = float(np.linalg.norm(force)) >= p["contact_force"]
-        if in_contact and float(np.linalg.norm(linear_velocity)) < p["stall_speed"]:
-            if self._stall_since is None:
-                self._stall_since = t
-            if t - self._stall_since >= p["stall_time"]:
-                return "stalled"
-        else:
-            self._stall_since = None
-        if self.phase_time >= p["timeout"]:
-            return "timeout"
-        return None
+        stalled = (float(np.linalg.norm(force)) >= p["contact_force"]
+                   and float(np.linalg.norm(linear_velocity)) < p["stall_speed"])
+        reason, self._stall_since = stall_or_timeout(t, stalled, self._stall_since, self.phase_time, p)
+        return reason
 
     def update(self, t, position, quat_xyzw, linear_velocity, angular_velocity, force, torque, **_ff):
         """One control step; arguments as :meth:`LMCController.update` (world frame, SI units).
