@@ -592,9 +592,10 @@ def _dispatch(argv):
     if not getattr(a, "func", None):
         parser.print_help()
         return 2
-    if getattr(a, "json", None) == STDOUT:  # the JSON is the output: no progress bars beside it
-        from lmc import progress
+    from lmc import progress
 
+    json_to_stdout = getattr(a, "json", None) == STDOUT  # the JSON is the output: no progress bars beside it
+    if json_to_stdout:
         progress.quiet()
     try:
         check_outputs(a)
@@ -602,6 +603,9 @@ def _dispatch(argv):
     except known_errors() + (OSError,) as exc:
         print(f"lmc {a.command}: error: {_error_text(exc)}", file=sys.stderr)
         return 2
+    finally:
+        if json_to_stdout:  # main() called in process (tests, scripts): the next command decides afresh
+            progress.quiet(False)
 
 
 if __name__ == "__main__":

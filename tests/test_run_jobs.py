@@ -42,6 +42,7 @@ def test_serial_pool_and_dask_agree_trial_by_trial(jobs):
 
 
 def test_no_bar_where_no_person_watches(monkeypatch):
+    monkeypatch.setattr(progress, "_QUIET", [])  # whatever ran before in this process
     monkeypatch.setattr(sys, "stderr", io.StringIO())  # not a terminal
     assert not progress.active()
     with progress.bar(10, "x") as b:
