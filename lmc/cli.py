@@ -12,6 +12,7 @@ way: every node it started is stopped, an open bag is closed, one line says so, 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import sys
@@ -152,6 +153,28 @@ def _cmd_plot_demo(a):
     return 0
 
 
+def parse_vec3(text, option):
+    """``"x,y,z"`` as 3 finite floats, or ValueError naming ``option``."""
+    try:
+        v = [float(x) for x in str(text).split(",")]
+    except ValueError:
+        v = []
+    if len(v) != 3 or not all(math.isfinite(x) for x in v):
+        raise ValueError(f"{option}: expected 3 numbers x,y,z (m, tool frame), got {text!r}")
+    return v
+
+
+def parse_centre(text, option):
+    """A centre of compliance from the command line: ``tooltip``, ``wrist`` or ``x,y,z``."""
+    if text in ("tooltip", "wrist"):
+        return text
+    try:
+        return parse_vec3(text, option)
+    except ValueError:
+        raise ValueError(f"{option}: expected tooltip, wrist or 3 numbers x,y,z (m, tool frame), got "
+                         f"{text!r}") from None
+
+
 def _add_learn(sub):
     p = sub.add_parser("learn", help="learn an LMC policy (directions, compliant axes, stiffness) from bags",
                        description="Learn desired directions, compliant axes and stiffness from pose + wrench "
@@ -173,6 +196,12 @@ def _add_learn(sub):
                         "thesis' BIC count if plausible (bic), or "
                         "nothing (fail, exit 2); the policy "
                         "is marked undetermined and the executor refuses it unless allow_undetermined is set")
+    p.add_argument("--centre-of-compliance", default="tooltip", metavar="tooltip|wrist|X,Y,Z",
+                   help="the point the policy's gains and goals refer to: the TCP (tooltip, default), the wrist "
+                        "(flange; where the bag's F/T frame sits, or --wrist-offset) or an offset from the TCP "
+                        "(m, tool frame)")
+    p.add_argument("--wrist-offset", default=None, metavar="X,Y,Z",
+                   help="TCP -> wrist in the tool frame, m (default: the bag's F/T sensor frame)")
     add_json_option(p, "the confidence per phase ({\"phases\": [{\"translation\": {\"n_axes\", \"p_n_axes\", "
                        "\"direction_cone_deg\", ...}, \"rotation\": {...}}]})")
     _add_force(p, "the policy file, the --json file and the lmc_*.png plots")
@@ -187,7 +216,10 @@ def _cmd_learn(a):
 
     res = learn_from_bags(a.bags, a.output, phases=parse_phase_count(a.phases, "--phases"),
                           pose_topic=a.pose_topic, wrench_topic=a.wrench_topic, plot_dir=a.plot,
-                          stiffness=a.stiffness, rot_stiffness=a.rot_stiffness, when_unsure=a.when_unsure)
+                          stiffness=a.stiffness, rot_stiffness=a.rot_stiffness, when_unsure=a.when_unsure,
+                          centre_of_compliance=parse_centre(a.centre_of_compliance, "--centre-of-compliance"),
+                          wrist_offset=None if a.wrist_offset is None else parse_vec3(a.wrist_offset,
+                                                                                     "--wrist-offset"))
     out = human_stream(a.json)
     print(res.summary, file=out)
     print(f"wrote {res.policy_path}", file=out)

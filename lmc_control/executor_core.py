@@ -26,7 +26,9 @@ from lmc_control.execution import parse_overrides
 from lmc_control.runner import PolicyRunner
 from lmc_control.safety import FAULT, OK, STOP, ZERO, Watchdog
 from lmc_control.velocity import check_damping, check_interface, controller_damping, velocity_reference
-from lmc_msgs_py.frames import FramePoses, wrench_to_tcp_world
+from lmc_msgs_py.frames import (FramePoses, centre_offset, command_at_tcp, state_at_centre,
+                                 wrench_to_tcp_world)
+from lmc_msgs_py.rotations import quat_to_matrix
 from lmc_msgs_py.names import FT_WRENCH, TCP_POSE, TCP_TWIST, WORLD_FRAME
 from lmc_msgs_py.policy import load_policy
 
@@ -44,9 +46,46 @@ SETTINGS = {
     "execution": ("", "YAML mapping overriding the policy's execution settings, e.g. '{leash: 0.01}'"),
     "command_interface": ("wrench", "what the robot takes: wrench (wrench_command, eq. 2.3) or velocity "
                                     "(twist_command, eq. 2.4; every phase's damping positive definite)"),
+    "wrist_offset": ([0.0, 0.0, 0.0], "TCP -> wrist (flange, F/T sensor origin) in the tool frame, x y z m, for "
+                                      "a policy whose centre_of_compliance is wrist; all zeros = the origin of "
+                                      "ft_wrench's frame (its pose on ft_sensor_pose)"),
 }
 """The executor node's parameters, ``name: (default, description)``: what :meth:`ExecutorCore.from_settings`
 takes (``rate`` and ``lockstep`` are the node's, checked here too)."""
+
+
+def policy_centre(policy, wrist_offset=None):
+    """The one centre of compliance of a policy's phases and the checked wrist offset.
+
+    Parameters
+    ----------
+    policy : dict
+        A validated lmc-policy/1 dict.
+    wrist_offset : sequence of 3 floats, optional
+        TCP -> wrist, tool frame, m.
+
+    Returns
+    -------
+    centre : str or tuple
+        ``"tooltip"``, ``"wrist"`` or the offset (3 floats, m, tool frame).
+    wrist_offset : array, shape (3,), or None
+
+    Raises
+    ------
+    ValueError
+        Phases with different centres (one run moves one point), or a bad ``wrist_offset``.
+    """
+    centres = []
+    for ph in policy["phases"]:
+        c = ph.get("centre_of_compliance", "tooltip")
+        c = c if isinstance(c, str) else tuple(float(v) for v in c)
+        if c not in centres:
+            centres.append(c)
+    if len(centres) > 1:
+        raise ValueError(f"centre_of_compliance: expected one centre for all phases, got {centres}")
+    if wrist_offset is not None:
+        wrist_offset = centre_offset("wrist", wrist_offset)
+    return centres[0], wrist_offset
 
 
 class ExecutorCore:
@@ -89,8 +128,10 @@ class ExecutorCore:
     """
 
     def __init__(self, policy, *, max_force=50.0, stale_timeout=0.05, startup_timeout=1.0, frame="world",
-                 lockstep=False, controller_factory=None, command_interface="wrench", warn=None, **overrides):
+                 lockstep=False, controller_factory=None, command_interface="wrench", warn=None,
+                 wrist_offset=None, **overrides):
         self.runner = PolicyRunner(policy, controller_factory, **overrides)
+        self.centre, self.wrist_offset = policy_centre(policy, wrist_offset)
         self.command_interface = check_interface(command_interface)
         self._damping = None  # per phase (D_f, D_o), checked positive definite, in velocity mode
         if command_interface == "velocity":
@@ -143,9 +184,13 @@ class ExecutorCore:
             if not settings["rate"] > 0 or not settings["max_force"] > 0 or settings["stale_timeout"] < 0:
                 raise ValueError("rate and max_force must be > 0, stale_timeout >= 0")
             overrides = parse_overrides(settings["execution"])
+            wrist = [float(v) for v in settings.get("wrist_offset") or []]
+            if len(wrist) != 3:
+                raise ValueError(f"wrist_offset: expected 3 numbers x y z (m, tool frame), got {wrist}")
+            wrist = wrist if any(wrist) else None
             return cls(load_policy(path), max_force=settings["max_force"], stale_timeout=settings["stale_timeout"],
                        startup_timeout=settings["startup_timeout"], frame=settings["frame"],
-                       lockstep=settings["lockstep"],
+                       lockstep=settings["lockstep"], wrist_offset=wrist,
                        command_interface=settings.get("command_interface", "wrench"), warn=warn, **overrides)
         except Exception as exc:  # noqa: BLE001 -- any failure is a refusal that names the file
             text = " ".join(str(exc).split())
@@ -237,6 +282,17 @@ class ExecutorCore:
         w = wrench_to_tcp_world(np.concatenate([force, torque]), pose[0], pose[1], position_tcp)
         return w[:3], w[3:]
 
+    def _centre_tool(self, position_tcp, quat_tcp):
+        """TCP -> centre of compliance, tool frame (m); None when the wrist is asked for and not known."""
+        if self.centre != "wrist" or self.wrist_offset is not None:
+            return centre_offset(self.centre, self.wrist_offset)
+        if self._in_frame() or not self.frames.knows(self.wrench_frame):
+            return None
+        pose = self.frames.pose(self.wrench_frame, self.feedback[FT_WRENCH][0])
+        if pose is None:
+            return None
+        return quat_to_matrix(np.asarray(quat_tcp, float)).T @ (np.asarray(pose[0], float) - position_tcp)
+
     def _verdict(self, now):
         v = self.watchdog.check(now)
         if v.action == OK and self.lockstep and self.stale_timeout:
@@ -283,13 +339,23 @@ class ExecutorCore:
             return ZERO_WRENCH.copy()
         force, torque = wrench
         t = stamp if t is None else float(t)
+        r_tool = self._centre_tool(position, quat)
+        if r_tool is None:
+            self.watchdog.latch(FAULT, "centre_of_compliance 'wrist': the wrist's pose is not known; expected "
+                                       "the executor's wrist_offset or ft_wrench in the F/T sensor frame with "
+                                       "its pose (ft_sensor_pose)")
+            self.state = "fault"
+            return ZERO_WRENCH.copy()
         try:
+            # the controllers act on the centre of compliance; the robot takes the command at the TCP
+            p_c, lin_c, torque_c = state_at_centre(position, quat, lin, ang, force, torque, r_tool)
             if self.state == "waiting":
-                self.runner.reset(position, quat, t)
+                self.runner.reset(p_c, quat, t)
                 self.state = "running"
-            w = self.runner.update(t, position, quat, lin, ang, force, torque)
+            w = self.runner.update(t, p_c, quat, lin_c, ang, force, torque_c)
             if self._damping is not None:
-                w = velocity_reference(w, lin, ang, force, torque, *self._damping[self.runner.phase])
+                w = velocity_reference(w, lin_c, ang, force, torque_c, *self._damping[self.runner.phase])
+            w = command_at_tcp(w, quat, r_tool, "wrench" if self._damping is None else "twist")
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
             self.watchdog.latch(FAULT, f"controller failed: {exc}")
             self.state = "fault"

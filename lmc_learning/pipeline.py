@@ -7,6 +7,7 @@ from pathlib import Path
 from lmc_learning.lmc import LMCLearner
 from lmc_learning.multiphase import learn_multiphase
 from lmc_msgs_py.bags import expand_bag_paths, read_demos
+from lmc_msgs_py.demo import demo_at_centre
 from lmc_learning.preprocess import LearningError
 from lmc_msgs_py.policy import policy_undetermined, save_policy
 
@@ -75,7 +76,8 @@ def confidence_report(policy) -> dict:
 
 
 def learn_from_bags(bags, output, *, phases=1, pose_topic=None, wrench_topic=None, plot_dir=None,
-                    stiffness=None, rot_stiffness=None, **learner_params) -> LearnResult:
+                    stiffness=None, rot_stiffness=None, centre_of_compliance="tooltip", wrist_offset=None,
+                    **learner_params) -> LearnResult:
     """Read bags, learn an LMC policy, validate and write it (YAML, ``lmc-policy/1``).
 
     Parameters
@@ -93,11 +95,18 @@ def learn_from_bags(bags, output, *, phases=1, pose_topic=None, wrench_topic=Non
         Where to write PNGs of what was learned.
     stiffness, rot_stiffness : float, optional
         N/m and N m/rad on the non-compliant axes (LMCLearner defaults when None).
+    centre_of_compliance : str or sequence of 3 floats
+        The point the policy's gains and goals refer to: ``"tooltip"`` (the TCP), ``"wrist"`` or an offset
+        from the TCP (m, tool frame); the demonstrations are moved there before learning
+        (:func:`lmc_msgs_py.demo.demo_at_centre`) and every phase carries it.
+    wrist_offset : sequence of 3 floats, optional
+        TCP -> wrist, tool frame, m (default: where each bag's F/T sensor frame sits).
     **learner_params
         Passed to :class:`~lmc_learning.lmc.LMCLearner`.
     """
     paths = expand_bag_paths(bags)
-    demos = read_demos(paths, pose_topic=pose_topic, wrench_topic=wrench_topic)
+    demos = [demo_at_centre(d, centre_of_compliance, wrist_offset)
+             for d in read_demos(paths, pose_topic=pose_topic, wrench_topic=wrench_topic)]
     if stiffness is not None:
         learner_params["stiffness"] = float(stiffness)
     if rot_stiffness is not None:
@@ -119,6 +128,15 @@ def learn_from_bags(bags, output, *, phases=1, pose_topic=None, wrench_topic=Non
         _count_read_drops(learner, demos)
         policy = learner.to_policy(name="lmc", bags=[str(p) for p in paths])
         summary = learner.summary()
+    if centre_of_compliance != "tooltip":
+        centre = (centre_of_compliance if isinstance(centre_of_compliance, str)
+                  else [float(v) for v in centre_of_compliance])
+        for ph in policy["phases"]:
+            ph["centre_of_compliance"] = centre
+        offsets = sorted({tuple(round(float(v), 4) for v in d.meta.get("centre_offset_tool", (0, 0, 0)))
+                          for d in demos})
+        summary = (f"centre of compliance {centre} (TCP -> centre, tool frame, m: "
+                   f"{'; '.join(' '.join(f'{v:+.4f}' for v in o) for o in offsets)})\n{summary}")
     summary = f"{reading_summary(demos)}\n{summary}"
     path = save_policy(policy, output)
     plots = []

@@ -258,12 +258,16 @@ def _wrench_rows_tcp_world(raw, wconns, frame_pose_conns, tp, pose, path):
     unknown : dict
         {frame: rows left out} for the frames without a pose topic.
     frames_seen : list of str
+    offsets_tool : dict
+        {frame: [x, y, z]}: the median offset of each posed frame's origin from the TCP, tool frame, m (where
+        the sensor sits on the tool; a wrist centre of compliance is there).
     """
     from .frames import interpolate_poses, is_world, pose_topic_of, wrench_to_tcp_world
+    from .rotations import quat_to_matrix
     st, vals, row_frames = _decode_rows(raw, wconns, path)
     frame_arr = np.asarray(row_frames, dtype=object)
     keep = np.ones(len(st), dtype=bool)
-    unknown = {}
+    unknown, offsets = {}, {}
     for fr in sorted(set(row_frames)):
         if is_world(fr):
             continue
@@ -282,9 +286,12 @@ def _wrench_rows_tcp_world(raw, wconns, frame_pose_conns, tp, pose, path):
         t0 = int(tp[0])
         ts = (st[rows] - t0) / NS  # float seconds near 0: nanosecond stamps as floats would lose precision
         at = interpolate_poses((tf - t0) / NS, fpose, ts)
-        tcp = interpolate_poses((tp - t0) / NS, pose, ts)[:, :3]
+        tcp_pose = interpolate_poses((tp - t0) / NS, pose, ts)
+        tcp = tcp_pose[:, :3]
         vals[rows] = wrench_to_tcp_world(vals[rows], at[:, :3], at[:, 3:], tcp)
-    return st[keep], vals[keep], unknown, sorted(set(row_frames))
+        R_tcp = np.stack([quat_to_matrix(q) for q in tcp_pose[:, 3:]])
+        offsets[fr] = np.median(np.einsum("nji,nj->ni", R_tcp, at[:, :3] - tcp), axis=0).tolist()
+    return st[keep], vals[keep], unknown, sorted(set(row_frames)), offsets
 
 
 def _hold(t_src_ns, values, t_ns):
@@ -319,7 +326,8 @@ def read_demo(bag_path, pose_topic=None, wrench_topic=None, intent_topic=None, p
         (samples dropped for NaN/inf, all topics), ``dropped_nan_by_topic``, ``dropped_repeated`` (messages
         sent twice, same stamp and values), ``dropped_repeated_by_topic``, ``n_wrench``, ``rate_hz`` (pose
         rate), ``wrench_frames`` (the frames the wrench was recorded in), ``dropped_unknown_frame`` and
-        ``dropped_unknown_frame_by_frame`` (wrench samples in a frame without a pose topic).
+        ``dropped_unknown_frame_by_frame`` (wrench samples in a frame without a pose topic),
+        ``wrench_frame_offsets_tool`` ({frame: [x, y, z]}, where each such frame sits from the TCP, tool frame).
 
     Raises
     ------
@@ -349,8 +357,8 @@ def read_demo(bag_path, pose_topic=None, wrench_topic=None, intent_topic=None, p
         tp, pose, dropped[ptopic], repeated[ptopic] = _read_stamped(raw, pconns, path)
         if len(tp) == 0:
             raise BagError(f"{path}: pose topic {ptopic} has no finite message")
-        tw, wrench, unknown_frames, wrench_frames = _wrench_rows_tcp_world(raw, wconns, frame_pose_conns, tp,
-                                                                           pose, path)
+        tw, wrench, unknown_frames, wrench_frames, frame_offsets = _wrench_rows_tcp_world(
+            raw, wconns, frame_pose_conns, tp, pose, path)
         if unknown_frames and len(tw) == 0:
             raise BagError(f"{path}: topic {wtopic} is in frame(s) {sorted(unknown_frames)}, expected 'world' or "
                            f"a frame F whose pose the bag holds (topic /F_pose, PoseStamped in world)")
@@ -398,7 +406,7 @@ def read_demo(bag_path, pose_topic=None, wrench_topic=None, intent_topic=None, p
             "dropped_nan_by_topic": dropped, "dropped_repeated": sum(repeated.values()),
             "dropped_repeated_by_topic": repeated, "n_wrench": int(len(tw)), "rate_hz": float(rate),
             "wrench_frames": wrench_frames, "dropped_unknown_frame": int(sum(unknown_frames.values())),
-            "dropped_unknown_frame_by_frame": unknown_frames}
+            "dropped_unknown_frame_by_frame": unknown_frames, "wrench_frame_offsets_tool": frame_offsets}
     return Demo(t=t, position_world=pose[:, :3], quat_xyzw=pose[:, 3:7], force_world=wrench_on_pose[:, :3],
                 torque_world=wrench_on_pose[:, 3:], intent_world=intent, phase=phase, name=str(path),
                 meta=meta)

@@ -30,7 +30,7 @@ from . import names
 from .rotations import cross_tuple, quat_multiply_tuple, quat_to_matrix, quat_to_matrix_tuple
 
 __all__ = [
-    "FT_SENSOR", "FramePoses", "frame_of_pose_topic", "interpolate_poses", "is_world", "pose_topic_of",
+    "CENTRES", "FT_SENSOR", "FramePoses", "centre_offset", "command_at_tcp", "state_at_centre", "frame_of_pose_topic", "interpolate_poses", "is_world", "pose_topic_of",
     "robot_frame", "sensor_pose", "sensor_pose_tuple", "tcp_world_to_frame", "tcp_world_to_frame_tuple",
     "twist_in_frame", "wrench_in_frame", "wrench_to_tcp_world",
 ]
@@ -39,6 +39,9 @@ FT_SENSOR = "ft_sensor"
 """Name of a robot's F/T sensor frame (prefixed by the robot namespace: ``robot1/ft_sensor``)."""
 
 _POSE_SUFFIX = "_pose"
+
+CENTRES = ("tooltip", "wrist")
+"""Named centres of compliance: the TCP itself, or the wrist (the flange side of the F/T sensor)."""
 
 
 # ----------------------------------------------------------------------------------------------- names
@@ -117,6 +120,121 @@ def twist_in_frame(twist_a, R_b_a, p_b_a):
     w = np.einsum("...ij,...j->...i", R, t[..., 3:])
     v = np.einsum("...ij,...j->...i", R, t[..., :3]) + np.cross(np.broadcast_to(p, w.shape), w)
     return np.concatenate([v, w], axis=-1)
+
+
+def centre_offset(value, wrist_offset=None):
+    """The offset of a centre of compliance from the TCP, tool frame.
+
+    Parameters
+    ----------
+    value : str or sequence of 3 floats
+        ``"tooltip"`` (the TCP), ``"wrist"``, or the offset itself (m, tool frame).
+    wrist_offset : array, shape (3,), optional
+        TCP -> wrist (flange / F/T sensor origin), tool frame, m; needed for ``"wrist"``.
+
+    Returns
+    -------
+    r_tool : array, shape (3,)
+        TCP -> centre, tool frame, m.
+
+    Raises
+    ------
+    ValueError
+        ``value`` is none of the above, or ``"wrist"`` without a ``wrist_offset``.
+    """
+    if isinstance(value, str):
+        if value == "tooltip":
+            return np.zeros(3)
+        if value == "wrist":
+            if wrist_offset is None:
+                raise ValueError("centre_of_compliance 'wrist': the wrist's offset from the TCP is not known; "
+                                 "expected a wrist_offset (3 numbers, m, tool frame) or the F/T sensor's pose")
+            r = np.asarray(wrist_offset, dtype=float)
+            if r.shape != (3,) or not np.all(np.isfinite(r)):
+                raise ValueError(f"wrist_offset: expected 3 finite numbers (m, tool frame), got {wrist_offset!r}")
+            return r
+    elif not isinstance(value, (bytes, dict)):
+        try:
+            r = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            r = None
+        if r is not None and r.shape == (3,) and np.all(np.isfinite(r)):
+            return r
+    raise ValueError(f"centre_of_compliance: expected 'tooltip', 'wrist' or 3 numbers (m, tool frame), got "
+                     f"{value!r:.80}")
+
+
+def _rotate(quat_xyzw, r_tool):
+    """``R(q) r`` for one quaternion (4,) or many (n, 4); returns shape (3,) or (n, 3)."""
+    q = np.asarray(quat_xyzw, dtype=float)
+    if q.ndim == 1:
+        return quat_to_matrix(q) @ r_tool
+    return np.einsum("nij,j->ni", np.stack([quat_to_matrix(qi) for qi in q]), r_tool)
+
+
+def state_at_centre(position, quat_xyzw, linear_velocity, angular_velocity, force, torque, r_tool):
+    """The TCP's state moved to a centre of compliance rigidly attached to the tool.
+
+    Parameters
+    ----------
+    position : array, shape (3,) or (n, 3)
+        TCP position, world, m.
+    quat_xyzw : array, shape (4,) or (n, 4)
+        TCP orientation (tool frame in world), (x, y, z, w).
+    linear_velocity, angular_velocity : array, shape (3,) or (n, 3)
+        TCP velocity (m/s) and angular velocity (rad/s), world axes.
+    force, torque : array, shape (3,) or (n, 3)
+        Wrench on the tool, world axes, torque about the TCP (N, N m).
+    r_tool : array, shape (3,)
+        TCP -> centre, tool frame, m (:func:`centre_offset`).
+
+    Returns
+    -------
+    position, linear_velocity, torque : arrays, shapes of the inputs
+        At the centre: ``c = p + R r``, ``v_c = v + w x (R r)``, ``tau_c = tau - (R r) x f``; the
+        orientation, angular velocity and force do not change with the point and are not returned.
+    """
+    r = np.asarray(r_tool, dtype=float)
+    if not np.any(r):
+        return (np.asarray(position, float), np.asarray(linear_velocity, float), np.asarray(torque, float))
+    d = _rotate(quat_xyzw, r)
+    w = np.asarray(angular_velocity, dtype=float)
+    f = np.asarray(force, dtype=float)
+    return (np.asarray(position, float) + d, np.asarray(linear_velocity, float) + np.cross(w, d),
+            np.asarray(torque, float) - np.cross(d, f))
+
+
+def command_at_tcp(command, quat_xyzw, r_tool, kind="wrench"):
+    """A command given at a centre of compliance re-expressed at the TCP (the point the robot takes it at).
+
+    Parameters
+    ----------
+    command : array, shape (6,)
+        ``kind="wrench"``: force (N) and torque about the centre (N m), world axes; ``kind="twist"``: the
+        centre's velocity (m/s) and the angular velocity (rad/s), world axes.
+    quat_xyzw : array, shape (4,)
+        TCP orientation, (x, y, z, w).
+    r_tool : array, shape (3,)
+        TCP -> centre, tool frame, m.
+    kind : {"wrench", "twist"}
+
+    Returns
+    -------
+    command_tcp : array, shape (6,)
+        Wrench: ``(f, tau_c + (R r) x f)``; twist: ``(v_c - w x (R r), w)``.
+    """
+    c = np.array(command, dtype=float)
+    r = np.asarray(r_tool, dtype=float)
+    if not np.any(r):
+        return c
+    d = _rotate(quat_xyzw, r)
+    if kind == "wrench":
+        c[3:] = c[3:] + np.cross(d, c[:3])
+    elif kind == "twist":
+        c[:3] = c[:3] - np.cross(c[3:], d)
+    else:
+        raise ValueError(f"kind: expected 'wrench' or 'twist', got {kind!r}")
+    return c
 
 
 def wrench_to_tcp_world(wrench_f, position_f, quat_f, position_tcp):

@@ -19,6 +19,9 @@ Layout::
                              # direction: [x, y, z], object_mass / contact_stiffness: null)
         diagnostics: {...}   # free-form plain types
         execution: {...}     # optional executor settings (leash, timeout, ...), plain numbers
+        centre_of_compliance: tooltip  # optional, any kind: tooltip (default), wrist, or [x, y, z] m from
+                             # the TCP in the tool frame; the point whose pose, velocity and torque the
+                             # phase's gains and goals refer to (lmc_msgs_py.frames.centre_offset)
       - name: ...
         kind: search         # instead of translation / rotation / pitch:
         search:              # lmc_learning.search.SearchLearner.to_dict(); d = dim, K = len(weights)
@@ -49,6 +52,8 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+
+from .frames import centre_offset
 
 SCHEMA = "lmc-policy/1"
 PHASE_KINDS = ("lmc", "search")
@@ -530,6 +535,11 @@ def validate_policy(policy) -> dict:
                 _mapping(ph["plan"], f"{where}.plan")
             if ph.get("path") is not None:
                 _number_array(ph["path"], f"{where}.path", ndim=2)
+        if "centre_of_compliance" in ph:
+            try:
+                centre_offset(ph["centre_of_compliance"], wrist_offset=np.zeros(3))
+            except ValueError as exc:
+                raise PolicyError(f"{where}.{exc}") from None
         _check_execution(ph.get("execution", {}), f"{where}.execution")
     if "hmm" in policy:
         _check_hmm_block(policy["hmm"])

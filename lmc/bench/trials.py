@@ -312,8 +312,10 @@ def run_trial(world, policy, start_position, start_quat_xyzw=None, *, method="lm
         robot = sim.robots[0]
         quat = spec.start.quat_xyzw if start_quat_xyzw is None else start_quat_xyzw
         robot.reset(np.asarray(start_position, float), np.asarray(quat, float))
+        # the sim's F/T sensor sits at the flange: a wrist centre of compliance is there
         core = ExecutorCore(policy, lockstep=True, max_force=max_force, controller_factory=factory,
-                            command_interface=robot_spec.command_interface, **overrides)
+                            command_interface=robot_spec.command_interface,
+                            wrist_offset=(0.0, 0.0, -robot.tcp_offset), **overrides)
         # the sim node's core: the lockstep protocol, and the peak force filtered as the node does
         lock = SimCore(sim, lockstep=True, steps_per_command=steps_per_command)
         path = []
