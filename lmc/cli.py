@@ -210,16 +210,24 @@ def _add_learn(sub):
                                              PlotDir("plot", "--plot", "lmc_*.png")])
 
 
-def _cmd_learn(a):
+def _learn(a, tick):
     from lmc_learning.phase_count import parse_phase_count
     from lmc_learning.pipeline import learn_from_bags
 
-    res = learn_from_bags(a.bags, a.output, phases=parse_phase_count(a.phases, "--phases"),
-                          pose_topic=a.pose_topic, wrench_topic=a.wrench_topic, plot_dir=a.plot,
-                          stiffness=a.stiffness, rot_stiffness=a.rot_stiffness, when_unsure=a.when_unsure,
-                          centre_of_compliance=parse_centre(a.centre_of_compliance, "--centre-of-compliance"),
-                          wrist_offset=None if a.wrist_offset is None else parse_vec3(a.wrist_offset,
-                                                                                     "--wrist-offset"))
+    return learn_from_bags(a.bags, a.output, phases=parse_phase_count(a.phases, "--phases"),
+                           pose_topic=a.pose_topic, wrench_topic=a.wrench_topic, plot_dir=a.plot,
+                           stiffness=a.stiffness, rot_stiffness=a.rot_stiffness, when_unsure=a.when_unsure,
+                           centre_of_compliance=parse_centre(a.centre_of_compliance, "--centre-of-compliance"),
+                           wrist_offset=None if a.wrist_offset is None else parse_vec3(a.wrist_offset,
+                                                                                      "--wrist-offset"),
+                           progress=tick)
+
+
+def _cmd_learn(a):
+    from lmc.progress import Ticker
+
+    with Ticker("learn: reading bags", "bag") as tick:
+        res = _learn(a, tick)
     out = human_stream(a.json)
     print(res.summary, file=out)
     print(f"wrote {res.policy_path}", file=out)

@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 
+from lmc.progress import bar
 from lmc_msgs_py import names
 
 CONFIGURE, ACTIVATE, DEACTIVATE = 1, 3, 4  # lifecycle_msgs/Transition ids
@@ -70,6 +71,7 @@ def execute_over_dds(policy_path, world, starts, *, object_offset=(0.0, 0.0, 0.0
                                         "object_offset": [float(v) for v in object_offset]})
         group.start("executor", "executor", {"policy": str(policy_path), "lockstep": True}, name="lmc_executor")
         client = RosClient("lmc_cli_exec")
+        pb = None
         try:
             client.subscribe_latest(String, "/" + names.EXECUTOR_STATUS)
             client.subscribe_latest(String, "/" + names.SIM_STATUS)
@@ -80,6 +82,8 @@ def execute_over_dds(policy_path, world, starts, *, object_offset=(0.0, 0.0, 0.0
                 raise RuntimeError(f"executor refused the policy: {st.get('last_fault')}")
             if not change_state(client, "/lmc_executor", ACTIVATE):
                 raise RuntimeError("executor did not activate")
+            pb = bar(len(starts) if progress else 0, "execute", "start")
+            tell = pb.write if pb.drawn else say
             for i, (position, quat) in enumerate(starts):
                 group.check_alive()
                 client.set_params("/lmc_sim", {"start_pose": [float(v) for v in (*position, *quat)]})
@@ -123,9 +127,12 @@ def execute_over_dds(policy_path, world, starts, *, object_offset=(0.0, 0.0, 0.0
                      "final_position": final.round(5).tolist(), "state": status["state"],
                      "reason": status.get("reason") or status.get("last_fault"), "path": path}
                 results.append(r)
-                say(f"[demo] start {i + 1}/{len(starts)}: {'success' if success else 'FAILED'} "
-                    f"({r['reason']}), {r['time']:.2f} s, peak force {r['peak_force']:.1f} N")
+                tell(f"[demo] start {i + 1}/{len(starts)}: {'success' if success else 'FAILED'} "
+                     f"({r['reason']}), {r['time']:.2f} s, peak force {r['peak_force']:.1f} N")
+                pb.update()
             change_state(client, "/lmc_executor", DEACTIVATE)
         finally:
+            if pb is not None:
+                pb.close()
             client.close()
     return results

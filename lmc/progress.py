@@ -74,3 +74,32 @@ class _Bar(_NoBar):
 def bar(total, desc, unit="trial"):
     """A progress bar over ``total`` items named ``desc`` (a context manager), or one that draws nothing."""
     return _Bar(total, desc, unit) if active() and total > 1 else _NoBar()
+
+
+class Ticker:
+    """A bar that learns its total from the first call: ``tick(done, total)`` after each item, for code
+    below the app that reports progress through a plain callable (it cannot import this module).
+    ``close()`` ends it; a context manager."""
+
+    def __init__(self, desc, unit="item"):
+        self.desc, self.unit = desc, unit
+        self._bar = None
+
+    def __call__(self, done, total):
+        if self._bar is None:
+            self._bar = bar(int(total), self.desc, self.unit)
+            self._done = 0
+        self._bar.update(int(done) - self._done)
+        self._done = int(done)
+
+    def close(self):
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False

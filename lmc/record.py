@@ -5,6 +5,7 @@ import sys
 import time
 from pathlib import Path
 
+from lmc.progress import bar
 from lmc_msgs_py import names
 from lmc_sim_bridge.teacher import make_teacher
 from lmc_sim_bridge.teaching import demo_rng
@@ -85,9 +86,12 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
                     name="lmc_recorder")  # sim time for messages without a header (teacher/phase)
         client = RosClient()
         current = None  # the bag open at the recorder
+        pb = None
         try:
             client.subscribe_latest(Bool, "/" + names.TEACHER_DONE, latched=True)
             say(f"[record-demos] starting nodes (logs in {log_dir})")
+            pb = bar(count if progress else 0, "record-demos", "demo")
+            tell = pb.write if pb.drawn else say
             for i, target in enumerate(targets, first):
                 group.check_alive()
                 teacher = make_teacher(world, i, demo_rng(seed, i))  # as the teacher node will build it
@@ -106,7 +110,7 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
                 t0 = time.monotonic()
                 client.clear("/" + names.TEACHER_DONE)
                 ok, msg = client.trigger("/lmc_teacher/start")
-                say(f"[record-demos] demonstration {i - first + 1}/{count}: {msg}")
+                tell(f"[record-demos] demonstration {i - first + 1}/{count}: {msg}")
                 client.wait_for(lambda: (m := client.latest("/" + names.TEACHER_DONE)) is not None and m.data,
                                 timeout, f"the teacher to finish demonstration {i}", check=group.check_alive)
                 time.sleep(0.2)
@@ -116,7 +120,8 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
                 current = None
                 info = bag_info(target)
                 bags.append(target)
-                say(f"[record-demos] demonstration {i - first + 1}/{count} done in {time.monotonic() - t0:.1f} s")
+                tell(f"[record-demos] demonstration {i - first + 1}/{count} done in {time.monotonic() - t0:.1f} s")
+                pb.update()
                 print(summary_line(info), flush=True)
         except KeyboardInterrupt:  # Ctrl-C or SIGTERM (lmc.cli): the recorder closes the open bag as it stops
             if current is not None:
@@ -124,6 +129,8 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
                     f"far")
             raise
         finally:
+            if pb is not None:
+                pb.close()
             client.close()
     return bags
 

@@ -67,11 +67,14 @@ def run(a):
     from lmc_learning.multiphase import segment_bags
 
     phases = a.phases if a.phases == "auto" else a.phases  # validated with the sample counts in segment_bags
-    with warnings.catch_warnings(record=True) as rec:
+    from lmc.progress import Ticker
+
+    with warnings.catch_warnings(record=True) as rec, Ticker("segment", "step") as tick:
         warnings.simplefilter("always", HMMConvergenceWarning)
         result, details = segment_bags(a.bags, phases=phases, transitions=a.transitions, seed=a.seed,
                                        pose_topic=a.pose_topic, wrench_topic=a.wrench_topic, plot_dir=a.plot,
-                                       return_details=True, criterion=a.criterion, contact=a.contact)
+                                       return_details=True, criterion=a.criterion, contact=a.contact,
+                                       progress=tick)
     for w in rec:
         if issubclass(w.category, HMMConvergenceWarning):
             print(f"lmc segment: warning: {w.message}", file=sys.stderr)

@@ -629,7 +629,7 @@ def segment_demos(demos, phases="auto", transitions="input", seed=0, learner_par
 
 
 def segment_bags(bags, phases="auto", transitions="input", seed=0, pose_topic=None, wrench_topic=None,
-                 plot_dir=None, return_details=False, **seg_params):
+                 plot_dir=None, return_details=False, progress=None, **seg_params):
     """Segment bags; the result of ``lmc segment --json``.
 
     Parameters
@@ -644,6 +644,8 @@ def segment_bags(bags, phases="auto", transitions="input", seed=0, pose_topic=No
         Write one PNG per bag there (:mod:`lmc_learning.segment_plots`).
     return_details : bool
         Also return the :func:`segment_demos` dict (and the plot paths under ``"plots"``).
+    progress : callable (done, total) -> None, optional
+        Called after each step: each bag read, the segmentation, the plots (``len(bags) + 2`` steps).
 
     Returns
     -------
@@ -655,8 +657,14 @@ def segment_bags(bags, phases="auto", transitions="input", seed=0, pose_topic=No
     paths = expand_bag_paths(bags)
     if not paths:
         raise SegmentationError("no bags given")
-    demos = [read_demo(p, pose_topic=pose_topic, wrench_topic=wrench_topic) for p in paths]
+    total = len(paths) + 2
+    tick = progress or (lambda done, n: None)
+    demos = []
+    for p in paths:
+        demos.append(read_demo(p, pose_topic=pose_topic, wrench_topic=wrench_topic))
+        tick(len(demos), total)
     res = segment_demos(demos, phases=phases, transitions=transitions, seed=seed, **seg_params)
+    tick(total - 1, total)
     out = {"bags": {str(p): [{"phase": int(s["phase"]), "t_start": float(s["t_start"]),
                               "t_end": float(s["t_end"])} for s in sg]
                     for p, sg in zip(paths, res["segments"])},
@@ -665,6 +673,7 @@ def segment_bags(bags, phases="auto", transitions="input", seed=0, pose_topic=No
     out = to_plain(out)
     if plot_dir is not None:
         res["plots"] = save_segment_plots(res["model"], demos, res["segments"], plot_dir)
+    tick(total, total)
     return (out, res) if return_details else out
 
 

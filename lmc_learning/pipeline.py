@@ -77,7 +77,7 @@ def confidence_report(policy) -> dict:
 
 def learn_from_bags(bags, output, *, phases=1, pose_topic=None, wrench_topic=None, plot_dir=None,
                     stiffness=None, rot_stiffness=None, centre_of_compliance="tooltip", wrist_offset=None,
-                    **learner_params) -> LearnResult:
+                    progress=None, **learner_params) -> LearnResult:
     """Read bags, learn an LMC policy, validate and write it (YAML, ``lmc-policy/1``).
 
     Parameters
@@ -101,12 +101,14 @@ def learn_from_bags(bags, output, *, phases=1, pose_topic=None, wrench_topic=Non
         (:func:`lmc_msgs_py.demo.demo_at_centre`) and every phase carries it.
     wrist_offset : sequence of 3 floats, optional
         TCP -> wrist, tool frame, m (default: where each bag's F/T sensor frame sits).
+    progress : callable (done, total) -> None, optional
+        Called after each bag is read.
     **learner_params
         Passed to :class:`~lmc_learning.lmc.LMCLearner`.
     """
     paths = expand_bag_paths(bags)
     demos = [demo_at_centre(d, centre_of_compliance, wrist_offset)
-             for d in read_demos(paths, pose_topic=pose_topic, wrench_topic=wrench_topic)]
+             for d in read_demos(paths, progress=progress, pose_topic=pose_topic, wrench_topic=wrench_topic)]
     if stiffness is not None:
         learner_params["stiffness"] = float(stiffness)
     if rot_stiffness is not None:

@@ -427,9 +427,16 @@ def expand_bag_paths(paths) -> list[Path]:
     return out
 
 
-def read_demos(paths, **topics) -> list[Demo]:
-    """:func:`read_demo` on each path (a directory of bags counts as its bags); ``topics`` as read_demo's."""
-    return [read_demo(p, **topics) for p in expand_bag_paths(paths)]
+def read_demos(paths, progress=None, **topics) -> list[Demo]:
+    """:func:`read_demo` on each path (a directory of bags counts as its bags); ``topics`` as read_demo's.
+    ``progress(done, total)``, if given, is called after each bag (the app draws a bar with it)."""
+    paths = expand_bag_paths(paths)
+    demos = []
+    for p in paths:
+        demos.append(read_demo(p, **topics))
+        if progress is not None:
+            progress(len(demos), len(paths))
+    return demos
 
 
 # ============================================================================================ writing

@@ -64,3 +64,23 @@ def test_no_bar_where_no_person_watches(monkeypatch):
             assert not progress.active()  # --json to stdout
         finally:
             progress.quiet(False)
+
+
+def test_learn_and_segment_draw_a_bar_over_their_bags(monkeypatch, tmp_path):
+    pytest.importorskip("tqdm", reason="bars need tqdm")
+    from pathlib import Path
+
+    from lmc.cli import main
+
+    bags = Path(__file__).resolve().parents[1] / "bags"
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+    monkeypatch.setattr(progress, "_QUIET", [])
+    monkeypatch.setattr(sys, "stderr", Tty())
+    assert main(["learn", str(bags / "valley_0"), str(bags / "valley_1"), "-o", str(tmp_path / "p.yaml")]) == 0
+    assert "learn: reading bags: 2/2 bags" in sys.stderr.getvalue()
+    monkeypatch.setattr(sys, "stderr", Tty())
+    assert main(["segment", str(bags / "valley_slide_0"), "--phases", "2"]) == 0
+    assert "segment: 3/3 steps" in sys.stderr.getvalue()

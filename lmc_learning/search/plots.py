@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Ellipse
 
 #: colours per method (matplotlib's tab10)
@@ -88,8 +89,8 @@ def plot_search_paths(paths, distribution, start_xy, hole_xy, out_png, capture_r
         if name == "tshix" and samples is not None:
             s = np.asarray(samples)
             ax.plot(s[:, 0] * 1e3, s[:, 1] * 1e3, ".", color="k", ms=1.5)
-        ax.plot(*(start * 1e3), "k^", ms=7, label="start")
-        ax.plot(*(hole * 1e3), "r*", ms=11, label="hole")
+        ax.plot(*(start * 1e3), "k^", ms=7)
+        ax.plot(*(hole * 1e3), "r*", ms=11)
         if capture_radius:
             ax.add_patch(Circle(tuple(hole * 1e3), capture_radius * 1e3, color="r", fill=False, lw=1))
         ax.set_xlim((lo[0] + start[0]) * 1e3, (hi[0] + start[0]) * 1e3)
@@ -98,9 +99,20 @@ def plot_search_paths(paths, distribution, start_xy, hole_xy, out_png, capture_r
         ax.set_title(name)
         ax.set_xlabel("x (mm, world)")
         ax.set_ylabel("y (mm, world)")
-    axes[0].legend(loc="upper right", fontsize=7)
+    # one legend for all panels, below them: inside a panel it would cover a path
+    proxies = [Line2D([], [], color="0.4", ls="--", lw=0.8, label="learned distribution: 1, 2, 3 σ"),
+               Line2D([], [], color="0.2", lw=0.8, label="executed path (method colour)"),
+               Line2D([], [], ls="", marker="^", color="k", ms=7, label="start"),
+               Line2D([], [], ls="", marker="*", color="r", ms=11, label="true hole")]
+    if capture_radius:
+        proxies.append(Line2D([], [], ls="", marker="o", mfc="none", color="r", label="capture radius"))
+    if samples is not None and "tshix" in names:
+        proxies.append(Line2D([], [], ls="", marker=".", color="k", ms=4, label="TSHIX samples"))
+    if time_budget is not None and speed is not None:
+        proxies.append(Line2D([], [], color="0.2", lw=0.6, alpha=0.25, label=f"after the {time_budget:g} s budget"))
+    fig.legend(handles=proxies, loc="lower center", ncol=min(len(proxies), 4), fontsize=8, frameon=False)
     if title:
         fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.08 if len(proxies) <= 4 else 0.13, 1, 1))
     fig.savefig(out_png)
     return out_png
