@@ -340,7 +340,10 @@ def _add_bench(sub):
                             "tcp://10.0.0.5:8786), or, without one, on a LocalCluster of --workers processes "
                             "bound to 127.0.0.1 (needs dask[distributed]; results equal the process pool's "
                             "trial by trial; docs/TEACHING.md)")
-        q.set_defaults(func=_with_dask(q.get_default("func")))
+        q.add_argument("--watch", type=int, nargs="?", const=8090, default=None, metavar="PORT",
+                       help="show the trials live on a read-only page (lmc watch) at http://127.0.0.1:PORT "
+                            "(default 8090); the trials then run one after the other in this process")
+        q.set_defaults(func=_with_watch(_with_dask(q.get_default("func"))))
     from lmc.bench.low_gravity import add_parser as add_bench_low_gravity
 
     lg = add_bench_low_gravity(bsub)
@@ -348,6 +351,33 @@ def _add_bench(sub):
     lg.set_defaults(outputs=[OutputFile("json", "--json", "low_gravity.json"),
                              OutputFile("plot", "--plot", "low_gravity.png")])
     p.set_defaults(func=lambda a: p.print_help() or 2)
+
+
+def _with_watch(func):
+    """``func(a)`` publishing its trials for ``lmc watch`` (started on a.watch's port) when ``--watch`` was
+    given."""
+    def run(a):
+        if getattr(a, "watch", None) is None:
+            return func(a)
+        import tempfile
+
+        from lmc.bench.trials import use_watch
+        from lmc.demo import start_watch, stop_watch
+        from lmc.watch import StatePublisher
+
+        with tempfile.TemporaryDirectory(prefix="lmc-watch-") as tmp:
+            policy = Path(tmp) / "policy.yaml"  # the trial's policy, written by the publisher
+            watcher = start_watch(a.world, policy, a.watch, Path(tmp) / "logs")
+            print(f"[bench] live view: open http://127.0.0.1:{int(a.watch)} in a browser (read-only)",
+                  file=sys.stderr)
+            publisher = StatePublisher(policy_path=policy)
+            try:
+                with use_watch(publisher):
+                    return func(a)
+            finally:
+                publisher.close()
+                stop_watch(watcher)
+    return run
 
 
 def _with_dask(func):
@@ -418,13 +448,16 @@ def _add_demo(sub):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--demos", type=int, default=2, help="number of demonstrations (default 2)")
     p.add_argument("--starts", type=int, default=5, help="number of unseen start poses (default 5)")
+    p.add_argument("--watch", type=int, nargs="?", const=8090, default=None, metavar="PORT",
+                   help="show the run live on a read-only page (lmc watch) at http://127.0.0.1:PORT "
+                        "(default 8090)")
     p.set_defaults(func=_cmd_demo)
 
 
 def _cmd_demo(a):
     from lmc.demo import run_demo
 
-    results = run_demo(a.world, a.out, seed=a.seed, n_demos=a.demos, n_starts=a.starts)
+    results = run_demo(a.world, a.out, seed=a.seed, n_demos=a.demos, n_starts=a.starts, watch=a.watch)
     return 0 if all(r["success"] for r in results) else 1
 
 
@@ -490,8 +523,31 @@ def _cmd_teach(a):
     run_teach(a.world, a.out, host=a.host, port=a.port, duration=a.duration)
     return 0
 
+def _add_watch(sub):
+    p = sub.add_parser("watch", help="a read-only live view of a run in the browser (any run over DDS)",
+                       description="Serve a read-only page (viser) with the world in 3-D, the tool and its recent "
+                                   "path, the contact force, the executor's state and phase, and the policy's "
+                                   "desired direction and compliant axes of that phase. It follows whatever "
+                                   "publishes tcp_pose / ft_wrench / executor/status on this ROS domain: lmc "
+                                   "demo, lmc execute, an executor on a robot, a bench run with --watch. "
+                                   "Bound to 127.0.0.1 unless --host is given. docs/TEACHING.md")
+    p.add_argument("--world", default="valley", help="world drawn (default: valley)")
+    p.add_argument("--policy", default=None, help="policy file whose phases are drawn (read again when it "
+                                                   "changes)")
+    p.add_argument("--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=8090, help="port (default 8090)")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    p.set_defaults(func=_cmd_watch)
 
-SUBCOMMANDS = [_add_demo, _add_record, _add_teach, _add_launch, _add_bag_info, _add_plot_demo, _add_learn, _add_export,
+
+def _cmd_watch(a):
+    from lmc.watch import run_watch
+
+    return run_watch(a.world, a.policy, host=a.host, port=a.port, duration=a.duration)
+
+
+
+SUBCOMMANDS = [_add_demo, _add_record, _add_teach, _add_watch, _add_launch, _add_bag_info, _add_plot_demo, _add_learn, _add_export,
                _add_segment, _add_bench]
 
 

@@ -87,13 +87,58 @@ MAX_EXTRA_DEMOS = 2
 """Demonstrations ``lmc demo`` adds while the learner marks a compliant-axis count undetermined."""
 
 
-def run_demo(world="valley", out=None, seed=0, n_demos=2, n_starts=5, object_offset=(0.0, 0.0, 0.0)):
+def start_watch(world, policy_path, port, log_dir):
+    """``lmc watch`` in its own process on this ROS domain, for ``--watch``: returns the Popen (its output in
+    ``log_dir/watch.log``)."""
+    import subprocess
+
+    log_dir = Path(log_dir)
+    log_dir.mkdir(parents=True, exist_ok=True)
+    log = open(log_dir / "watch.log", "w")
+    try:
+        return subprocess.Popen([sys.executable, "-m", "lmc", "watch", "--world", world, "--policy",
+                                 str(policy_path), "--port", str(int(port))], stdout=log,
+                                stderr=subprocess.STDOUT)
+    finally:
+        log.close()  # the child holds its own descriptor
+
+
+def stop_watch(proc):
+    if proc is not None and proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(10.0)
+        except Exception:  # noqa: BLE001 -- a page that does not stop is killed
+            proc.kill()
+
+
+def run_demo(world="valley", out=None, seed=0, n_demos=2, n_starts=5, object_offset=(0.0, 0.0, 0.0),
+             watch=None):
     """The whole pipeline on one world; returns the per-start results.
+
+    ``watch``: a port; the run is then shown live by ``lmc watch`` on http://127.0.0.1:PORT (read-only).
 
     While the learner marks a compliant-axis count undetermined, one more demonstration is recorded (the
     teacher's next one), up to :data:`MAX_EXTRA_DEMOS`.
 
     ``out``: a new or empty folder (see :func:`demo_out_dir`; None picks a free ``lmc-demo-out*``)."""
+    get_world(world)
+    out = demo_out_dir(out)
+    out.mkdir(parents=True, exist_ok=True)
+    say = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
+    say(f"[demo] writing into {out}/")
+    watcher = None
+    if watch is not None:
+        watcher = start_watch(world, out / "policy.yaml", watch, out / "logs")
+        say(f"[demo] live view: open http://127.0.0.1:{int(watch)} in a browser (read-only; it closes with the "
+            f"demo)")
+    try:
+        return _run_demo(world, out, seed, n_demos, n_starts, object_offset, say)
+    finally:
+        stop_watch(watcher)
+
+
+def _run_demo(world, out, seed, n_demos, n_starts, object_offset, say):
     from lmc_learning.pipeline import learn_from_bags
     from lmc_msgs_py.bags import read_demo
     from lmc_msgs_py.policy import policy_undetermined
@@ -101,12 +146,7 @@ def run_demo(world="valley", out=None, seed=0, n_demos=2, n_starts=5, object_off
     from lmc.plots import plot_demo
     from lmc.record import record_demos
 
-    get_world(world)
-    out = demo_out_dir(out)
     bag_dir = out / "bags"
-    out.mkdir(parents=True, exist_ok=True)
-    say = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
-    say(f"[demo] writing into {out}/")
     say(f"[demo] 1/3 recording {n_demos} demonstrations of {world!r} (sim, teacher, recorder over DDS)")
     bags = record_demos(world, n_demos, bag_dir, seed=seed, log_dir=out / "logs")
     say("[demo] 2/3 learning")

@@ -15,7 +15,6 @@ import json
 import os
 import re
 import shutil
-import socket
 import subprocess
 import sys
 import time
@@ -29,8 +28,11 @@ from _helpers import wait_until
 pytest.importorskip("viser", reason="lmc teach needs viser (pip install '.[teach]')")
 webdriver = pytest.importorskip("selenium.webdriver", reason="the browser test needs selenium "
                                                              "(pip install '.[teach]')")
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-CHROMEDRIVER = shutil.which("chromedriver")
+from _browser import CHROMEDRIVER, CHROMIUM  # noqa: E402
+from _browser import browser as _browser  # noqa: E402
+from _browser import free_port as _free_port  # noqa: E402
+from _browser import page_text as _page_text  # noqa: E402
+from _browser import requests as _requests  # noqa: E402
 pytestmark = [pytest.mark.ros, pytest.mark.slow,
               pytest.mark.skipif(not (CHROMIUM and CHROMEDRIVER),
                                  reason="no chromium + chromedriver on PATH (Debian: apt-get install "
@@ -44,12 +46,6 @@ SCREENSHOT = os.environ.get("LMC_TEACH_SCREENSHOT")  # where to keep the page's 
 KEEP = os.environ.get("LMC_TEACH_KEEP")  # a folder to copy the taught bags into, to look at them
 GIZMO_SCALE = 0.12  # lmc.teach: the handle gizmo's size, m
 DROP = 0.12  # m the handle is dragged down (well below the plate: the spring's force limit presses)
-
-
-def _free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def project(p, cam, look, fov, w, h):
@@ -90,35 +86,6 @@ def teach(tmp_path):
         log.close()
 
 
-FRAME_CAP_JS = """
-window.requestAnimationFrame = (cb) => window.setTimeout(() => cb(performance.now()), 100);
-window.cancelAnimationFrame = (id) => window.clearTimeout(id);
-"""
-
-
-def _browser():
-    # the driver and the browser are given by path: Selenium Manager (which would look for downloads and
-    # send usage stats) is not run; these say so twice
-    os.environ.setdefault("SE_OFFLINE", "true")
-    os.environ.setdefault("SE_AVOID_STATS", "true")
-    from selenium.webdriver.chrome.options import Options
-    from selenium.webdriver.chrome.service import Service
-
-    o = Options()
-    o.binary_location = CHROMIUM
-    for a in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage", "--enable-unsafe-swiftshader",
-              "--use-angle=swiftshader", "--window-size=900,650", "--no-first-run",
-              "--disable-background-networking", "--disable-component-update"):
-        o.add_argument(a)
-    o.set_capability("goog:loggingPrefs", {"performance": "ALL"})
-    d = webdriver.Chrome(service=Service(CHROMEDRIVER), options=o)
-    # WebGL in software draws a frame in tens of ms on a loaded machine, and a page drawing 60 frames a second
-    # then answers its websocket late (a status change showed after > 90 s): 10 frames a second leave the
-    # page's thread free for the messages, clicks and drags
-    d.execute_cdp_cmd("Page.addScriptToEvaluateOnNewDocument", {"source": FRAME_CAP_JS})
-    return d
-
-
 def _button(d, text):
     from selenium.webdriver.common.by import By
 
@@ -145,17 +112,6 @@ def _slid_in_contact(text, start_x, sideways=0.012, contact=40):
             and int(c.group(1)) >= contact)
 
 
-def _page_text(d):
-    """The page's text; "" while the page is too busy to answer a script (its first seconds on a loaded
-    machine)."""
-    from selenium.common.exceptions import TimeoutException
-
-    try:
-        return d.execute_script("return document.body.innerText")
-    except TimeoutException:
-        return ""
-
-
 def _drag_handle(d, handle_world, drop, seconds=1.5, steps=15):
     """Press on the gizmo's z arrow (above the handle) and move the mouse down by ``drop`` m of world z."""
     from selenium.webdriver.common.action_chains import ActionChains
@@ -173,15 +129,6 @@ def _drag_handle(d, handle_world, drop, seconds=1.5, steps=15):
     for k in range(1, steps + 1):
         chain.move_to_element_with_offset(canvas, int(x0 - w / 2), int(y0 + (y1 - y0) * k / steps - h / 2))
     chain.pause(0.5).release().perform()  # the hand keeps the last target until "Let go"
-
-
-def _requests(d):
-    urls = set()
-    for e in d.get_log("performance"):
-        m = json.loads(e["message"])["message"]
-        if m["method"] == "Network.requestWillBeSent":
-            urls.add(m["params"]["request"]["url"])
-    return urls
 
 
 @pytest.mark.timeout(900)  # a page rendering WebGL in software on a loaded machine starts in a minute or more

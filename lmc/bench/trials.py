@@ -127,6 +127,20 @@ no GIL sampler runs beside the physics."""
 
 _DASK = []  # the scheduler address while use_dask() is active ("" = a LocalCluster on 127.0.0.1)
 
+_WATCH = []  # the state publisher while use_watch() is active
+
+
+@contextmanager
+def use_watch(publisher):
+    """Inside, :func:`run_lockstep` hands every state to ``publisher(t, state, status, policy)`` (e.g.
+    :class:`lmc.watch.StatePublisher`, which ``lmc watch`` shows) and :func:`run_jobs` runs its trials one
+    after the other in this process, so one page follows them."""
+    _WATCH.append(publisher)
+    try:
+        yield
+    finally:
+        _WATCH.pop()
+
 
 @contextmanager
 def use_dask(address=""):
@@ -193,13 +207,13 @@ def run_jobs(fn, jobs, workers, say, tag):
                  f"({r['reason']}, {r['time']:.1f} s) -- {_clock(elapsed)} elapsed, "
                  f"about {_clock(left)} left")
             bar.update()
-        if _DASK:
+        if _DASK and not _WATCH:
             by_index = {}
             for i, (label, r) in _dask_results(fn, jobs, max(1, workers), _DASK[-1]):
                 by_index[i] = (label, r)
                 record(label, r)
             ordered = [by_index[i] for i in range(len(jobs))]
-        elif workers > 1 and len(jobs) > 1:
+        elif workers > 1 and len(jobs) > 1 and not _WATCH:
             ordered = []
             with ProcessPoolExecutor(max_workers=workers) as pool:
                 for label, r in pool.map(fn, jobs):
@@ -252,6 +266,8 @@ def run_lockstep(sim, robot, core, *, max_time, settle_time=0.3, steps_per_comma
         s = robot.state()
         if observe is not None:
             observe(k, s)
+        if _WATCH:
+            _WATCH[-1](sim.t, s, core.status(), getattr(core.runner, "policy", None))
         feed_state(core, s, sim.t)
         wrench = core.step(sim.t)
         if core.state in FINISHED and done_at is None:
