@@ -514,13 +514,17 @@ def _add_teach(sub):
     p.add_argument("--port", type=int, default=8080, help="port (default 8080)")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: "
                                                                 "until Ctrl-C)")
+    p.add_argument("--mode", choices=("kinesthetic", "teleoperation"), default="kinesthetic",
+                   help="the gizmo is the robot's handle (kinesthetic, default) or a master device whose motion "
+                        "moves the handle (teleoperation: relative mapping, no force feedback); also on the "
+                        "page")
     p.set_defaults(func=_cmd_teach)
 
 
 def _cmd_teach(a):
     from lmc.teach import run_teach
 
-    run_teach(a.world, a.out, host=a.host, port=a.port, duration=a.duration)
+    run_teach(a.world, a.out, host=a.host, port=a.port, duration=a.duration, mode=a.mode)
     return 0
 
 def _add_watch(sub):

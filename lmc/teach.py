@@ -34,6 +34,14 @@ TEACH_TOPICS = [names.TCP_POSE, names.TCP_TWIST, names.FT_WRENCH, names.JOINT_ST
 ARROW_SCALE = 0.005
 """m per N of the force arrows on the page."""
 
+MODES = ("kinesthetic", "teleoperation")
+"""How the page's gizmo drives the robot: it *is* the handle (kinesthetic), or it is a master device whose
+motion since the clutch moves the handle (teleoperation, relative mapping, no force feedback)."""
+
+MASTER_OFFSET = np.array([-0.2, 0.0, 0.0])
+"""m, where the master gizmo is put beside the handle when teleoperation is engaged (to the left of the robot
+in the page's view, so that it is clearly not the handle)."""
+
 CONTACT_FORCE = 1.0
 """N of |ft_wrench force| above which the page shows "contact" (the bags' contact fraction uses the same)."""
 
@@ -125,9 +133,13 @@ class Sampler:
 class TeachPage:
     """The page and its link to the nodes; every callback runs in viser's threads."""
 
-    def __init__(self, server, client, sampler, spec, out, poses, say):
+    def __init__(self, server, client, sampler, spec, out, poses, say, mode="kinesthetic"):
         from geometry_msgs.msg import PoseStamped
 
+        if mode not in MODES:
+            raise ValueError(f"--mode: expected one of {', '.join(MODES)}, got {mode!r}")
+        self.mode = mode
+        self.clutch = None  # teleoperation: (master position, handle position) when the mapping was engaged
         self.sampler = sampler
         self.server, self.client, self.spec = server, client, spec
         self.out, self.poses, self.say = out, poses, say
@@ -156,9 +168,13 @@ class TeachPage:
         self._rec_t, self._rec_time, self._rec_contact = None, 0.0, 0.0
         gui.add_markdown("**Teach by demonstration**: drag the handle (the gizmo at the wrist); the hand "
                          "follows it with a soft, force-limited spring. Red: contact force on the tool; "
-                         "green: your hand's force.")
+                         "green: your hand's force. **Teleoperation** (Mode): the gizmo is a master device "
+                         "beside the robot; the handle moves as the master moved since the clutch (Reset or "
+                         "a Mode change), with the same spring and no force feedback.")
         self.status = gui.add_markdown("starting ...")
         self.start_choice = gui.add_dropdown("Start pose", list(poses), initial_value="world start")
+        self.mode_choice = gui.add_dropdown("Mode", list(MODES), initial_value=mode)
+        self.mode_choice.on_update(lambda _event: self.set_mode(self.mode_choice.value))
         self.bag_text = None
         self.button("Reset world", self.reset)
         self.button("Let go", self.let_go)
@@ -172,12 +188,35 @@ class TeachPage:
         return np.asarray(p, float) - self.tcp_offset * quat_to_matrix(q)[:, 2]
 
     # --- inputs from the page -------------------------------------------------------------------------
+    def set_mode(self, mode):
+        """Switch between kinesthetic teaching and teleoperation; the hand lets go and, for teleoperation,
+        the master gizmo is put beside the handle and the mapping engaged there (the clutch)."""
+        if mode not in MODES:
+            raise ValueError(f"mode: expected one of {', '.join(MODES)}, got {mode!r}")
+        self.mode = mode
+        self.let_go()
+        pose = self.sampler.take("/" + names.TCP_POSE)
+        if pose is None:
+            return
+        from lmc_msgs_py import convert
+
+        p, q = convert.pose_to_numpy(pose)
+        h = self._handle(p, q)
+        self.gizmo.position = tuple(h + MASTER_OFFSET) if mode == "teleoperation" else tuple(h)
+        self.clutch = (h + MASTER_OFFSET, h) if mode == "teleoperation" else None
+        self.say(f"[teach] mode {mode}")
+
     def _on_drag(self, _event):
         p = np.asarray(self.gizmo.position, float)
         if not np.all(np.isfinite(p)):
             return
         from lmc_msgs_py import convert
+        from lmc_sim_bridge.handle_teacher import relative_handle_target
 
+        if self.mode == "teleoperation":
+            if self.clutch is None:
+                return
+            p = relative_handle_target(p, *self.clutch)
         self.hmsg.header.stamp = self.client.node.get_clock().now().to_msg()
         convert.fill_pose(self.hmsg, p, self.quat)
         self.handle_pub.publish(self.hmsg)
@@ -209,7 +248,12 @@ class TeachPage:
         self.client.set_params("/lmc_sim", {"start_pose": [float(v) for v in (*p, *q)]}, 60.0)
         ok, msg, _ = self.call("/lmc_sim/reset")
         self.quat = q
-        self.gizmo.position = tuple(self._handle(p, q))
+        h = self._handle(p, q)
+        if self.mode == "teleoperation":  # the clutch: the mapping starts again from the reset pose
+            self.clutch = (h + MASTER_OFFSET, h)
+            self.gizmo.position = tuple(h + MASTER_OFFSET)
+        else:
+            self.gizmo.position = tuple(h)
         self.say(f"[teach] reset to {label}: {msg}")
 
     def start_recording(self):
@@ -275,7 +319,7 @@ class TeachPage:
         if pose_key != self._shown.get("pose"):
             self._shown["pose"] = pose_key
             self.tool.position, self.tool.wxyz = tuple(p), _wxyz(q)
-            if not self.holding:  # the gizmo waits at the handle for the next drag
+            if not self.holding and self.mode == "kinesthetic":  # the gizmo waits at the handle
                 self.gizmo.position = tuple(h)
         points = np.array([[p, p + ARROW_SCALE * f_env], [h, h + ARROW_SCALE * f_hand]])
         arrow_key = tuple(np.round(points.ravel() / 1e-3).astype(int))
@@ -306,7 +350,7 @@ class TeachPage:
             self.status.content = text
 
 
-def run_teach(world, out=None, host="127.0.0.1", port=8080, duration=None, log_dir=None):
+def run_teach(world, out=None, host="127.0.0.1", port=8080, duration=None, log_dir=None, mode="kinesthetic"):
     """Serve the teaching page until Ctrl-C / SIGTERM (or ``duration`` s); returns the bags written."""
     try:
         import viser
@@ -320,6 +364,8 @@ def run_teach(world, out=None, host="127.0.0.1", port=8080, duration=None, log_d
     from geometry_msgs.msg import PoseStamped, WrenchStamped
 
     spec = get_world(world)  # an unknown world: the error lists the worlds, before anything starts
+    if mode not in MODES:
+        raise ValueError(f"--mode: expected one of {', '.join(MODES)}, got {mode!r}")
     out = Path(out or "lmc-teach-out")
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out: {out} is not a folder; expected a folder for the bags")
@@ -358,7 +404,7 @@ def run_teach(world, out=None, host="127.0.0.1", port=8080, duration=None, log_d
                 client.prepare(service, 120.0)
             server = viser.ViserServer(host=host, port=int(port), label="lmc teach", verbose=False)
             set_camera(server, spec)
-            page = TeachPage(server, client, sampler, spec, out, poses, say)
+            page = TeachPage(server, client, sampler, spec, out, poses, say, mode=mode)
             page.reset()  # the robot starts at the world's start pose, not the arm's home pose
             say(f"[teach] open http://{host}:{server.get_port()} in a browser (Ctrl-C to stop)")
             t_end = None if duration is None else time.monotonic() + float(duration)

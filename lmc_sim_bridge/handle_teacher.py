@@ -105,6 +105,27 @@ def hand_wrench(p_target, q_target, p_tcp, q_tcp, v_tcp, w, *, tcp_offset, k_p, 
     return np.concatenate([force, torque])
 
 
+def relative_handle_target(p_master, p_master0, p_handle0, scale=1.0):
+    """Teleoperation's relative pose mapping for the position: the handle target moves as the master moved
+    since the clutch (thesis §3.2: "the end-effector pose ... changed similarly as the master's changed").
+
+    Parameters
+    ----------
+    p_master : array, shape (3,)
+        The master device now, world frame, m.
+    p_master0, p_handle0 : array, shape (3,)
+        The master and the robot's handle at the clutch (when the mapping was engaged), world frame, m.
+    scale : float
+        Motion scaling, robot metres per master metre.
+
+    Returns
+    -------
+    array, shape (3,)
+        ``p_handle0 + scale (p_master - p_master0)``, world frame, m.
+    """
+    return np.asarray(p_handle0, float) + float(scale) * (np.asarray(p_master, float) - np.asarray(p_master0, float))
+
+
 @dataclass
 class HandGains:
     """Gains and limits of the hand (see :func:`hand_wrench`): N/m, N s/m, N, N, N m/rad, N m s/rad, N m."""

@@ -3,7 +3,9 @@
 The test starts ``lmc teach`` (sim in real time, the handle teacher, the recorder, the page), opens the page,
 and for two starts (above each plate of the valley) picks the start in the list, resets the world, starts a
 recording, drags the handle gizmo straight down with the mouse (the hand's spring pulls the tool onto the
-plate, which turns the push into a slide into the V), holds, and stops the recording. The bags are then
+plate, which turns the push into a slide into the V), holds, and stops the recording; then it switches the
+page to teleoperation and teaches a third demonstration by dragging the master gizmo beside the robot the
+same way (the handle follows the master's motion since the clutch). The bags are then
 judged with ``lmc bag-info`` (contact fraction) and their poses (sideways travel), and ``lmc learn`` must find
 one compliant axis across the valley from them. Every request the page makes must stay on 127.0.0.1 (or be
 inline: ``data:`` / ``blob:``).
@@ -38,7 +40,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow,
                                  reason="no chromium + chromedriver on PATH (Debian: apt-get install "
                                         "chromium chromium-driver; .ci/run installs them)")]
 
-from lmc.teach import CAMERA_FOV, camera_pose, start_poses  # noqa: E402
+from lmc.teach import CAMERA_FOV, MASTER_OFFSET, camera_pose, start_poses  # noqa: E402
 from lmc_msgs_py.bags import read_demo  # noqa: E402
 from lmc_sim_bridge.worlds import get_world  # noqa: E402
 
@@ -132,7 +134,7 @@ def _drag_handle(d, handle_world, drop, seconds=1.5, steps=15):
 
 
 @pytest.mark.timeout(900)  # a page rendering WebGL in software on a loaded machine starts in a minute or more
-def test_teach_two_demonstrations_in_a_browser_learns_the_valley(teach, tmp_path):
+def test_teach_kinesthetic_and_teleoperated_demonstrations_in_a_browser_learn_the_valley(teach, tmp_path):
     from selenium.webdriver.common.by import By
 
     url, out, log = teach
@@ -164,6 +166,28 @@ def test_teach_two_demonstrations_in_a_browser_learns_the_valley(teach, tmp_path
             _button(d, "Stop recording").click()
             wait_until(lambda: bags[-1].name in _page_text(d).split("last bag:")[-1], 90, "the bag's summary")
             _button(d, "Let go").click()
+        # teleoperation: the gizmo is a master device beside the robot; its motion since the clutch moves
+        # the handle (relative mapping), so the same downward drag of the master teaches the same slide
+        _choose(d, "Mode", "teleoperation")
+        wait_until(lambda: "mode teleoperation" in log.read_text(), 90, "the switch to teleoperation")
+        label = "demonstration 1 start"
+        _choose(d, "Start pose", label)
+        _button(d, "Reset world").click()
+        p, _ = poses[label]
+        wait_until(lambda: log.read_text().count(f"reset to {label}") >= 2, 90, f"the second reset to {label}")
+        wait_until(lambda: f"tool at ({p[0]:.3f}" in _page_text(d), 90,
+                   lambda: f"the page to show the new start; it shows {_page_text(d)!r}")
+        _button(d, "Start recording").click()
+        rec = wait_until(lambda: re.search(r"\nrecording (\S+):", _page_text(d)), 90,
+                         lambda: f"the recording to start; page {_page_text(d)!r}")
+        bags.append(out / rec.group(1))
+        master = p + [0.0, 0.0, spec.tool.tcp_offset] + MASTER_OFFSET
+        _drag_handle(d, master, DROP)
+        wait_until(lambda: _slid_in_contact(_page_text(d), p[0]), 90,
+                   lambda: f"the teleoperated tool to slide in contact; page {_page_text(d)!r}")
+        _button(d, "Stop recording").click()
+        wait_until(lambda: bags[-1].name in _page_text(d).split("last bag:")[-1], 90, "the bag's summary")
+        _button(d, "Let go").click()
         if SCREENSHOT:
             d.save_screenshot(SCREENSHOT)
         urls = _requests(d)
