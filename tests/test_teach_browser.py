@@ -146,12 +146,19 @@ def test_teach_kinesthetic_and_teleoperated_demonstrations_in_a_browser_learn_th
         poses = start_poses("valley")
         spec = get_world("valley")
         bags = []
-        for i in range(2):
+        # two kinesthetic demonstrations (the gizmo is the handle), then one teleoperated: the gizmo is a
+        # master device beside the robot whose motion since the clutch moves the handle (relative mapping),
+        # so the same downward drag of the master teaches the same slide
+        for i, mode in ((0, "kinesthetic"), (1, "kinesthetic"), (1, "teleoperation")):
+            if mode == "teleoperation":
+                _choose(d, "Mode", "teleoperation")
+                wait_until(lambda: "mode teleoperation" in log.read_text(), 90, "the switch to teleoperation")
             label = f"demonstration {i} start"
+            resets = log.read_text().count(f"reset to {label}")
             _choose(d, "Start pose", label)
             _button(d, "Reset world").click()
             p, _ = poses[label]
-            wait_until(lambda: f"reset to {label}" in log.read_text(), 90, f"the reset to {label}")
+            wait_until(lambda: log.read_text().count(f"reset to {label}") > resets, 90, f"the reset to {label}")
             wait_until(lambda: f"tool at ({p[0]:.3f}" in _page_text(d), 90,
                        lambda: f"the page to show the new start; it shows {_page_text(d)!r}")
             _button(d, "Start recording").click()
@@ -160,34 +167,12 @@ def test_teach_kinesthetic_and_teleoperated_demonstrations_in_a_browser_learn_th
                                      f"log {log.read_text()[-800:]!r}")
             bags.append(out / rec.group(1))
             handle = p + [0.0, 0.0, spec.tool.tcp_offset]  # tool pointing down: the handle is above the TCP
-            _drag_handle(d, handle, DROP)
+            _drag_handle(d, handle + (MASTER_OFFSET if mode == "teleoperation" else 0.0), DROP)
             wait_until(lambda: _slid_in_contact(_page_text(d), p[0]), 90,
-                       lambda: f"the tool to slide in contact; page {_page_text(d)!r}")
+                       lambda: f"the tool to slide in contact ({mode}); page {_page_text(d)!r}")
             _button(d, "Stop recording").click()
             wait_until(lambda: bags[-1].name in _page_text(d).split("last bag:")[-1], 90, "the bag's summary")
             _button(d, "Let go").click()
-        # teleoperation: the gizmo is a master device beside the robot; its motion since the clutch moves
-        # the handle (relative mapping), so the same downward drag of the master teaches the same slide
-        _choose(d, "Mode", "teleoperation")
-        wait_until(lambda: "mode teleoperation" in log.read_text(), 90, "the switch to teleoperation")
-        label = "demonstration 1 start"
-        _choose(d, "Start pose", label)
-        _button(d, "Reset world").click()
-        p, _ = poses[label]
-        wait_until(lambda: log.read_text().count(f"reset to {label}") >= 2, 90, f"the second reset to {label}")
-        wait_until(lambda: f"tool at ({p[0]:.3f}" in _page_text(d), 90,
-                   lambda: f"the page to show the new start; it shows {_page_text(d)!r}")
-        _button(d, "Start recording").click()
-        rec = wait_until(lambda: re.search(r"\nrecording (\S+):", _page_text(d)), 90,
-                         lambda: f"the recording to start; page {_page_text(d)!r}")
-        bags.append(out / rec.group(1))
-        master = p + [0.0, 0.0, spec.tool.tcp_offset] + MASTER_OFFSET
-        _drag_handle(d, master, DROP)
-        wait_until(lambda: _slid_in_contact(_page_text(d), p[0]), 90,
-                   lambda: f"the teleoperated tool to slide in contact; page {_page_text(d)!r}")
-        _button(d, "Stop recording").click()
-        wait_until(lambda: bags[-1].name in _page_text(d).split("last bag:")[-1], 90, "the bag's summary")
-        _button(d, "Let go").click()
         if SCREENSHOT:
             d.save_screenshot(SCREENSHOT)
         urls = _requests(d)
