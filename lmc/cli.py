@@ -112,12 +112,27 @@ def _add_record(sub):
     p.add_argument("--ft-sensor-offset", type=float, nargs=7, default=None, metavar="V",
                    help="the sensor frame in TCP coordinates, x y z qx qy qz qw (default: all zeros, at the "
                         "flange)")
+    p.add_argument("--teacher", choices=("kinesthetic", "teleop"), default="kinesthetic",
+                   help="kinesthetic (a hand on the handle, wrist F/T; default) or teleop (a relative pose "
+                        "mapping without force feedback, the wrench from joint torques; in-process, bags "
+                        "DIR/<world>_teleop_<i>/; docs/TELEOP_AND_TRANSFER.md)")
     p.set_defaults(func=_cmd_record)
 
 
 def _cmd_record(a):
     from lmc.record import record_demos
 
+    if a.teacher == "teleop":
+        from lmc.record_teleop import record_teleop_demos
+
+        given = [flag for flag, v in (("--gui", a.gui), ("--topics", a.topics), ("--compress", a.compress),
+                                      ("--max-rate", a.max_rate), ("--ft-frame", a.ft_frame),
+                                      ("--ft-sensor-offset", a.ft_sensor_offset)) if v]
+        if given:  # the in-process teleop recording writes its own topics, uncompressed, at 500 Hz
+            raise ValueError(f"--teacher teleop: {', '.join(given)} not supported (the teleop bags hold tcp_pose, "
+                             "ft_wrench, teacher/intent and teacher/phase at 500 Hz)")
+        record_teleop_demos(a.world, a.count, a.out, seed=a.seed)
+        return 0
     topics = [t for t in a.topics.split(",") if t] if a.topics else None
     record_demos(a.world, a.count, a.out, seed=a.seed, gui=a.gui, timeout=a.timeout, topics=topics,
                  compress=a.compress, max_rate=a.max_rate, ft_frame=a.ft_frame,
@@ -312,6 +327,10 @@ def _add_bench(sub):
     c.add_argument("--delay", type=float, default=0.0, help="--interface velocity: command delay, s")
     c.add_argument("--noise", default="off", help="F/T sensor noise: off or '<white>N+<drift>%%', e.g. 1N+4%%")
     c.add_argument("--soft", action="store_true", help="soft contact (1e4 N/m, 100 N s/m) instead of rigid")
+    c.add_argument("--robot", default="iiwa",
+                   help="arm model(s) the trials run on, comma-separated: iiwa (default), panda, or iiwa,panda "
+                        "(the policy learned once from iiwa demonstrations, every robot from the same starts; "
+                        "docs/TELEOP_AND_TRANSFER.md)")
     c.add_argument("--when-unsure", choices=("bic", "likely", "stiff", "compliant"), default="bic",
                    help="what the benchmark's learner writes for an undetermined compliant-axis count (default: "
                         "the thesis' BIC count among the plausible ones, else the most probable); the JSON lists "
@@ -344,6 +363,12 @@ def _add_bench(sub):
                        help="show the trials live on a read-only page (lmc watch) at http://127.0.0.1:PORT "
                             "(default 8090); the trials then run one after the other in this process")
         q.set_defaults(func=_with_watch(_with_dask(q.get_default("func"))))
+    from lmc.bench.dual_arm import add_parser as add_bench_dual_arm
+
+    da = add_bench_dual_arm(bsub)
+    _add_force(da, "the --json and --plot files")
+    da.set_defaults(outputs=[OutputFile("json", "--json", "dual_arm.json"),
+                             OutputFile("plot", "--plot", "dual_arm.png")])
     from lmc.bench.low_gravity import add_parser as add_bench_low_gravity
 
     lg = add_bench_low_gravity(bsub)
@@ -402,6 +427,7 @@ def _cmd_bench_region(a):
     from lmc.bench import region
 
     res = region.bench_region(a.world, [m for m in a.methods.split(",") if m], per_ring=a.per_ring, seed=a.seed,
+                              robot=a.robot,
                               workers=a.workers, max_time=a.max_time, bags=a.bags)
     out = human_stream(a.json)
     print(region.format_region(res), file=out)
@@ -416,6 +442,8 @@ def _cmd_bench_convergence(a):
     from lmc.bench import convergence as cv
 
     if a.grid == "wide":
+        if "," in a.robot:
+            raise ValueError(f"--robot {a.robot}: --grid wide runs on one arm model at a time")
         return _cmd_bench_region(a)
     if a.starts < 1:
         raise ValueError(f"--starts: expected at least 1, got {a.starts}")
@@ -424,7 +452,8 @@ def _cmd_bench_convergence(a):
                                bags=a.bags, max_time=a.max_time,
                                interface={"command_interface": a.interface, "lag": a.lag, "delay": a.delay,
                                           "noise": a.noise, "soft": a.soft}, switching=a.switching,
-                               when_unsure=a.when_unsure, depth_offset=a.depth_offset)
+                               when_unsure=a.when_unsure, depth_offset=a.depth_offset,
+                               robots=[r for r in a.robot.split(",") if r])
     out = human_stream(a.json)
     print(cv.format_table(res), file=out)
     _emit_json(a, res, cv.write_json)
@@ -527,6 +556,7 @@ def _cmd_teach(a):
     run_teach(a.world, a.out, host=a.host, port=a.port, duration=a.duration, mode=a.mode)
     return 0
 
+
 def _add_watch(sub):
     p = sub.add_parser("watch", help="a read-only live view of a run in the browser (any run over DDS)",
                        description="Serve a read-only page (viser) with the world in 3-D, the tool and its recent "
@@ -550,9 +580,16 @@ def _cmd_watch(a):
     return run_watch(a.world, a.policy, host=a.host, port=a.port, duration=a.duration)
 
 
+def _add_transfer(sub):
+    from lmc.transfer_cli import add_parser
+
+    p = add_parser(sub)
+    _add_force(p, "the output file")
+    p.set_defaults(outputs=[OutputFile("output", "-o", "two_arm.yaml")])
+
 
 SUBCOMMANDS = [_add_demo, _add_record, _add_teach, _add_watch, _add_launch, _add_bag_info, _add_plot_demo, _add_learn, _add_export,
-               _add_segment, _add_bench]
+               _add_transfer, _add_segment, _add_bench]
 
 
 def build_parser():

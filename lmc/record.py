@@ -16,6 +16,20 @@ COMPRESSED_FLUSH_INTERVAL = 1.0
 """s; MCAP chunk length of a ``compress`` recording (zstd on 10 ms chunks saves much less)."""
 
 
+def new_bag_dirs(out, names):
+    """``out / name`` for each name, after checking ``out`` is (or can be) a folder and none of them exists
+    (a bag is never overwritten); ``out`` is created. ValueError / FileExistsError in one line."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out: {out} is not a folder; expected a folder for the bags")
+    targets = [out / n for n in names]
+    existing = [str(p) for p in targets if p.exists()]
+    if existing:
+        raise FileExistsError(f"refusing to overwrite existing bag(s): {', '.join(existing)}")
+    out.mkdir(parents=True, exist_ok=True)
+    return targets
+
+
 def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=True, log_dir=None, topics=None,
                  compress=False, max_rate=0.0, first=0, ft_frame=None, ft_sensor_offset=None):
     """Record ``count`` demonstrations of ``world`` into ``out/<world>_<i>/``, ``i = first, first + 1, ...``
@@ -58,13 +72,7 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
     if ft_frame == "sensor" and names.FT_WRENCH in recorded and names.FT_SENSOR_POSE not in recorded:
         topics = [*(topics or names.DEFAULT_RECORD_TOPICS), names.FT_SENSOR_POSE]  # what reads the wrench
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out: {out} is not a folder; expected a folder for the bags")
-    targets = [out / f"{world}_{i}" for i in range(first, first + count)]
-    existing = [str(p) for p in targets if p.exists()]
-    if existing:
-        raise FileExistsError(f"refusing to overwrite existing bag(s): {', '.join(existing)}")
-    out.mkdir(parents=True, exist_ok=True)
+    targets = new_bag_dirs(out, [f"{world}_{i}" for i in range(first, first + count)])
     log_dir = Path(log_dir) if log_dir else out / ".logs"
     say = (lambda msg: print(msg, file=sys.stderr, flush=True)) if progress else (lambda msg: None)
     bags = []

@@ -254,10 +254,16 @@ class ExecutorCore:
         return self.wrench_frame.lstrip("/") == self.watchdog.frame.lstrip("/")
 
     def set_complete(self):
-        """True once every feedback topic has a message newer than the last :meth:`step` (lockstep trigger)
-        and, for a wrench in a frame whose pose is known, that frame's pose of the wrench's stamp."""
+        """True once every feedback topic has a message newer than the last :meth:`step` (lockstep trigger),
+        all of one stamp (one state of the robot: a state sent again while the next one arrives must not mix
+        with it; stamps further apart than ``stale_timeout`` complete the set, and :meth:`step` then refuses
+        it naming the gap), and, for a wrench in a frame whose pose is known, that frame's pose of the
+        wrench's stamp."""
         if len(self._fresh) != len(FEEDBACK_TOPICS):
             return False
+        stamps = [self.feedback[t][0] for t in FEEDBACK_TOPICS]
+        if 1e-9 < max(stamps) - min(stamps) <= (self.stale_timeout or 0.0):
+            return False  # parts of two consecutive states: the rest of the newer one is on its way
         if self._in_frame() or not self.frames.knows(self.wrench_frame):
             return True
         return self.frames.has_stamp(self.wrench_frame, self.feedback[FT_WRENCH][0])

@@ -33,11 +33,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pybullet
-import pybullet_data
 from pybullet_utils import bullet_client
 
 from lmc_msgs_py.rotations import cross_tuple, quat_to_matrix_tuple
 from lmc_sim_bridge.moving_bodies import add_moving_body, body_pose
+from lmc_sim_bridge.robots import ARM_MODELS, arm_urdf_text, get_arm_model
 from lmc_sim_bridge.sensor_noise import FTNoise, NoiseSpec
 from lmc_sim_bridge.worlds import ToolSpec, WorldSpec, get_world, perturbed
 
@@ -46,12 +46,12 @@ FLANGE_Z = 0.045  # lbr_iiwa_link_7 frame -> flange face (link_7.stl ends at z =
 ARM_JOINT_NAMES = [f"lbr_iiwa_joint_{i}" for i in range(1, 8)]
 _EYE7 = np.eye(7)
 _EPS_EYE6 = 1e-9 * np.eye(6)
-REST_Q = (0.0, 0.55, 0.0, -1.65, 0.0, 0.95, 0.0)  # elbow up, tool pointing down in front of the base
+REST_Q = ARM_MODELS["iiwa"].rest_q  # elbow up, tool pointing down in front of the base
 MAX_REACH = 2.0  # m from the base: beyond every TCP pose of the iiwa (0.8 m flange reach) with any tool
 MAX_TOOL_MASS = 20.0  # kg: beyond the iiwa 14's payload (14 kg)
 MAX_TCP_OFFSET = 1.0  # m from the flange
 MAX_DT = 0.01  # s, the longest physics step (the control and the F/T sensor assume ~1 ms)
-IIWA14_TORQUE_LIMITS = (320.0, 320.0, 176.0, 176.0, 110.0, 40.0, 40.0)  # N m, KUKA LBR iiwa 14 R820 data sheet
+IIWA14_TORQUE_LIMITS = ARM_MODELS["iiwa"].torque_limits  # N m, KUKA LBR iiwa 14 R820 data sheet
 COMMAND_INTERFACES = ("wrench", "velocity")
 SERVO_ZETA = 1.0  # damping ratio of the joint velocity servo (critically damped: no overshoot)
 
@@ -70,7 +70,8 @@ class RobotSpec:
     rot_damping : damping on the TCP angular velocity, N m s/rad (robot side, the sensor does not see it);
         keeps the free tool from slowly turning.
     lin_damping : damping on the TCP velocity, N s/m (robot side); 0 = pure FRI-like zero stiffness.
-    rest_q : seed and null-space target of the IK in :meth:`Robot.reset`, rad.
+    model : the arm, ``"iiwa"`` or ``"panda"`` (:mod:`lmc_sim_bridge.robots`).
+    rest_q : seed and null-space target of the IK in :meth:`Robot.reset`, rad; None = the model's.
     hold_stiffness, hold_damping : (translational N/m, rotational N m/rad), (N s/m, N m s/rad) of hold().
     max_command_force, max_command_torque : the largest force norm (N) and torque norm (N m) of a wrench
         command and of a teacher wrench; a larger one is scaled down to it, direction kept
@@ -82,13 +83,20 @@ class RobotSpec:
     velocity_lag : s, time constant of the first-order lag between the twist command and the joint velocity
         reference (velocity mode; 0 = none, e.g. 0.1 for a hydraulic-like arm).
     command_delay : s a twist command waits before it takes effect (velocity mode; 0 = none).
-    servo_torque_limit : N m per joint, the most the joint velocity servo may apply (velocity mode).
+    servo_torque_limit : N m per joint, the most the joint velocity servo may apply (velocity mode); None = the
+        model's torque limits.
     servo_bandwidth : rad/s, natural frequency of the joint velocity servo (critically damped PD on the
         integrated reference through the mass matrix); 0 = PyBullet's joint velocity motors instead (rigid:
         against a rigid contact eq. 2.4 then chatters, docs/VELOCITY.md).
     max_command_speed, max_command_angular_speed : m/s and rad/s, the largest twist command norms; a larger
         one is scaled down to them like a wrench command.
     ft_noise : :class:`~lmc_sim_bridge.sensor_noise.NoiseSpec` of the F/T sensor, or None (noise-free).
+    joint_static_friction : N m, static (Coulomb) friction of joints 1..7, one number for all or 7; 0 = none
+        (the default). Modelled by PyBullet's joint velocity motors with target 0 and this as their force
+        limit: a joint stays still until the torque on it exceeds the limit (wrench robots only: a velocity
+        robot uses the motors to track its reference).
+    joint_viscous_friction : N m s/rad, viscous friction of joints 1..7 (one number or 7), -b qdot in the
+        torque; 0 = none (the default).
     rotor_inertia : kg m^2 added about the joint axis of joints 1..7 (the motors' reflected inertia, which
         the URDF leaves out). The wrist matters: without it the last link and tool have ~3e-4 kg m^2 about
         the tool axis, so a 500 Hz controller's rotational damping of 2 N m s/rad (critical for 20 N m/rad at
@@ -104,7 +112,8 @@ class RobotSpec:
     null_damping: float = 1.0
     rot_damping: float = 0.2
     lin_damping: float = 0.0
-    rest_q: tuple = REST_Q
+    model: str = "iiwa"
+    rest_q: tuple | None = None
     hold_stiffness: tuple = (3000.0, 60.0)
     hold_damping: tuple = (150.0, 3.0)
     rotor_inertia: tuple = (0.0, 0.0, 0.0, 0.0, 0.02, 0.02, 0.02)
@@ -113,14 +122,20 @@ class RobotSpec:
     command_interface: str = "wrench"
     velocity_lag: float = 0.0
     command_delay: float = 0.0
-    servo_torque_limit: tuple = IIWA14_TORQUE_LIMITS
+    servo_torque_limit: tuple | None = None
     servo_bandwidth: float = 30.0
     max_command_speed: float = 0.5
     max_command_angular_speed: float = 2.0
     ft_noise: NoiseSpec | None = None
+    joint_static_friction: float | tuple = 0.0
+    joint_viscous_friction: float | tuple = 0.0
 
     def __post_init__(self):
         """ValueError naming a setting no robot can have (refused in one line by the sim node)."""
+        arm = get_arm_model(self.model)
+        self.rest_q = tuple(arm.rest_q if self.rest_q is None else self.rest_q)
+        if self.servo_torque_limit is None:
+            self.servo_torque_limit = arm.torque_limits
         if self.command_interface not in COMMAND_INTERFACES:
             raise ValueError(f"command_interface: expected one of {', '.join(COMMAND_INTERFACES)}, got "
                              f"{self.command_interface!r}")
@@ -132,6 +147,11 @@ class RobotSpec:
         lim = tuple(self.servo_torque_limit)
         if len(lim) != 7 or not all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in lim):
             raise ValueError(f"servo_torque_limit: expected 7 numbers > 0 (N m), got {lim!r}")
+        for name in ("joint_static_friction", "joint_viscous_friction"):
+            joint_friction(getattr(self, name), name)
+        if self.command_interface == "velocity" and any(joint_friction(self.joint_static_friction)):
+            raise ValueError("joint_static_friction: only for a wrench robot (a velocity robot's joint motors "
+                             "track its reference), got a velocity robot with static friction")
         if self.ft_noise is not None and not isinstance(self.ft_noise, NoiseSpec):
             raise ValueError(f"ft_noise: expected a NoiseSpec or None, got {type(self.ft_noise).__name__}")
         checks = [("max_command_force", self.max_command_force, math.inf, "N"),
@@ -145,6 +165,16 @@ class RobotSpec:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 < v <= most):
                 limit = f" and at most {most:g} {unit}" if most < math.inf else f" ({unit})"
                 raise ValueError(f"{name}: expected a number > 0{limit}, got {v!r}")
+
+
+def joint_friction(value, name="joint friction"):
+    """A joint friction setting as 7 floats >= 0: one number for every joint, or 7.
+
+    ValueError naming ``name`` for anything else (negative, not finite, the wrong count)."""
+    vals = [value] * 7 if isinstance(value, (int, float)) else list(value)
+    if len(vals) != 7 or not all(isinstance(v, (int, float)) and math.isfinite(v) and v >= 0 for v in vals):
+        raise ValueError(f"{name}: expected one number or 7 numbers >= 0 (per joint), got {value!r}")
+    return [float(v) for v in vals]
 
 
 @dataclass
@@ -161,7 +191,7 @@ class RobotState:
     torque_world: np.ndarray
     q: np.ndarray
     qdot: np.ndarray
-    joint_names: list = field(default_factory=lambda: list(ARM_JOINT_NAMES))
+    joint_names: list = field(default_factory=lambda: list(ARM_JOINT_NAMES))  # the iiwa's unless given
 
     @property
     def wrench_world(self) -> np.ndarray:
@@ -191,8 +221,9 @@ def clamp_wrench(w6, max_force, max_torque):
 
 
 # ------------------------------------------------------------------------------------------- URDF
-def tool_urdf_xml(tool: ToolSpec, tcp_offset: float, mass: float) -> str:
-    """The F/T sensor joint and the tool link, to append to the iiwa URDF. Tool frame = flange frame."""
+def tool_urdf_xml(tool: ToolSpec, tcp_offset: float, mass: float, parent="lbr_iiwa_link_7", flange_z=FLANGE_Z) -> str:
+    """The F/T sensor joint and the tool link, to append to an arm's URDF (the iiwa's by default: ``parent``
+    link, flange ``flange_z`` m along its z). Tool frame = flange frame."""
     if tool.kind == "ball":
         r, rs = tool.radius, tool.shaft_radius
         shapes = (f'<collision><origin xyz="0 0 {tcp_offset / 2}"/><geometry><cylinder radius="{rs}" '
@@ -241,17 +272,24 @@ def tool_urdf_xml(tool: ToolSpec, tcp_offset: float, mass: float) -> str:
         visual = (f'<visual><origin xyz="0 0 {tcp_offset / 2}"/><geometry><cylinder radius="{r}" '
                   f'length="{tcp_offset}"/></geometry></visual><visual>{key}</visual>')
         rad = r
+    elif tool.kind == "compound":  # boxes in the tool frame (worlds/dual_arm.py's bore part)
+        parts = [f'<origin xyz="{b.xyz[0]} {b.xyz[1]} {b.xyz[2]}" rpy="{b.rpy[0]} {b.rpy[1]} {b.rpy[2]}"/>'
+                 f'<geometry><box size="{2 * b.half_extents[0]} {2 * b.half_extents[1]} '
+                 f'{2 * b.half_extents[2]}"/></geometry>' for b in tool.boxes]
+        shapes = "".join(f"<collision>{part}</collision>" for part in parts)
+        visual = "".join(f"<visual>{part}</visual>" for part in parts)
+        rad = tool.radius
     else:
-        raise ValueError(f"tool kind {tool.kind!r}: expected 'ball', 'peg', 'flat_peg', 'lug_peg' or "
-                         f"'keyed_peg'")
+        raise ValueError(f"tool kind {tool.kind!r}: expected 'ball', 'peg', 'flat_peg', 'lug_peg', "
+                         f"'keyed_peg' or 'compound'")
     L = tcp_offset
     ixx = mass * (L * L / 12 + rad * rad / 4)
     izz = mass * rad * rad / 2
     return f"""
   <joint name="ft_sensor_joint" type="fixed">
-    <parent link="lbr_iiwa_link_7"/>
+    <parent link="{parent}"/>
     <child link="tool_link"/>
-    <origin rpy="0 0 0" xyz="0 0 {FLANGE_Z}"/>
+    <origin rpy="0 0 0" xyz="0 0 {flange_z}"/>
   </joint>
   <link name="tool_link">
     <inertial><origin rpy="0 0 0" xyz="0 0 {L / 2}"/><mass value="{mass}"/>
@@ -262,16 +300,13 @@ def tool_urdf_xml(tool: ToolSpec, tcp_offset: float, mass: float) -> str:
 """
 
 
-def write_robot_urdf(tool: ToolSpec, tcp_offset: float, mass: float, directory: str) -> str:
-    """iiwa URDF from pybullet_data (mesh paths made absolute, joint damping zeroed) + sensor joint + tool."""
-    src_dir = os.path.join(pybullet_data.getDataPath(), "kuka_iiwa")
-    with open(os.path.join(src_dir, "model.urdf")) as f:
-        text = f.read()
-    text = text.replace('filename="meshes/', f'filename="{src_dir}/meshes/')
-    text = text.replace('damping="0.5"', 'damping="0.0"')
-    end = text.rindex("</robot>")
-    text = text[:end] + tool_urdf_xml(tool, tcp_offset, mass) + text[end:]
-    path = os.path.join(directory, f"iiwa_{tool.kind}_{tcp_offset:.4f}_{mass:.3f}.urdf")
+def write_robot_urdf(tool: ToolSpec, tcp_offset: float, mass: float, directory: str, model="iiwa") -> str:
+    """The arm's URDF from pybullet_data (:func:`lmc_sim_bridge.robots.arm_urdf_text`: mesh paths absolute,
+    joint damping zeroed, cut after the arm) + sensor joint + tool; returns its path in ``directory``."""
+    arm = get_arm_model(model)
+    text = (arm_urdf_text(arm) + tool_urdf_xml(tool, tcp_offset, mass, parent=arm.flange_link,
+                                               flange_z=arm.flange_z) + "</robot>\n")
+    path = os.path.join(directory, f"{arm.name}_{tool.kind}_{tcp_offset:.4f}_{mass:.3f}.urdf")
     with open(path, "w") as f:
         f.write(text)
     return path
@@ -287,6 +322,11 @@ def rotation_error(R_desired, R):
         e[1] += 0.5 * c[1]
         e[2] += 0.5 * c[2]
     return e
+
+
+def _rows_rotated(R, J3):
+    """``R @ J3`` for a rotation R (3 rows of 3 floats) and a 3 x n Jacobian block (3 rows), as 3 lists."""
+    return [[R[i][0] * a + R[i][1] * b + R[i][2] * c for a, b, c in zip(*J3)] for i in range(3)]
 
 
 @contextlib.contextmanager
@@ -316,10 +356,12 @@ class Robot:
         self.spec = spec
         self.index = index
         c = world.client
-        self.tool = spec.tool or world.spec.tool
+        arm = getattr(world.spec, "arms", {}).get(spec.namespace)  # a multi-robot world's own tool per arm
+        self.tool = spec.tool or (arm.tool if arm is not None else world.spec.tool)
         self.tcp_offset = float(spec.tcp_offset if spec.tcp_offset is not None else self.tool.tcp_offset)
         self.tool_mass = float(spec.tool_mass)
-        urdf = write_robot_urdf(self.tool, self.tcp_offset, self.tool_mass, urdf_dir)
+        self.arm = get_arm_model(spec.model)
+        urdf = write_robot_urdf(self.tool, self.tcp_offset, self.tool_mass, urdf_dir, model=self.arm)
         flags = pybullet.URDF_USE_INERTIA_FROM_FILE
         if self.tool.kind in ("flat_peg", "keyed_peg"):  # an exact cylinder, not a convex hull with a ~1 mm margin
             flags |= pybullet.URDF_USE_IMPLICIT_CYLINDER
@@ -330,7 +372,11 @@ class Robot:
         self.tool_link = 7
         assert c.getJointInfo(self.body, self.ft_joint)[1].decode() == "ft_sensor_joint"
         # trap 1: default velocity motors; trap 4: hidden joint and link damping
-        c.setJointMotorControlArray(self.body, self.joints, pybullet.VELOCITY_CONTROL, forces=[0.0] * 7)
+        # static joint friction = those motors kept at target 0 with the friction as their force limit
+        self._static_friction = joint_friction(spec.joint_static_friction)
+        self._viscous = joint_friction(spec.joint_viscous_friction)
+        c.setJointMotorControlArray(self.body, self.joints, pybullet.VELOCITY_CONTROL,
+                                    targetVelocities=[0.0] * 7, forces=self._static_friction)
         for j in range(-1, 8):
             c.changeDynamics(self.body, j, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0)
         for j, extra in enumerate(spec.rotor_inertia):
@@ -338,7 +384,8 @@ class Robot:
                 ixx, iyy, izz = c.getDynamicsInfo(self.body, j)[2]
                 e = float(extra)
                 c.changeDynamics(self.body, j, localInertiaDiagonal=(ixx + e, iyy + e, izz + e))
-        c.changeDynamics(self.body, self.tool_link, lateralFriction=1.0, spinningFriction=0.0,
+        c.changeDynamics(self.body, self.tool_link, lateralFriction=getattr(self.tool, "friction", 1.0),
+                         spinningFriction=0.0,
                          rollingFriction=0.0, restitution=0.0)
         c.enableJointForceTorqueSensor(self.body, self.ft_joint, True)
         # tool inertia (body frame, about the COM) and COM offset in the tool (= flange) frame
@@ -364,6 +411,11 @@ class Robot:
                                                  physicsClientId=cid)
         self._getLinkState = functools.partial(pybullet.getLinkState, self.body, self.tool_link, 1, 1,
                                                physicsClientId=cid)
+        # PyBullet's Jacobian is in the base frame (measured: a base turned 180 deg about z flips its x and y
+        # rows); the control law and the IK need it in the world frame
+        qb = [float(v) for v in spec.base_quat_xyzw]
+        nb = math.sqrt(sum(v * v for v in qb))
+        self._base_R = None if qb[:3] == [0.0, 0.0, 0.0] else quat_to_matrix_tuple(tuple(v / nb for v in qb))
         self._calculateJacobian = functools.partial(pybullet.calculateJacobian, self.body, self.tool_link,
                                                     physicsClientId=cid)
         self._calculateInverseDynamics = functools.partial(pybullet.calculateInverseDynamics, self.body,
@@ -439,7 +491,8 @@ class Robot:
 
     def default_start_pose(self):
         """(position3, quat_xyzw4): the centre of the world's start region."""
-        s = self.world.spec.start
+        arm = getattr(self.world.spec, "arms", {}).get(self.spec.namespace)
+        s = arm.start if arm is not None else self.world.spec.start
         return np.array(s.center, float), np.array(s.quat_xyzw, float)
 
     # ------------------------------------------------------------------------------ hot loop
@@ -528,6 +581,8 @@ class Robot:
             q0, q1, q2, q3, q4, q5, q6 = self._qd
             tau = [t - (r0 * q0 + r1 * q1 + r2 * q2 + r3 * q3 + r4 * q4 + r5 * q5 + r6 * q6)
                    for t, (r0, r1, r2, r3, r4, r5, r6) in zip(tau, self._nullT)]
+        if self.spec.joint_viscous_friction:
+            tau = [t - b * qd for t, b, qd in zip(tau, self._viscous, self._qd)]
         self._tau = tau
         self._setTorques(forces=tau)
 
@@ -550,6 +605,10 @@ class Robot:
         """array, shape (6, 7): the TCP Jacobian used for control at the latest step (linear; angular)."""
         return np.array(self._Jl + self._Ja)
 
+    def applied_torques(self) -> np.ndarray:
+        """array, shape (7,): the joint torques (N m) set for the latest step (what joint torque sensors read)."""
+        return np.array(self._tau)
+
     def _read(self, first=False):
         """Read joint states, kinematics and the F/T sensor after a step; compute the environment wrench.
 
@@ -570,6 +629,8 @@ class Robot:
         rx, ry, rz = p[0] - com[0], p[1] - com[1], p[2] - com[2]
         v = (vc[0] + w1 * rz - w2 * ry, vc[1] + w2 * rx - w0 * rz, vc[2] + w0 * ry - w1 * rx)
         Jl, Ja = self._calculateJacobian(self._tcp_local, q, self._zeros7, self._zeros7)
+        if self._base_R is not None:
+            Jl, Ja = _rows_rotated(self._base_R, Jl), _rows_rotated(self._base_R, Ja)
         gc = self._calculateInverseDynamics(q, qd, self._zeros7)
         ft = self._getFT()[2]
         if first:
@@ -616,7 +677,7 @@ class Robot:
                 position_world=np.array(self._p), quat_xyzw=np.array(self._quat),
                 linear_velocity_world=np.array(self._v), angular_velocity_world=np.array(self._w),
                 force_world=np.array(w[:3]), torque_world=np.array(w[3:]),
-                q=np.array(self._q), qdot=np.array(self._qd))
+                q=np.array(self._q), qdot=np.array(self._qd), joint_names=list(self.arm.joint_names))
         return self._state
 
     @property
@@ -647,6 +708,8 @@ class Robot:
                 break
             Jl, Ja = c.calculateJacobian(self.body, self.tool_link, self._tcp_local, q.tolist(),
                                          self._zeros7, self._zeros7)
+            if self._base_R is not None:
+                Jl, Ja = _rows_rotated(self._base_R, Jl), _rows_rotated(self._base_R, Ja)
             J = np.array(Jl + Ja)
             JJt = J @ J.T + 1e-6 * np.eye(6)
             Jpinv = J.T @ np.linalg.inv(JJt)

@@ -7,8 +7,9 @@
 * **the job queue**: in real time only the physics thread touches the world; :meth:`SimCore.in_physics`
   hands it work and waits for the answer;
 * **lockstep**: the world advances ``steps_per_command`` steps only for an answer to the *newest* published
-  state (the answer carries that state's stamp), so exactly one step cycle circulates and a run is
-  deterministic;
+  state (the answer carries that state's stamp), and only once every robot whose controller is active (and
+  every robot in ``lockstep_wait``) has answered it, so exactly one step cycle circulates and a run is
+  deterministic, with one controller per robot too;
 * **the command-hold state machine**: a robot whose controller went silent for ``command_timeout`` s holds
   its pose until the next command; a teacher_wrench silent as long is let go (zeroed), so a teacher that
   died mid-push leaves no force on the arm;
@@ -127,6 +128,35 @@ def parse_start_pose(values):
         raise ValueError(f"start_pose: expected 7 numbers x y z qx qy qz qw (finite, quaternion norm > 0), "
                          f"got {pose}")
     return pose[:3] + [q / big / (n / big) for q in pose[3:]]
+
+
+def parse_start_poses(values, n_robots):
+    """The ``start_pose`` parameter for ``n_robots`` robots: 7 numbers (one pose for every robot, see
+    :func:`parse_start_pose`) or 7 per robot (all zeros for a robot: its default start).
+
+    Returns
+    -------
+    None (every robot its default), or a list of one pose (7 floats) or None per robot.
+
+    Raises
+    ------
+    ValueError
+        The wrong count or a bad pose, in one line naming ``start_pose`` (and the robot).
+    """
+    vals = [float(v) for v in values]
+    if len(vals) == 7:
+        pose = parse_start_pose(vals)
+        return None if pose is None else [pose] * n_robots
+    if len(vals) != 7 * n_robots:
+        raise ValueError(f"start_pose: expected 7 numbers x y z qx qy qz qw (every robot) or 7 per robot "
+                         f"({7 * n_robots} for {n_robots}), got {len(vals)}")
+    out = []
+    for i in range(n_robots):
+        try:
+            out.append(parse_start_pose(vals[7 * i:7 * i + 7]))
+        except ValueError as exc:
+            raise ValueError(f"robot {i}: {exc}") from None
+    return None if all(p is None for p in out) else out
 
 
 FT_FRAMES = ("world", "sensor")
@@ -258,6 +288,19 @@ def parse_robot_bases(values, n_robots):
     return bases
 
 
+def lockstep_indices(values, namespaces):
+    """The ``lockstep_wait`` setting (robot namespaces; empty strings ignored) as robot indices; ValueError
+    naming it for a namespace no robot has."""
+    out = []
+    for ns in values:
+        if ns == "":
+            continue
+        if ns not in namespaces:
+            raise ValueError(f"lockstep_wait: no robot has namespace {ns!r}; robots: {', '.join(namespaces)}")
+        out.append(list(namespaces).index(ns))
+    return out
+
+
 def _check_settings(steps_per_command, lockstep_topic, command_timeout, real_time_factor, publish_rate):
     """ValueError naming the first setting of :class:`SimCore` that cannot work."""
     def finite(v):
@@ -298,10 +341,15 @@ class SimCore:
         Called after every state update with the state's stamp.
     warn : callable (str) -> None
         Told when a robot starts holding, and (throttled) when an input is clamped.
+    lockstep_wait : iterable of int
+        Robots (indices) whose controller's answer the world waits for in lockstep even before their first
+        command: with one controller per robot the first step then does not depend on which one starts
+        first.
     """
 
     def __init__(self, world, *, lockstep=False, steps_per_command=2, lockstep_topic=names.WRENCH_COMMAND,
-                 command_timeout=0.1, real_time_factor=1.0, publish_rate=500.0, on_publish=None, warn=None):
+                 command_timeout=0.1, real_time_factor=1.0, publish_rate=500.0, on_publish=None, warn=None,
+                 lockstep_wait=()):
         _check_settings(steps_per_command, lockstep_topic, command_timeout, real_time_factor, publish_rate)
         self.world = world
         self.channels = [RobotChannel(r) for r in world.robots]
@@ -315,6 +363,12 @@ class SimCore:
         self.warn = warn or (lambda text: None)
         self.jobs = queue.Queue()  # real time: work the physics thread does between steps
         self.last_pub_ns = None  # stamp of the newest published state
+        self.lockstep_wait = {int(i) for i in lockstep_wait}
+        bad = sorted(i for i in self.lockstep_wait if not 0 <= i < len(self.channels))
+        if bad:
+            raise ValueError(f"lockstep_wait: robot {bad[0]} does not exist; expected indices below "
+                             f"{len(self.channels)}")
+        self._answered = set()  # robots whose controller answered the newest state
         self.running = False
         self.thread = None
 
@@ -398,7 +452,7 @@ class SimCore:
         if ch.holding:
             self.in_physics(lambda: ch.robot.hold(False))
             ch.holding = False
-        self._lockstep_tick(names.WRENCH_COMMAND, stamp_ns)
+        self._lockstep_tick(names.WRENCH_COMMAND, stamp_ns, i)
 
     def teacher(self, i, wrench6, stamp_ns):
         """A teacher_wrench (world frame, checked finite) for robot ``i``, answering the state
@@ -408,12 +462,18 @@ class SimCore:
             ch.count_clamp(names.TEACHER_WRENCH, wrench6, self.warn)
         ch.last_cmd_wall = ch.last_teacher_wall = time.perf_counter()
         ch.teacher_pushing = any(wrench6)
-        self._lockstep_tick(names.TEACHER_WRENCH, stamp_ns)
+        self._lockstep_tick(names.TEACHER_WRENCH, stamp_ns, i)
 
-    def _lockstep_tick(self, topic, stamp_ns):
-        """Lockstep: advance once per answer to the *newest* published state. Answers to an older or repeated
-        state (e.g. after an idle re-publish) set the wrench but do not step."""
+    def _lockstep_tick(self, topic, stamp_ns, i):
+        """Lockstep: advance once the newest published state has been answered by robot ``i`` and by every
+        other robot whose controller is active (or that is in ``lockstep_wait``). Answers to an older or
+        repeated state (e.g. after an idle re-publish) set the command but do not step."""
         if self.lockstep and topic == self.lockstep_topic and stamp_ns == self.last_pub_ns:
+            self._answered.add(i)
+            if topic == names.WRENCH_COMMAND:
+                waiting = {ch.index for ch in self.channels if ch.active} | self.lockstep_wait
+                if not waiting <= self._answered:
+                    return
             self.world.step(self.steps_per_command)
             self.publish_all()
 
@@ -448,15 +508,18 @@ class SimCore:
         nsec = int(round((t - sec) * 1e9))
         if nsec >= 1_000_000_000:
             sec, nsec = sec + 1, nsec - 1_000_000_000
-        self.last_pub_ns = sec * 1_000_000_000 + nsec
+        stamp = sec * 1_000_000_000 + nsec
+        if stamp != self.last_pub_ns:  # a new state: nobody has answered it yet (a re-publish keeps the answers)
+            self._answered = set()
+        self.last_pub_ns = stamp
         for ch in self.channels:
             ch.observe(ch.robot.state())
         self.on_publish(sec, nsec)
 
     def status(self):
         """The ``sim_status`` dict: sim time, the wall clock it was read at (``wall_time``, s since the epoch:
-        a subscriber judges the pacing without its own delivery delays), world, and per robot (namespace,
-        "/" for none) its state, its dropped messages and its clamped inputs."""
+        a subscriber judges the pacing without its own delivery delays), world and its builder parameters, and
+        per robot (namespace, "/" for none) its state, its dropped messages and its clamped inputs."""
         def robot(ch):
             return {"controller_active": ch.active, "holding": ch.holding, "dropped_messages": ch.dropped,
                     "command_interface": ch.robot.spec.command_interface,
@@ -466,21 +529,30 @@ class SimCore:
                     "peak_force": ch.peak_force, "tcp_position": ch.last_position,
                     "tcp_quat_xyzw": ch.last_quat}
         return {"t": self.world.t, "wall_time": time.time(), "world": self.world.spec.name,
+                "world_params": dict(self.world.spec.params or {}),
                 "robots": {ch.prefix.rstrip("/") or "/": robot(ch) for ch in self.channels}}
 
     def reset(self, pose=None):
-        """Every robot to ``pose`` (see :func:`parse_start_pose`; None: each robot's default start), commands
-        cleared, not holding, peak force cleared; publishes the new state. Returns the sim time.
+        """Every robot to ``pose`` (see :func:`parse_start_pose`; None: each robot's default start; a list of
+        one pose or None per robot: :func:`parse_start_poses`), commands cleared, not holding, peak force
+        cleared; publishes the new state. Returns the sim time.
         ValueError / RuntimeError / TimeoutError when it fails (e.g. an unreachable pose)."""
         def reset_all():
-            for ch in self.channels:
-                position, quat = (pose[:3], pose[3:]) if pose is not None else ch.robot.default_start_pose()
-                ch.robot.set_wrench_command([0.0] * 6)
-                ch.robot.set_teacher_wrench([0.0] * 6)
-                ch.robot.hold(False)
-                ch.active = ch.holding = ch.teacher_pushing = False
-                ch.peak.reset()
-                ch.robot.reset(position, quat)
+            self.reset_robots(pose)
             self.publish_all()
             return self.world.t
         return self.in_physics(reset_all)
+
+    def reset_robots(self, pose=None):
+        """:meth:`reset` without publishing, where the caller may touch the world (before :meth:`start`, or
+        through :meth:`in_physics`)."""
+        per_robot = pose is not None and not isinstance(pose[0], (int, float))
+        for ch in self.channels:
+            mine = pose[ch.index] if per_robot else pose
+            position, quat = (mine[:3], mine[3:]) if mine is not None else ch.robot.default_start_pose()
+            ch.robot.set_wrench_command([0.0] * 6)
+            ch.robot.set_teacher_wrench([0.0] * 6)
+            ch.robot.hold(False)
+            ch.active = ch.holding = ch.teacher_pushing = False
+            ch.peak.reset()
+            ch.robot.reset(position, quat)

@@ -32,7 +32,10 @@ from scipy.spatial.transform import Rotation
 
 from lmc_msgs_py.rotations import cross
 from lmc_sim_bridge.search_teacher import SearchTeacher, is_search_world
+from lmc_sim_bridge.teachers_thesis import thesis_teacher_class
 from lmc_sim_bridge.teaching import TeacherOutput, rotation_matrix, run_demo, step_inputs
+from lmc_sim_bridge.teaching import perp_basis as _perp_basis
+from lmc_sim_bridge.teaching import unit as _unit
 from lmc_sim_bridge.worlds import TOOL_DOWN, WorldSpec, get_world, goal_test
 
 
@@ -42,17 +45,6 @@ PEG_START_TILT_DEG = (8.0, 12.0)
 COUPLER_TWIST = {"torque": 0.5, "speed": 0.6, "damping": 0.4, "press": 3.0}
 """coupler phase 1: twist torque about +z (N m, eased off above ``speed`` rad/s), the hand's rotational
 resistance (N m s/rad) and the light push on the bore floor (N) while twisting."""
-
-
-def _unit(v):
-    v = np.asarray(v, float)
-    return v / np.linalg.norm(v)
-
-
-def _perp_basis(d):
-    a = np.array([1.0, 0, 0]) if abs(d[0]) < 0.9 else np.array([0, 1.0, 0])
-    e1 = _unit(cross(d, a))
-    return e1, cross(d, e1)
 
 
 def _tilted(d, angle, azimuth):
@@ -178,6 +170,10 @@ class Teacher:
             [0, 0, surface + self.rng.uniform(0.03, 0.04)])
         self.intents = [self._down_tilted()]
         return start, rotation_matrix(TOOL_DOWN)
+
+    # the floating funnel has the static funnel's geometry at its initial pose; with the air off (friction
+    # 0.3) it stands while taught, as a person would teach it
+    _setup_floating_funnel = _setup_funnel
 
     def _setup_peg_hole(self):
         g = self.geometry
@@ -338,9 +334,10 @@ class Teacher:
 def make_teacher(spec, demo_index, rng, **params):
     """The scripted teacher of one demonstration of ``spec`` (WorldSpec or name): the blindfolded
     :class:`~lmc_sim_bridge.search_teacher.SearchTeacher` in a search world, else the kinesthetic
-    :class:`Teacher`. ``rng``: its random generator (:func:`~lmc_sim_bridge.teaching.demo_rng` of a seed and
-    ``demo_index``); ``params`` go to its constructor."""
-    cls = SearchTeacher if is_search_world(spec) else Teacher
+    :class:`Teacher` (the wrist-held teachers of :mod:`~lmc_sim_bridge.teachers_thesis` in their worlds).
+    ``rng``: its random generator (:func:`~lmc_sim_bridge.teaching.demo_rng` of a seed and ``demo_index``);
+    ``params`` go to its constructor."""
+    cls = SearchTeacher if is_search_world(spec) else (thesis_teacher_class(spec) or Teacher)
     return cls(spec, demo_index, rng, **params)
 
 

@@ -17,7 +17,7 @@ from lmc_msgs_py.bag_checks import PLAUSIBLE
 from lmc_msgs_py.demo import Demo
 from lmc_msgs_py.frames import is_world, wrench_to_tcp_world
 from lmc_msgs_py.names import WORLD_FRAME
-from lmc_msgs_py.rotations import quat_to_matrix_tuple
+from lmc_msgs_py.rotations import cross, quat_to_matrix_tuple
 from lmc_sim_bridge.worlds import get_world
 
 
@@ -30,6 +30,19 @@ class TeacherOutput:
     intent3: np.ndarray
     phase: int
     done: bool
+
+
+def unit(v):
+    """``v`` (shape (3,)) scaled to norm 1."""
+    v = np.asarray(v, float)
+    return v / np.linalg.norm(v)
+
+
+def perp_basis(d):
+    """Two unit vectors (each shape (3,)) that make a right-handed orthonormal basis with the unit ``d``."""
+    a = np.array([1.0, 0, 0]) if abs(d[0]) < 0.9 else np.array([0, 1.0, 0])
+    e1 = unit(cross(d, a))
+    return e1, cross(d, e1)
 
 
 def rotation_matrix(quat_xyzw):

@@ -350,7 +350,8 @@ def test_teacher_reads_a_sensor_frame_wrench_at_the_tcp():
 @pytest.mark.ros
 def test_teacher_node_answers_sensor_frame_and_unknown_frame_wrenches(tmp_path):
     """The teacher node demonstrating on wrenches in ``ft_sensor`` (its pose on ft_sensor_pose) and in an
-    unknown frame: every sample answered exactly once, the unknown one skipped, counted and told in one line."""
+    unknown frame: every sample answered exactly once (also one sent before its frame's pose), the unknown
+    one skipped, counted and told in one line."""
     from geometry_msgs.msg import PoseStamped, WrenchStamped
 
     from _helpers import wait_until
@@ -389,10 +390,14 @@ def test_teacher_node_answers_sensor_frame_and_unknown_frame_wrenches(tmp_path):
             stamps = [(1, k * 2_000_000) for k in range(6)]
             for k, (sec, nsec) in enumerate(stamps):
                 pubs["tcp_pose"].publish(pose(position, quat, nsec))
-                pubs["ft_sensor_pose"].publish(pose(ps, qs, nsec))
                 w = stamped(WrenchStamped(), "tool0" if k == 3 else "ft_sensor", sec, nsec)
                 w.wrench.force.z = -1.0
-                pubs["ft_wrench"].publish(w)
+                if k == 5:  # the wrench before its frame's pose: it waits for the pose, then is answered
+                    pubs["ft_wrench"].publish(w)
+                    pubs["ft_sensor_pose"].publish(pose(ps, qs, nsec))
+                else:
+                    pubs["ft_sensor_pose"].publish(pose(ps, qs, nsec))
+                    pubs["ft_wrench"].publish(w)
                 wait_until(lambda: len(answers) > k, 20, lambda: f"an answer to ft_wrench {k}; got {answers}")
             ok, msg = client.trigger("/lmc_teacher/stop")
             assert ok and msg == "stopped"

@@ -2,6 +2,7 @@
 K_RI (model and refusal at configure), the floating funnel and its pose."""
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -12,9 +13,10 @@ from lmc_control.low_gravity import (ContactForceController, apparent_inertia, c
                                      rigid_k_ri_bound)
 from lmc_control.runner import PolicyRunner
 from lmc_msgs_py.policy import new_policy, validate_policy
+from lmc_msgs_py.rotations import yaw_of
 from lmc_sim_bridge.physics import World
 from lmc_sim_bridge.worlds import get_world
-from lmc_sim_bridge.worlds.floating import goal_in_object
+from lmc_sim_bridge.worlds.floating import goal_in_object, moving_overrides
 
 
 def _phase(**gains):
@@ -143,25 +145,129 @@ def test_floating_funnel_stands_still_moves_when_pushed_and_reports_its_pose():
         assert np.linalg.norm(np.subtract(sim.object_pose()[0], p0)) < 2e-4
 
 
+def test_object_offset_moves_the_floating_body_and_its_geometry():
+    spec = get_world("floating_funnel", object_offset=(0.012, -0.02, 0.15))
+    hole = np.array(spec.geometry["hole_center"])
+    with World(spec) as sim:
+        sim.robots[0].reset(np.array(spec.start.center, float), np.array(spec.start.quat_xyzw, float))
+        sim.step(100)
+        p, q = sim.object_pose()
+    assert np.allclose(p, hole, atol=1e-4) and not np.allclose(hole, get_world("floating_funnel").geometry[
+        "hole_center"], atol=1e-3)
+    assert yaw_of(q) == pytest.approx(0.15, abs=1e-3)
+    assert goal_in_object(spec, hole - [0.0, 0.0, 0.02], p, yaw_of(q))
+
+
+def test_moving_overrides_refuse_a_bad_value_or_a_world_without_a_moving_body_in_one_line():
+    floating, valley, funnel = (get_world(n) for n in ("floating_funnel", "valley", "funnel"))
+    assert moving_overrides(floating) == {} and moving_overrides(valley) == {}
+    assert moving_overrides(floating, 0.5, 0.005) == {"mass": 0.5, "table_friction": 0.005}
+    for args, words in (((valley, 2.0, -1.0), ("object_mass", "valley", "floating_funnel")),
+                        ((funnel, 0.0, 0.3), ("table_friction", "no moving object")),
+                        ((floating, -1.0, -1.0), ("object_mass", "> 0")),
+                        ((floating, 0.0, -0.5), ("table_friction", ">= 0")),
+                        ((floating, math.nan, -1.0), ("object_mass",))):
+        with pytest.raises(ValueError) as exc:
+            moving_overrides(*args)
+        assert "\n" not in str(exc.value) and all(w in str(exc.value) for w in words), str(exc.value)
+
+
 @pytest.mark.ros
-def test_sim_node_publishes_the_object_pose(tmp_path):
-    from geometry_msgs.msg import PoseStamped
+def test_sim_node_sets_mass_friction_and_offset_and_the_recorder_keeps_the_object_pose(tmp_path):
+    """The sim node (floating_funnel, 0.5 kg, friction 0.25, shifted and turned) and the recorder as real
+    processes over loopback DDS: the bag's object_pose messages are the funnel where it was put."""
+    from rosbags.rosbag2 import Reader
+    from std_msgs.msg import String
 
     from lmc.procs import NodeGroup
     from lmc.ros_client import RosClient
+    from lmc_msgs_py.bag_writer import typestore
 
+    offset = [0.01, -0.015, 0.1]
+    spec = get_world("floating_funnel", object_offset=offset)
     client = RosClient("test_object_pose")
     try:
-        got = []
-        client.node.create_subscription(PoseStamped, "/object_pose", got.append, 10)
-        with NodeGroup(log_dir=tmp_path) as group:
-            group.start("sim", "sim", {"world": "floating_funnel"})
-            client.wait_for(lambda: len(got) >= 5, 60, "object_pose messages", check=group.check_alive)
-        msg = got[-1]
-        hole = get_world("floating_funnel").geometry["hole_center"]
-        p = msg.pose.position
-        assert msg.header.frame_id == "world"
-        assert np.linalg.norm(np.subtract([p.x, p.y, p.z], hole)) < 2e-3  # the funnel stands where it was put
-        assert got[-1].header.stamp != got[0].header.stamp  # one per feedback set, stamped with sim time
+        client.subscribe_latest(String, "/sim_status")
+        with NodeGroup(log_dir=tmp_path / "logs") as group:
+            group.start("sim", "sim", {"world": "floating_funnel", "object_mass": 0.5, "table_friction": 0.25,
+                                       "object_offset": offset, "reset_on_start": True})
+            group.start("rec", "recorder", {"topics": ["/object_pose"], "output_dir": str(tmp_path),
+                                            "bag_name": "floating"}, name="lmc_recorder")
+            client.wait_for(lambda: client.latest("/sim_status") is not None, 60, "sim_status",
+                            check=group.check_alive)
+            status = json.loads(client.latest("/sim_status").data)
+            ok, msg = client.trigger("/lmc_recorder/start", 30.0)
+            assert ok, msg
+            t0 = json.loads(client.latest("/sim_status").data)["t"]
+            client.wait_for(lambda: json.loads(client.latest("/sim_status").data)["t"] > t0 + 0.5, 60,
+                            "0.5 s of sim time recorded", check=group.check_alive)
+            ok, msg = client.trigger("/lmc_recorder/stop", 30.0)
+            assert ok, msg
     finally:
         client.close()
+    assert status["world_params"]["mass"] == 0.5 and status["world_params"]["table_friction"] == 0.25
+    ts = typestore()
+    poses, stamps = [], []
+    with Reader(tmp_path / "floating") as reader:
+        conns = [c for c in reader.connections if c.topic == "/object_pose"]
+        assert conns and conns[0].msgtype == "geometry_msgs/msg/PoseStamped"
+        for _, _, raw in reader.messages(connections=conns):
+            m = ts.deserialize_cdr(raw, conns[0].msgtype)
+            assert m.header.frame_id == "world"
+            stamps.append(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
+            o = m.pose.orientation
+            poses.append((m.pose.position.x, m.pose.position.y, m.pose.position.z, o.x, o.y, o.z, o.w))
+    assert len(poses) >= 100 and len(set(stamps)) == len(stamps)  # 500 Hz for 0.5 s, one per feedback set
+    p = np.array(poses)
+    assert np.abs(p[:, :3] - spec.geometry["hole_center"]).max() < 1e-3  # where the offset put it, standing
+    assert all(yaw_of(q) == pytest.approx(0.1, abs=2e-3) for q in p[:, 3:])
+
+
+@pytest.mark.ros
+def test_sim_node_refuses_a_moving_body_parameter_in_one_line():
+    import subprocess
+    import sys
+
+    for params, words in ((["world:=valley", "object_mass:=2.0"], ("object_mass", "valley", "no moving object")),
+                          (["world:=floating_funnel", "table_friction:=-0.5"], ("table_friction", ">= 0"))):
+        cmd = [sys.executable, "-m", "lmc_sim_bridge.nodes.sim_node", "--ros-args"]
+        for p in params:
+            cmd += ["-p", p]
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        lines = [ln for ln in res.stderr.splitlines() if ln.strip() and "pybullet build time" not in ln]
+        assert res.returncode == 2 and len(lines) == 1 and all(w in lines[0] for w in words), res.stderr
+
+
+def test_the_teacher_demonstrates_on_the_floating_funnel_and_it_stands_with_the_air_off():
+    from lmc_sim_bridge.teacher import run_demo_inprocess
+
+    for i in (0, 1):  # above the +x side and above the +y side
+        demo = run_demo_inprocess("floating_funnel", i, seed=3)
+        g = demo.meta["geometry"]
+        rel = demo.position_world[-1] - g["hole_center"]
+        assert demo.meta["done"] and abs(rel[0]) < g["hole_half"] and abs(rel[1]) < g["hole_half"]
+        f = np.linalg.norm(demo.force_world, axis=1)
+        assert f[0] < 0.5 and f.max() > 2.0  # it starts free and pushes on the funnel's side
+
+
+def test_bench_gain_overrides_are_checked_by_the_controller_in_one_line():
+    from lmc.bench.low_gravity import check_k_ri, low_gravity_policy, parse_gains, steps_per_command_for
+
+    assert parse_gains(["damping_orthogonal=40", "force=4"]) == {"damping_orthogonal": 40.0, "force": 4.0}
+    for bad, words in ((["k_ri=1"], ("--gain", "KEY=NUMBER")), (["damping"], ("--gain",)),
+                       (["force=much"], ("--gain force", "a number"))):
+        with pytest.raises(ValueError) as exc:
+            parse_gains(bad)
+        assert "\n" not in str(exc.value) and all(w in str(exc.value) for w in words)
+    check_k_ri(None, [0.5, 2.0], {"damping_orthogonal": 40.0})
+    with pytest.raises(ValueError, match=r"^force_gains\.kp: expected a number >= 0"):
+        check_k_ri(None, [2.0], {"kp": -1.0})
+    with pytest.raises(ValueError, match=r"force_gains\.k_ri: 3 makes the loop unstable"):
+        check_k_ri(3.0, [2.0])
+    assert [steps_per_command_for(r) for r in (1000.0, 500.0, 1000.0 / 3)] == [1, 2, 3]
+    for bad in (300.0, 2000.0, 0.0, math.inf):
+        with pytest.raises(ValueError, match=r"^--loop-rate: expected 1000 Hz divided by an integer"):
+            steps_per_command_for(bad)
+    policy = {"phases": [{"translation": {"desired_direction": [0.0, 0.0, -1.0]}}]}
+    g = low_gravity_policy(policy, 2.0, None, {"damping_orthogonal": 40.0})["phases"][0]["force_gains"]
+    assert g["damping_orthogonal"] == 40.0 and g["object_mass"] == 2.0 and 0 < g["k_ri"] < 1 + 0.8 / 2.0

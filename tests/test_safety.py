@@ -201,3 +201,18 @@ def test_executor_core_from_settings_names_the_file(tmp_path, monkeypatch):
     settings["execution"] = "{force_limit: 1.0e+300}"
     with pytest.raises(ValueError, match=f"^{path}: execution.force_limit: expected a number <= 200, got 1e"):
         ExecutorCore.from_settings(settings)
+
+
+def test_lockstep_set_waits_for_one_state_not_a_mix_of_two():
+    """A state sent again (the sim re-publishes an unanswered one) while the next arrives: the pose of the
+    newer state with the twist and wrench of the older is not a set; the newer state's rest completes it."""
+    core = ExecutorCore(valley_policy(), lockstep=True, stale_timeout=0.05)
+    core.start(0.0)
+    for topic, a, b in ((TCP_POSE, [0, 0, 0.1], [0, 0, 0, 1]), (TCP_TWIST, [0, 0, 0], [0, 0, 0]),
+                        (FT_WRENCH, [0, 0, 0], [0, 0, 0])):
+        core.feed(topic, 0.0, "world", 1.000 if topic != TCP_POSE else 1.002, a, b)
+    assert not core.set_complete()
+    core.feed(TCP_TWIST, 0.0, "world", 1.002, [0, 0, 0], [0, 0, 0])
+    assert not core.set_complete()
+    core.feed(FT_WRENCH, 0.0, "world", 1.002, [0, 0, 0], [0, 0, 0])
+    assert core.set_complete()

@@ -122,3 +122,12 @@ def test_density_ordered_tshix_tours_the_dense_blocks_first(learner):
     assert pol["phases"][0]["plan"]["n_samples"] == bs.TSHIX_SAMPLES
     with pytest.raises(ValueError, match="n_shells"):
         plan_tshix(dist, np.zeros(2), np.random.default_rng(0), n_samples=20, n_shells=0)
+
+
+def test_a_search_policy_runs_on_the_panda_too(learner):
+    """The search policy taught on the iiwa, on another arm model (task space: the same path finds the hole)."""
+    hole = (0.002, 0.001)
+    r = bs.run_search_trial(WORLD, bs.search_policy(learner, "spiral"), hole, robot_model="panda")
+    assert r["success"], r
+    with pytest.raises(ValueError, match="--robot: expected one of"):
+        bs.bench_search(WORLD, trials=1, robot="ur5", progress=False)

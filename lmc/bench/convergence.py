@@ -20,6 +20,7 @@ from lmc_learning.lmc import LMCLearner
 from lmc_learning.multiphase import learn_multiphase
 from lmc_msgs_py.bags import expand_bag_paths, read_demos
 from lmc_msgs_py.policy import policy_undetermined
+from lmc_sim_bridge.robots import ROBOT_NAMES
 from lmc_sim_bridge.teacher import run_demo_inprocess
 from lmc_sim_bridge.worlds import get_world
 
@@ -108,10 +109,16 @@ def object_offsets(world, n, seed, scale=1.0, depth=0.0):
 
 def _one(args):
     world, policy, pos, quat, method, demos, offset, max_time, *interface = args
-    robot_options, world_options = interface or (None, None)
+    robot_options, world_options = interface[:2] or (None, None)
+    label = interface[2] if len(interface) > 2 else method  # "<method>@<robot>" when several robots run
     r = run_trial(world, policy, pos, quat, method=method, demos=demos, object_offset=offset, max_time=max_time,
                   robot_options=robot_options, world_options=world_options)
-    return method, r.as_dict(with_path=True)
+    return label, r.as_dict(with_path=True)
+
+
+def method_labels(methods, robots):
+    """(label, method, robot) per run: the method's name for one robot, ``<method>@<robot>`` for several."""
+    return [(m if len(robots) == 1 else f"{m}@{r}", m, r) for r in robots for m in methods]
 
 
 def demos_for(world, count, seed, bags=None):
@@ -229,7 +236,7 @@ THESIS_FILTER = {"evidence": "motion", "order": "free", "transitions": "input"}
 
 def bench_convergence(world, n_starts=36, methods=METHODS, object_offset_scale=1.0, seed=0, workers=None,
                       bags=None, n_demos=None, max_time=20.0, progress=True, interface=None, switching="policy",
-                      when_unsure=BENCH_WHEN_UNSURE, depth_offset=0.0):
+                      when_unsure=BENCH_WHEN_UNSURE, depth_offset=0.0, robots=("iiwa",)):
     """Run the benchmark; returns the JSON-ready result dict (``{"world", "methods": {...}, ...}``).
 
     ``interface``: keyword arguments of :func:`lmc.bench.trials.interface_settings` (the robot's command
@@ -238,7 +245,14 @@ def bench_convergence(world, n_starts=36, methods=METHODS, object_offset_scale=1
     ``switching="thesis"`` runs a multi-phase policy with the thesis' phase filter (:data:`THESIS_FILTER`)
     instead of the one the policy names. ``when_unsure``: what the learner writes for an undetermined
     compliant-axis count (:func:`learn_for_bench`). ``depth_offset``: the object also raised or lowered by up
-    to this, m (:func:`object_offsets`)."""
+    to this, m (:func:`object_offsets`). ``robots``: the arm models the trials run on
+    (:data:`lmc_sim_bridge.robots.ROBOT_NAMES`); the policy is learned once, from the iiwa's demonstrations
+    (or ``bags``), and every robot runs it from the same starts with the same object offsets; with several
+    robots the methods are reported as ``<method>@<robot>`` and ``transfer`` compares them."""
+    robots = tuple(robots)
+    bad_robots = [r for r in robots if r not in ROBOT_NAMES]
+    if not robots or bad_robots or len(set(robots)) != len(robots):
+        raise ValueError(f"--robot: expected distinct names among {', '.join(ROBOT_NAMES)}, got {','.join(robots)}")
     if not np.isfinite(depth_offset) or not 0.0 <= depth_offset <= 0.1:
         raise ValueError(f"--depth-offset: expected 0 .. 0.1 m, got {depth_offset!r}")
     if switching not in ("policy", "thesis"):
@@ -257,23 +271,52 @@ def bench_convergence(world, n_starts=36, methods=METHODS, object_offset_scale=1
         policy["hmm"].setdefault("online", {}).update(THESIS_FILTER)
     starts = start_grid(world, n_starts)
     offsets = object_offsets(world, len(starts), seed + 1, object_offset_scale, depth_offset)
-    jobs = [(world, policy, p.tolist(), list(q), m, demos, off, max_time,
-             *interface_settings(**{**(interface or {}), "seed": seed * 1000 + i}))
-            for m in methods for i, ((p, q), off) in enumerate(zip(starts, offsets))]
+    labels = method_labels(methods, robots)
+    jobs = []
+    for label, m, rb in labels:
+        for i, ((p, q), off) in enumerate(zip(starts, offsets)):
+            ro, wo = interface_settings(**{**(interface or {}), "seed": seed * 1000 + i})
+            jobs.append((world, policy, p.tolist(), list(q), m, demos, off, max_time, {**ro, "model": rb}, wo,
+                         label))
     workers = workers or os.cpu_count() or 1
     results = run_jobs(_one, jobs, workers, say, "bench")
     out = {"world": world, "seed": seed, "object_offset_scale": object_offset_scale, "depth_offset": depth_offset,
            "interface": {"command_interface": "wrench", **(interface or {})}, "switching": switching,
+           "robots": list(robots),
            "policy_phase": policy["phases"][0], "undetermined": policy_undetermined(policy),
            "wall_time_s": round(time.perf_counter() - t_start, 1),
            "methods": {}}
-    for m in methods:
-        rs = results[m]
+    for label, m, rb in labels:
+        rs = results[label]
         k = sum(r["success"] for r in rs)
-        out["methods"][m] = {"success_rate": k / len(rs), "ci95": rate_with_ci(k, len(rs))["ci95"],
-                             "trials": len(rs), "results": rs}
+        out["methods"][label] = {"success_rate": k / len(rs), "ci95": rate_with_ci(k, len(rs))["ci95"],
+                                 "trials": len(rs), "robot": rb, "results": rs}
         if len(policy["phases"]) > 1:
-            out["methods"][m]["switching"] = switching_summary(rs, len(policy["phases"]) - 1)
+            out["methods"][label]["switching"] = switching_summary(rs, len(policy["phases"]) - 1)
+    if len(robots) > 1:
+        out["transfer"] = transfer_summary(out["methods"], methods, robots)
+    return out
+
+
+def transfer_summary(method_results, methods, robots):
+    """Per method, each robot's successes on the same starts against the first robot's.
+
+    Returns
+    -------
+    dict
+        method -> ``{"reference": robots[0], "successes": {robot: k}, "difference": {robot: k - k_ref},
+        "within_one_trial": bool}`` (every robot within one success of the reference), ``"same_outcome"``
+        {robot: starts where both succeeded or both failed}.
+    """
+    out = {}
+    for m in methods:
+        ref = method_results[f"{m}@{robots[0]}"]["results"]
+        succ = {r: sum(x["success"] for x in method_results[f"{m}@{r}"]["results"]) for r in robots}
+        same = {r: sum(a["success"] == b["success"] for a, b in zip(ref, method_results[f"{m}@{r}"]["results"]))
+                for r in robots[1:]}
+        diff = {r: succ[r] - succ[robots[0]] for r in robots[1:]}
+        out[m] = {"reference": robots[0], "successes": succ, "difference": diff,
+                  "within_one_trial": all(abs(d) <= 1 for d in diff.values()), "same_outcome": same}
     return out
 
 
@@ -344,6 +387,10 @@ def format_table(result):
                          f"{sw['allowed_per_trial']}), back-and-forth in {sw['back_and_forth']} trial(s); first "
                          f"switch after the contact change median {fmt(lat['median'])} ms, max {fmt(lat['max'])} ms "
                          f"(n {lat['n']}, before it {lat['early']}, no contact change {lat['no_contact']})")
+    for m, tr in result.get("transfer", {}).items():
+        lines.append(f"{m}: successes {tr['successes']} on the same starts; difference to {tr['reference']} "
+                     f"{tr['difference']}, same outcome on {tr['same_outcome']} starts; within one trial: "
+                     f"{'yes' if tr['within_one_trial'] else 'NO'}")
     return "\n".join(lines)
 
 

@@ -13,6 +13,10 @@ low-gravity phase takes over (``controller: low_gravity``), the impedance phase 
   spike of the rigid contact does not count);
 * ``time``: sim seconds from the start to the end of the run (the controller done).
 
+The policy is learned from :data:`N_DEMOS` teacher demonstrations on ``--learn-on`` (the floating funnel
+itself with the air off, as a person would teach it, or the static funnel) of ``--seed``; the start offsets
+come from the same seed, so gains chosen on other seeds were chosen on other starts (docs/LOW_GRAVITY.md).
+
 Everything runs in one process per trial (the sim node's core and the executor's core, no DDS).
 """
 from __future__ import annotations
@@ -40,42 +44,82 @@ smallest eigenvalue of (J_v M^-1 J_v^T)^-1 of the iiwa there, measured 0.78-0.95
 ``apparent_mass``."""
 
 LOW_GRAVITY_GAINS = {"force": 3.0, "kp": 0.9, "ki": 5.0, "integral_limit": 5.0, "damping": 10.0,
-                     "damping_orthogonal": 10.0, "engage_force": ENGAGE_FORCE, "loop_rate": 500.0,
+                     "damping_orthogonal": 200.0, "engage_force": ENGAGE_FORCE, "loop_rate": 500.0,
                      "apparent_mass": APPARENT_MASS}
 """The low-gravity phase's gains besides ``k_ri`` and ``object_mass`` (:func:`low_gravity_policy`): 3 N of
 contact force; ``kp`` below 1 (against a rigid contact the sampled force loop has the gain ``kp`` per
-sample); little damping along W, so the tool can follow a surface that gives way; as much across W, so the
-tool does not coast off the side it was pushed along."""
+sample); little damping along W, so the tool can follow a surface that gives way; high damping across W
+(the 2-D study's favourable side), so the tool the contact pushes sideways does not run off the side faster
+than the 3 N along W can bring it after: chosen on seeds 101 and 102, disjoint from the benchmark's
+(docs/LOW_GRAVITY.md)."""
+
+LEARN_WORLDS = ("floating_funnel", "funnel")
+"""Worlds the bench's policy can be learned on (``--learn-on``): the floating funnel with its defaults (2 kg,
+friction 0.3, the air off) or the static funnel."""
+N_DEMOS = 4
+"""Teacher demonstrations the policy is learned from (even ones above the +x side, odd ones above +y)."""
 
 K_RI_FRACTION = 0.8
 """``k_ri`` = this fraction of the rigid-contact stability bound ``1 + Λ / m`` for the condition's mass."""
 
 
-def low_gravity_policy(policy, mass, k_ri=None):
+def low_gravity_policy(policy, mass, k_ri=None, gains=None):
     """``policy`` (one learned LMC phase) with ``controller: low_gravity``: PI force control of 3 N along the
     LMC's desired direction, positive feedback ``k_ri`` across it (default :data:`K_RI_FRACTION` of the
-    rigid-contact bound for an object of ``mass`` kg, :func:`lmc_control.low_gravity.k_ri_bound`)."""
+    rigid-contact bound for an object of ``mass`` kg, :func:`lmc_control.low_gravity.k_ri_bound`).
+    ``gains`` (a mapping of ``force_gains`` keys) overrides :data:`LOW_GRAVITY_GAINS`."""
     from lmc_control.low_gravity import k_ri_bound
 
     out = copy.deepcopy(policy)
-    bound = k_ri_bound(LOW_GRAVITY_GAINS["loop_rate"], APPARENT_MASS, None, mass)
+    base = {**LOW_GRAVITY_GAINS, **(gains or {})}
+    bound = k_ri_bound(base["loop_rate"], base["apparent_mass"], None, mass)
     for ph in out["phases"]:
         ph["controller"] = "low_gravity"
-        ph["force_gains"] = {**LOW_GRAVITY_GAINS, "object_mass": float(mass),
+        ph["force_gains"] = {**base, "object_mass": float(mass),
                              "k_ri": float(K_RI_FRACTION * bound if k_ri is None else k_ri)}
     return out
 
 
-def check_k_ri(k_ri, masses):
-    """Refuse, before any work, a ``--k-ri`` the controller would refuse for one of ``masses`` (kg): the
-    controller's own check and message (:func:`lmc_control.low_gravity.force_gains`)."""
+def parse_gains(items):
+    """``["damping_orthogonal=40", "force=4"]`` (``--gain``) -> ``{"damping_orthogonal": 40.0, "force": 4.0}``;
+    ValueError naming the item for a malformed one or a key that is not a low-gravity gain (``k_ri`` and
+    ``object_mass`` have their own options)."""
+    from lmc_control.low_gravity import DEFAULT_FORCE_GAINS
+
+    allowed = sorted(set(DEFAULT_FORCE_GAINS) - {"k_ri", "object_mass", "direction"})
+    out = {}
+    for item in items or ():
+        key, sep, value = str(item).partition("=")
+        key = key.strip()
+        if not sep or key not in allowed:
+            raise ValueError(f"--gain: expected KEY=NUMBER with KEY one of {allowed}, got {item!r}")
+        try:
+            out[key] = float(value)
+        except ValueError:
+            raise ValueError(f"--gain {key}: expected a number, got {value!r}") from None
+    return out
+
+
+def steps_per_command_for(loop_rate):
+    """Physics steps of 1 ms per controller update for ``--loop-rate`` (Hz): 1000 / ``loop_rate``, which must
+    be an integer >= 1; ValueError naming the option otherwise."""
+    steps = 1000.0 / loop_rate if math.isfinite(loop_rate) and loop_rate > 0 else 0.0
+    if not (steps >= 1 - 1e-6 and abs(steps - round(steps)) < 1e-3):
+        raise ValueError(f"--loop-rate: expected 1000 Hz divided by an integer (1000, 500, 333.33..., 250), got "
+                         f"{loop_rate:g}")
+    return int(round(steps))
+
+
+def check_k_ri(k_ri, masses, gains=None):
+    """Refuse, before any work, a ``--k-ri`` or ``--gain`` the controller would refuse for one of ``masses``
+    (kg): the controller's own check and message (:func:`lmc_control.low_gravity.force_gains`)."""
     from lmc_control.low_gravity import force_gains
 
-    if not (math.isfinite(k_ri) and k_ri >= 0):
+    if k_ri is not None and not (math.isfinite(k_ri) and k_ri >= 0):
         raise ValueError(f"--k-ri: expected a number >= 0, got {k_ri}")
+    policy = {"phases": [{"translation": {"desired_direction": [0.0, 0.0, -1.0]}}]}
     for m in masses:
-        force_gains({"controller": "low_gravity", "translation": {"desired_direction": [0.0, 0.0, -1.0]},
-                     "force_gains": {**LOW_GRAVITY_GAINS, "object_mass": float(m), "k_ri": float(k_ri)}})
+        force_gains(low_gravity_policy(policy, m, k_ri, gains)["phases"][0])
 
 
 def start_offsets(n, seed):
@@ -86,10 +130,10 @@ def start_offsets(n, seed):
     return [(float(ri * math.cos(ai)), float(ri * math.sin(ai))) for ri, ai in zip(r, a)]
 
 
-def run_floating_trial(policy, friction, mass, offset, max_time=15.0, settle_time=0.3):
+def run_floating_trial(policy, friction, mass, offset, max_time=15.0, settle_time=0.3, steps_per_command=2):
     """One trial on ``floating_funnel`` (table friction ``friction``, funnel ``mass`` kg), the TCP starting
-    ``offset`` (dx, dy, m) off the funnel axis at the world's start height. Returns the result dict of the
-    module doc."""
+    ``offset`` (dx, dy, m) off the funnel axis at the world's start height; the controller runs once every
+    ``steps_per_command`` physics steps of 1 ms (2: 500 Hz). Returns the result dict of the module doc."""
     from lmc.bench.trials import run_lockstep
     from lmc_control.executor_core import ExecutorCore
     from lmc_msgs_py.rotations import yaw_of
@@ -106,7 +150,7 @@ def run_floating_trial(policy, friction, mass, offset, max_time=15.0, settle_tim
         robot.reset(start, np.asarray(spec.start.quat_xyzw, float))
         p0, q0 = sim.object_pose()
         core = ExecutorCore(policy, lockstep=True, max_force=80.0)
-        lock = SimCore(sim, lockstep=True, steps_per_command=2)
+        lock = SimCore(sim, lockstep=True, steps_per_command=int(steps_per_command))
         track = {"contact": None, "below_since": None, "losses": 0}
 
         def observe(k, s):
@@ -143,8 +187,8 @@ def run_floating_trial(policy, friction, mass, offset, max_time=15.0, settle_tim
 
 
 def _one(job):
-    label, policy, friction, mass, offset, max_time = job
-    return label, run_floating_trial(policy, friction, mass, offset, max_time)
+    label, policy, friction, mass, offset, max_time, steps = job
+    return label, run_floating_trial(policy, friction, mass, offset, max_time, steps_per_command=steps)
 
 
 def summarize(results):
@@ -163,9 +207,9 @@ def summarize(results):
 
 
 def bench_low_gravity(policy, frictions=(0.3, 0.005), masses=(0.5, 2.0, 8.0), trials=10, seed=0, workers=1,
-                      max_time=15.0, say=print, k_ri=None):
+                      max_time=15.0, say=print, k_ri=None, gains=None, methods=METHODS, steps_per_command=2):
     """Every (friction, mass) condition, both methods, ``trials`` seeded start offsets each (the same offsets
-    for both methods and every condition).
+    for both methods and every condition); the controllers run every ``steps_per_command`` ms.
 
     Returns
     -------
@@ -179,22 +223,25 @@ def bench_low_gravity(policy, frictions=(0.3, 0.005), masses=(0.5, 2.0, 8.0), tr
     jobs, meta = [], []
     for f in frictions:
         for m in masses:
-            lg = low_gravity_policy(policy, m, k_ri)
+            lg = low_gravity_policy(policy, m, k_ri, gains)
             meta.append((f, m, lg["phases"][0]["force_gains"]["k_ri"]))
             for method, pol in (("impedance", policy), ("low_gravity", lg)):
+                if method not in methods:
+                    continue
                 for off in offsets:
-                    jobs.append(((f, m, method), pol, f, m, off, max_time))
+                    jobs.append(((f, m, method), pol, f, m, off, max_time, steps_per_command))
     t0 = time.perf_counter()
     out = run_jobs(_one, jobs, workers, say, "low-gravity")
     conditions = []
     for f, m, kr in meta:
-        methods = {}
-        for method in METHODS:
+        by_method = {}
+        for method in methods:
             res = out.get((f, m, method), [])
-            methods[method] = {**summarize(res), "results": res}
-        conditions.append({"friction": f, "mass": m, "k_ri": round(kr, 4), "methods": methods})
+            by_method[method] = {**summarize(res), "results": res}
+        conditions.append({"friction": f, "mass": m, "k_ri": round(kr, 4), "methods": by_method})
     return {"conditions": conditions, "trials": trials, "seed": seed,
-            "wall_time": round(time.perf_counter() - t0, 1)}
+            "low_gravity_gains": {**LOW_GRAVITY_GAINS, **(gains or {})},
+            "loop_rate": 1000.0 / steps_per_command, "wall_time": round(time.perf_counter() - t0, 1)}
 
 
 def format_table(result):
@@ -202,7 +249,7 @@ def format_table(result):
     lines = [f"{'friction':>8} {'mass':>5} {'method':>12} {'success':>16} {'no loss':>7} {'disp mm':>8} "
              f"{'yaw deg':>8} {'peak N':>7} {'time s':>7}"]
     for c in result["conditions"]:
-        for method in METHODS:
+        for method in c["methods"]:
             s = c["methods"][method]
             lo, hi = s["ci95"]
             lines.append(f"{c['friction']:>8g} {c['mass']:>5g} {method:>12} "
@@ -227,6 +274,8 @@ def plot_result(result, path):
               ("trials_without_contact_loss", "trials without contact loss")]
     for ax, (key, title) in zip(axes, panels):
         for j, (method, color) in enumerate((("impedance", "tab:blue"), ("low_gravity", "tab:orange"))):
+            if method not in conds[0]["methods"]:
+                continue
             vals = [c["methods"][method][key] for c in conds]
             ax.bar(x + (j - 0.5) * 0.38, vals, 0.38, label=method, color=color)
         if "log" in title:  # millimetres next to hundreds of millimetres
@@ -276,6 +325,16 @@ def add_parser(bench_subparsers):
     c.add_argument("--k-ri", type=float, default=None,
                    help=f"positive feedback gain (default {K_RI_FRACTION} of the rigid-contact bound per mass); "
                         "one at or beyond the bound is refused")
+    c.add_argument("--gain", action="append", default=[], metavar="KEY=NUMBER",
+                   help="override one low-gravity gain (repeatable), e.g. damping_orthogonal=40; defaults: "
+                        + ", ".join(f"{k} {v:g}" for k, v in LOW_GRAVITY_GAINS.items()))
+    c.add_argument("--loop-rate", type=float, default=500.0,
+                   help="controller rate, Hz: 1000 / an integer (default 500; sets the low-gravity loop_rate too)")
+    c.add_argument("--methods", default=",".join(METHODS),
+                   help=f"comma-separated subset of {','.join(METHODS)} (default both)")
+    c.add_argument("--learn-on", choices=LEARN_WORLDS, default=LEARN_WORLDS[0],
+                   help="world of the teacher's demonstrations: floating_funnel (the floating funnel itself, "
+                        "air off, 2 kg: as a person would teach it; default) or funnel (the static funnel)")
     c.add_argument("--bags", nargs="*", default=None, help="learn the funnel LMC from these bags instead of demos")
     add_json_option(c, "the results")
     c.add_argument("--plot", default=None, metavar="FILE.png", help="bar chart of the conditions")
@@ -293,13 +352,20 @@ def _cmd(a):
         raise ValueError(f"--trials: expected at least 1, got {a.trials}")
     if a.workers < 1:
         raise ValueError(f"--workers: expected at least 1, got {a.workers}")
-    if a.k_ri is not None:
-        check_k_ri(a.k_ri, masses)
+    gains = parse_gains(a.gain)
+    steps = steps_per_command_for(a.loop_rate)
+    gains.setdefault("loop_rate", 1000.0 / steps)
+    methods = [m.strip() for m in str(a.methods).split(",") if m.strip()]
+    if not methods or any(m not in METHODS for m in methods):
+        raise ValueError(f"--methods: expected a comma-separated subset of {','.join(METHODS)}, got {a.methods!r}")
+    check_k_ri(a.k_ri, masses, gains)
     out = human_stream(a.json)
     say = (lambda s: print(s, file=out, flush=True))
-    policy, _ = learn_for_bench("funnel", seed=a.seed, bags=a.bags, say=say)
+    policy, _ = learn_for_bench(a.learn_on, seed=a.seed, bags=a.bags, n_demos=N_DEMOS, say=say)
     res = bench_low_gravity(policy, frictions, masses, trials=a.trials, seed=a.seed, workers=a.workers,
-                            max_time=a.max_time, say=say, k_ri=a.k_ri)
+                            max_time=a.max_time, say=say, k_ri=a.k_ri, gains=gains,
+                            methods=methods, steps_per_command=steps)
+    res["learned_on"] = "bags" if a.bags else a.learn_on
     print(format_table(res), file=out)
     if a.json == STDOUT:
         emit_json(res, STDOUT, indent=1)

@@ -132,8 +132,8 @@ def _ring_summary(rs, value):
 
 
 def bench_region(world, methods, per_ring=6, seed=0, workers=None, max_time=20.0, threshold=0.9, progress=True,
-                 rings=None, scales=OBJECT_SCALES, bags=None):
-    """Run the wide grid; returns the JSON-ready dict.
+                 rings=None, scales=OBJECT_SCALES, bags=None, robot="iiwa"):
+    """Run the wide grid on the arm model ``robot``; returns the JSON-ready dict.
 
     Parameters
     ----------
@@ -158,6 +158,10 @@ def bench_region(world, methods, per_ring=6, seed=0, workers=None, max_time=20.0
         "success_rate", "ci95", "trials", "results": [...]}}}``; each result has its ``sweep`` ("start" or
         "object") and ``ring``.
     """
+    from lmc_sim_bridge.robots import ROBOT_NAMES
+
+    if robot not in ROBOT_NAMES:
+        raise ValueError(f"--robot: expected one of {', '.join(ROBOT_NAMES)}, got {robot!r}")
     from lmc.bench import convergence as cv
     from lmc.bench.trials import run_jobs
 
@@ -175,17 +179,19 @@ def bench_region(world, methods, per_ring=6, seed=0, workers=None, max_time=20.0
     for v in values:
         for (p, q), off in zip(ring_starts(world, v, per_ring), base_offsets):
             for m in methods:
-                jobs.append((world, policy, np.asarray(p).tolist(), list(q), m, demos, off, max_time))
+                jobs.append((world, policy, np.asarray(p).tolist(), list(q), m, demos, off, max_time,
+                             {"model": robot}, None))
                 tags.append(("start", v))
     grid = cv.start_grid(world, per_ring)
     for s in scales:
         for (p, q), off in zip(grid, cv.object_offsets(world, len(grid), seed + 2, s)):
             for m in methods:
-                jobs.append((world, policy, np.asarray(p).tolist(), list(q), m, demos, off, max_time))
+                jobs.append((world, policy, np.asarray(p).tolist(), list(q), m, demos, off, max_time,
+                             {"model": robot}, None))
                 tags.append(("object", s))
     # run_jobs returns each method's results in job order: the tags follow the same order per method
     results = run_jobs(cv._one, jobs, workers or os.cpu_count() or 1, say, "bench region")
-    out = {"world": world, "grid": "wide", "seed": seed, "threshold": threshold,
+    out = {"world": world, "grid": "wide", "robot": robot, "seed": seed, "threshold": threshold,
            "undetermined": policy_undetermined(policy),
            "ring": {"what": what, "unit": unit, "values": list(values)}, "object_scales": list(scales),
            "methods": {}}

@@ -119,9 +119,10 @@ def draw_holes(world, n, seed, prior="default"):
 
 
 def run_search_trial(world, policy, hole_offset, *, max_time=None, steps_per_command=2, max_force=80.0,
-                     path_every=10, settle_time=0.2, prior="default"):
+                     path_every=10, settle_time=0.2, prior="default", robot_model="iiwa"):
     """One search from above the nominal hole with the hole moved by ``hole_offset`` (dx, dy, m), or
-    (dx, dy, dyaw) (the socket also turned by dyaw, rad, about its axis) in a 3-D world.
+    (dx, dy, dyaw) (the socket also turned by dyaw, rad, about its axis) in a 3-D world, on the arm model
+    ``robot_model`` (:data:`lmc_sim_bridge.robots.ROBOT_NAMES`).
 
     Returns
     -------
@@ -132,7 +133,7 @@ def run_search_trial(world, policy, hole_offset, *, max_time=None, steps_per_com
     from lmc_control.executor_core import ExecutorCore
     from lmc_control.search_controller import search_controller_factory
     from lmc.bench.trials import run_lockstep
-    from lmc_sim_bridge.physics import World
+    from lmc_sim_bridge.physics import RobotSpec, World
     from lmc_sim_bridge.worlds import get_world
 
     base = get_world(world)
@@ -144,7 +145,7 @@ def run_search_trial(world, policy, hole_offset, *, max_time=None, steps_per_com
     budget = float(policy["phases"][0].get("execution", {}).get("timeout", 30.0))
     max_time = budget + 5.0 if max_time is None else float(max_time)
     start = np.array([nominal[0], nominal[1], base.geometry["top_z"] + START_HEIGHT])
-    with World(spec) as sim:
+    with World(spec, robots=(RobotSpec(model=robot_model),)) as sim:
         robot = sim.robots[0]
         robot.reset(start, np.asarray(spec.start.quat_xyzw, float))
         core = ExecutorCore(policy, lockstep=True, max_force=max_force,
@@ -174,8 +175,8 @@ def run_search_trial(world, policy, hole_offset, *, max_time=None, steps_per_com
 
 
 def _trial_job(args):
-    world, policy, offset, label, prior = args
-    return label, run_search_trial(world, policy, offset, prior=prior)
+    world, policy, offset, label, prior, robot = args
+    return label, run_search_trial(world, policy, offset, prior=prior, robot_model=robot)
 
 
 def _run_jobs(jobs, workers, say):
@@ -228,13 +229,14 @@ def _summary(rs, note=None, budgets=(), speed=DEFAULT_SPEED):
 
 def bench_search(world="peg_hole_search", trials=30, samples=TSHIX_SAMPLES, methods=METHODS, seed=0, workers=None,
                  bags=None, n_demos=12, budget=30.0, sweep_samples=(), holes=None, progress=True, staged=False,
-                 prior="default", budgets=()):
+                 prior="default", budgets=(), robot="iiwa"):
     """Run the benchmark; returns the JSON-ready dict ``{"world", "scenario", "methods": {NAME: {...}}, ...}``.
 
     ``holes`` (list of (dx, dy), m) replaces the seeded draw (tests, bad input). ``prior`` names the
     hole-position prior (:data:`lmc_sim_bridge.worlds.SEARCH_PRIORS`) of the demonstrations and the trials.
     ``budgets`` (s): the anytime curve, from the same trials run once with the largest of them (or
-    ``budget``) -- per method ``by_budget`` and ``by_path_m``, with Wilson 95 % intervals. Raises ValueError
+    ``budget``) -- per method ``by_budget`` and ``by_path_m``, with Wilson 95 % intervals. ``robot``: the arm
+    model the trials run on (the demonstrations are the iiwa's, as a policy taught on one arm). Raises ValueError
     for an unknown world, prior or method, fewer than 2 search demonstrations, a degenerate distribution, a
     budget that is not positive or a hole outside the workspace.
     """
@@ -249,6 +251,10 @@ def bench_search(world="peg_hole_search", trials=30, samples=TSHIX_SAMPLES, meth
 
     if world not in SEARCH_WORLDS:
         raise ValueError(f"unknown search world {world!r}; valid: {', '.join(SEARCH_WORLDS)}")
+    from lmc_sim_bridge.robots import ROBOT_NAMES
+
+    if robot not in ROBOT_NAMES:
+        raise ValueError(f"--robot: expected one of {', '.join(ROBOT_NAMES)}, got {robot!r}")
     bad = [m for m in methods if m not in METHODS]
     if bad:
         raise ValueError(f"unknown method(s) {bad}; valid: {', '.join(METHODS)}")
@@ -281,13 +287,13 @@ def bench_search(world="peg_hole_search", trials=30, samples=TSHIX_SAMPLES, meth
             continue
         for i, h in enumerate(holes):
             pol = search_policy(learner, m, samples, seed=seed * 1000 + i, budget=budget, staged=staged)
-            jobs.append((world, pol, h, m, prior))
+            jobs.append((world, pol, h, m, prior, robot))
     for n in sweep_samples:
         for i, h in enumerate(holes):
             pol = search_policy(learner, "tshix", n, seed=seed * 1000 + i, budget=budget, one_tour=True)
-            jobs.append((world, pol, h, f"sweep{int(n)}", prior))
+            jobs.append((world, pol, h, f"sweep{int(n)}", prior, robot))
     results = _run_jobs(jobs, workers, say)
-    out = {"world": world, "scenario": prior, "seed": seed, "samples": int(samples), "budget_s": budget, "staged": bool(staged),
+    out = {"world": world, "scenario": prior, "robot": robot, "seed": seed, "samples": int(samples), "budget_s": budget, "staged": bool(staged),
            "speed_m_s": DEFAULT_SPEED, "n_demos": int(learner.n_demos_),
            "demos_found": int(found), "distribution": learner.distribution_.to_dict(),
            "start": nominal.tolist(), "methods": {}}
@@ -402,6 +408,8 @@ def add_parser(bench_subparsers):
                         "largest; replaces --budget")
     c.add_argument("--prior", default="default",
                    help="hole-position prior of demos and trials: default, anisotropic, bimodal or wide")
+    c.add_argument("--robot", default="iiwa", help="arm model the trials run on: iiwa (default) or panda (the "
+                                                   "demonstrations stay the iiwa's)")
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--workers", type=int, default=None, help="parallel trials (default: the cores)")
     add_json_option(c, "the results")
@@ -414,7 +422,8 @@ def _cmd(a):
     res = bench_search(a.world, trials=a.trials, samples=a.samples,
                        methods=[m for m in a.methods.split(",") if m], seed=a.seed, workers=a.workers,
                        bags=a.bags, n_demos=a.demos, budget=a.budget, sweep_samples=_parse_list(a.sweep_samples),
-                       staged=a.staged, prior=a.prior, budgets=_parse_list(a.budgets, float, "--budgets"))
+                       staged=a.staged, prior=a.prior, budgets=_parse_list(a.budgets, float, "--budgets"),
+                       robot=a.robot)
     out = human_stream(a.json)
     print(format_table(res), file=out)
     if a.json == STDOUT:

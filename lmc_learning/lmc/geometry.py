@@ -441,10 +441,14 @@ def desired_direction_by_sectors(motion_dir, env_dir, weights, demo_index=None, 
     n = len(a)
     corners = sector_bounding_vectors(a, b, eps, eps_in_plane)
     basis = projection_basis(np.vstack([a, b]), np.concatenate([w, w]))
+    # a pyramid wholly beyond the horizon holds no direction of the disc's hemisphere: clipped onto the
+    # horizon its corners would enclose the disc's centre, and two demonstrations turning opposite ways
+    # (no common direction) would seem to agree on the majority's direction; it votes for nothing
+    beyond = np.all(corners @ basis[2] < 0.0, axis=-1)
     quads = project_to_disc(corners, basis)
     H = quads_to_halfplanes(quads)
-    winner, votes, gx, gy, cell = vote_on_grid(quads, H, w, grid_size)
-    inliers = points_in_polygons(H, winner[None], tol=1e-9)[:, 0]
+    winner, votes, gx, gy, cell = vote_on_grid(quads, H, np.where(beyond, 0.0, w), grid_size)
+    inliers = points_in_polygons(H, winner[None], tol=1e-9)[:, 0] & ~beyond
     center, radius = chebyshev_center(_prune_halfplanes(quads[inliers], H[inliers], winner))
     if not np.all(np.isfinite(center)):  # cannot happen (the winner is inside every inlier) but be safe
         center, radius = winner, 0.0

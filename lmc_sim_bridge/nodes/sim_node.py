@@ -30,11 +30,13 @@ from lmc_msgs_py.diagnostics import DiagnosticsPublisher, rate_entry
 from lmc_msgs_py.frames import FT_SENSOR, robot_frame
 from lmc_msgs_py.params import declare_from_table, from_rows, help_rows
 from lmc_msgs_py.ros_main import run_node
-from lmc_sim_bridge.physics import ARM_JOINT_NAMES, RobotSpec, World
+from lmc_sim_bridge.physics import RobotSpec, World
 from lmc_sim_bridge.sensor_noise import parse_noise
-from lmc_sim_bridge.sim_core import (DEFAULT_FT_FRAME, SimCore, ft_sensor_reading, parse_ft_frame,
-                                     parse_ft_sensor_offset, parse_robot_bases, parse_start_pose)
-from lmc_sim_bridge.worlds import get_world
+from lmc_sim_bridge.sim_core import (DEFAULT_FT_FRAME, SimCore, ft_sensor_reading, lockstep_indices,
+                                     parse_ft_frame, parse_ft_sensor_offset, parse_robot_bases,
+                                     parse_start_poses)
+from lmc_sim_bridge.worlds import arm_options, get_world
+from lmc_sim_bridge.worlds.floating import moving_overrides
 
 PARAMS = [
     ("world", "valley", "world name (unknown -> error listing the worlds)"),
@@ -45,14 +47,25 @@ PARAMS = [
     ("real_time_factor", 1.0, "sim seconds per wall second in real-time mode; 0 = as fast as possible"),
     ("lockstep", False, "advance only when a wrench_command arrives"),
     ("steps_per_command", 2, "physics steps per wrench_command in lockstep"),
+    ("lockstep_wait", [""], "in lockstep, robot namespaces whose controller the world waits for from the start "
+                            "(one executor per arm: the first step does not depend on which starts first)"),
     ("lockstep_topic", "wrench_command", "in lockstep, which input advances the world: wrench_command "
                                          "(a controller) or teacher_wrench (the teacher, for recording)"),
     ("command_timeout", 0.1, "s without wrench_command (while a controller was active) before holding, "
                              "and without teacher_wrench before letting go of it (real time)"),
     ("tcp_offset", 0.0, "TCP offset from the flange along the tool, m (0 = the world's tool default)"),
     ("tool_mass", 0.0, "tool mass, kg (0 = the world's tool default)"),
-    ("start_pose", [0.0] * 7, "x y z qx qy qz qw for ~/reset (all zeros = the world's default start)"),
+    ("start_pose", [0.0] * 7, "x y z qx qy qz qw for ~/reset, one for every robot or 7 per robot (all zeros = "
+                              "the world's default start)"),
+    ("idle_republish", 0.2, "lockstep: s without any input after which the newest state is published again (a "
+                            "controller that missed it can start; a copy arriving while a controller is busy "
+                            "may mix with the next state in its feedback, so a deterministic run sets it long)"),
+    ("reset_on_start", False, "reset every robot to its start pose before the first state is published (in "
+                              "lockstep: controllers started beforehand begin exactly there)"),
     ("object_offset", [0.0, 0.0, 0.0], "task object shift dx dy (m) and turn dyaw (rad)"),
+    ("object_mass", 0.0, "kg, mass of the world's moving object (floating_funnel; 0 = the world's default)"),
+    ("table_friction", -1.0, "friction coefficient of the moving object on the table (floating_funnel; -1 = "
+                             "the world's default)"),
     ("joint_states_every", 5, "publish joint_states with every N-th feedback set (5: 100 Hz at 500 Hz)"),
     ("control_period", 1, "physics steps per FRI torque update (1: 1 kHz; 2: 500 Hz, ~2x faster, F/T "
                           "accuracy measured at 1)"),
@@ -76,19 +89,25 @@ PARAMS = [
     ("ft_sensor_offset", [0.0] * 7, "F/T sensor frame in the TCP frame, x y z qx qy qz qw (all zeros = at the "
                                     "flange, TCP axes)"),
     ("robot_bases", [0.0] * 7, "base pose per robot, x y z qx qy qz qw each, 7 per robot (all zeros = every base "
-                               "at the origin); bases closer than 0.3 m are refused"),
+                               "at the origin; a multi-robot world, e.g. dual_arm: its own); bases closer "
+                               "than 0.3 m are refused"),
+    ("joint_static_friction", 0.0, "static joint friction, N m, every joint (0 = none)"),
+    ("robot_model", "iiwa", "arm model of every robot: iiwa or panda (lmc_sim_bridge.robots)"),
+    ("joint_viscous_friction", 0.0, "viscous joint friction, N m s/rad, every joint (0 = none)"),
 ]
 ROBOT_PARAMS = ("max_command_force", "max_command_torque", "command_interface", "velocity_lag", "command_delay",
-                "servo_bandwidth", "max_command_speed", "max_command_angular_speed")  # to RobotSpec as they are
+                "servo_bandwidth", "max_command_speed", "max_command_angular_speed", "joint_static_friction",
+                "joint_viscous_friction")  # to RobotSpec as they are
 
 RANGES = {  # closed bounds (rclpy ranges); the world and RobotSpec refuse what is inside them but wrong
+    "object_mass": (0.0, 1e4), "table_friction": (-1.0, 10.0),
     "dt": (1e-5, 0.1), "publish_rate": (1.0, 1e5), "real_time_factor": (0.0, 1000.0),
     "steps_per_command": (1, 100000), "command_timeout": (1e-3, 3600.0), "tcp_offset": (0.0, 1.0),
     "tool_mass": (0.0, 100.0), "joint_states_every": (1, 100000), "control_period": (1, 1000),
     "max_command_force": (0.0, 1e5), "max_command_torque": (0.0, 1e4), "velocity_lag": (0.0, 10.0),
     "command_delay": (0.0, 10.0), "servo_bandwidth": (0.0, 1e4), "max_command_speed": (0.0, 10.0),
     "max_command_angular_speed": (0.0, 100.0), "noise_seed": (0, 2**31 - 1), "contact_stiffness": (0.0, 1e9),
-    "contact_damping": (0.0, 1e7),
+    "contact_damping": (0.0, 1e7), "idle_republish": (0.01, 60.0), "joint_static_friction": (0.0, 100.0), "joint_viscous_friction": (0.0, 100.0),
 }
 TABLE = from_rows(PARAMS, {k: v for k, v in RANGES.items() if any(r[0] == k for r in PARAMS)},
                   read_only=[r[0] for r in PARAMS if r[0] != "start_pose"])  # start_pose: read at ~/reset
@@ -102,24 +121,32 @@ class SimNode(Node):
         super().__init__("lmc_sim")
         p = declare_from_table(self, TABLE)
         spec = get_world(p["world"])
+        moving = moving_overrides(spec, p["object_mass"], p["table_friction"])  # a free body's mass, friction
+        if moving:
+            spec = get_world(p["world"], **moving)
         robot_kw = {k: p[k] for k in ROBOT_PARAMS}
+        robot_kw["model"] = p["robot_model"]  # RobotSpec refuses an unknown model in one line
         for k in ("tcp_offset", "tool_mass"):  # 0: the world's default; RobotSpec refuses a bad value
             if p[k] != 0:
                 robot_kw[k] = p[k]
         namespaces = list(p["robots"]) or [""]
         noise = [parse_noise(p["ft_noise"], p["noise_seed"] + i) for i in range(len(namespaces))]
         sensor_frame = parse_ft_frame(p["ft_frame"]) == "sensor"
+        arms = arm_options(spec, namespaces)  # a multi-robot world places its own arms
         bases = (parse_robot_bases(p["robot_bases"], len(namespaces))
-                 or [((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))] * len(namespaces))
-        world = World(spec, robots=[RobotSpec(namespace=ns, ft_noise=nz, base_position=b[0], base_quat_xyzw=b[1],
-                                              **robot_kw) for ns, nz, b in zip(namespaces, noise, bases)],
+                 or [(a.get("base_position", (0.0, 0.0, 0.0)), a.get("base_quat_xyzw", (0.0, 0.0, 0.0, 1.0)))
+                     for a in arms])
+        world = World(spec, robots=[RobotSpec(namespace=ns, ft_noise=nz,
+                                              **{**a, **robot_kw, "base_position": b[0], "base_quat_xyzw": b[1]})
+                                    for ns, nz, b, a in zip(namespaces, noise, bases, arms)],
                       gui=p["gui"], dt=p["dt"], object_offset=tuple(p["object_offset"]),
                       control_period=int(p["control_period"]), contact_stiffness=p["contact_stiffness"],
                       contact_damping=p["contact_damping"])
         self.core = SimCore(world, lockstep=p["lockstep"], steps_per_command=p["steps_per_command"],
                             lockstep_topic=p["lockstep_topic"], command_timeout=p["command_timeout"],
                             real_time_factor=p["real_time_factor"], publish_rate=p["publish_rate"],
-                            on_publish=self.publish_all, warn=self.get_logger().warn)
+                            on_publish=self.publish_all, warn=self.get_logger().warn,
+                            lockstep_wait=lockstep_indices(p["lockstep_wait"], namespaces))
         reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         js_every = int(p["joint_states_every"])
         self.ports = [_RobotPort(self, ch, reliable, js_every, parse_ft_sensor_offset(
@@ -137,9 +164,13 @@ class SimNode(Node):
         self._rate = (p["dt"], None if p["lockstep"] else (p["real_time_factor"] or None))
         self._rate_mark = (time.monotonic(), self.core.world.t)
         self.create_timer(1.0, self.publish_rate)
+        if p["reset_on_start"]:  # refused in one line (exit 2) when a start pose cannot be reached
+            self.core.reset_robots(parse_start_poses(p["start_pose"], len(namespaces)))
         self.core.start(ok=rclpy.ok)
         if p["lockstep"]:
-            self.create_timer(0.2, self.core.publish_if_idle)  # a controller can start: state, no command
+            # a controller can start: the state again when nothing answered it for idle_republish s
+            idle = float(p["idle_republish"])
+            self.create_timer(idle, lambda: self.core.publish_if_idle(idle))
         self.get_logger().info(f"world {spec.name!r}, robots {namespaces}, "
                                f"{'lockstep' if p['lockstep'] else 'real time'}")
 
@@ -167,7 +198,8 @@ class SimNode(Node):
     def on_reset(self, request, response):
         response.success = False
         try:
-            t = self.core.reset(parse_start_pose(self.get_parameter("start_pose").value))
+            t = self.core.reset(parse_start_poses(self.get_parameter("start_pose").value,
+                                                  len(self.core.channels)))
         except (ValueError, RuntimeError, TimeoutError) as exc:  # the robot stays where it was
             response.message = f"reset refused: {exc}"
             self.get_logger().warn(response.message)
@@ -213,7 +245,7 @@ class _RobotPort:
         self._stamps = [m.header.stamp for m in (self.pose, self.twist, self.ft, self.js)]
         self._vecs = (self.pose.pose.position, self.pose.pose.orientation, self.twist.twist.linear,
                       self.twist.twist.angular, self.ft.wrench.force, self.ft.wrench.torque)
-        self.js.name = list(ARM_JOINT_NAMES)  # fixed: set once, not validated per message
+        self.js.name = list(channel.robot.arm.joint_names)  # fixed: set once, not validated per message
 
     def on_wrench(self, msg, deliver, kind="wrench"):
         """A wrench_command or teacher_wrench (or a twist_command, ``kind="twist"``): to the core

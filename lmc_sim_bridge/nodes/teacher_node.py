@@ -74,6 +74,7 @@ class TeacherNode(Node):
         # order, so a pose and the wrench of its stamp that arrive together are read pose first
         self.sensor_frame = frame_of_pose_topic(self.resolve_topic_name(names.FT_SENSOR_POSE))
         self.frames = FramePoses()
+        self.pending = None  # an ft_wrench waiting for its frame's pose of the same stamp
         self.create_subscription(PoseStamped, names.FT_SENSOR_POSE, self.on_sensor_pose, qos)
         self.create_subscription(WrenchStamped, names.FT_WRENCH, self.on_wrench, qos)
         self.create_service(Trigger, names.SRV_START, self.on_start)
@@ -137,6 +138,11 @@ class TeacherNode(Node):
         position, quat = convert.pose_to_numpy(msg)
         if self.usable(msg, np.concatenate([position, quat]), "ft_sensor_pose"):
             self.frames.update(self.sensor_frame, convert.stamp_to_sec(msg.header.stamp), position, quat)
+            held = self.pending
+            if held is not None and self.frames.has_stamp(held.header.frame_id,
+                                                          convert.stamp_to_sec(held.header.stamp)):
+                self.pending = None
+                self.answer(held)
 
     def on_twist(self, msg):
         tw = convert.twist_to_numpy(msg)
@@ -144,6 +150,19 @@ class TeacherNode(Node):
             self.state.linear_velocity_world, self.state.angular_velocity_world = tw[:3], tw[3:]
 
     def on_wrench(self, msg):
+        """Answer the sample; one in the sensor frame whose pose of its stamp has not arrived yet (the two
+        topics are delivered independently) waits for it, until the next sample comes."""
+        if self.pending is not None:  # its pose never came: answered as it is (skipped), not left waiting
+            held, self.pending = self.pending, None
+            self.answer(held)
+        if (self.teacher is not None and msg.header.frame_id.strip("/") == self.sensor_frame
+                and not self.frames.has_stamp(self.sensor_frame, convert.stamp_to_sec(msg.header.stamp))):
+            self.pending = msg
+            return
+        self.answer(msg)
+
+    def answer(self, msg):
+        """One teacher step on an ``ft_wrench`` sample, or the last wrench again when it cannot be used."""
         self.wmsg.header.stamp = msg.header.stamp  # every sample is answered: lockstep goes on
         if self.teacher is None or self.state.position_world is None:  # hands off
             self.wrench_pub.publish(self.wmsg)

@@ -10,6 +10,9 @@ One module per family of worlds, each holding the geometry, start region and suc
 - :mod:`~lmc_sim_bridge.worlds.plates`: sloped plates, ``valley``, ``valley_slide``, ``funnel``;
 - :mod:`~lmc_sim_bridge.worlds.bores`: chamfered round bores, ``peg_hole``, ``coupler``;
 - :mod:`~lmc_sim_bridge.worlds.search`: the blindfolded-search worlds, ``peg_hole_search``, ``plug_socket``;
+- :mod:`~lmc_sim_bridge.worlds.dual_arm`: two arms, ``dual_arm`` (a peg on one, a bore on the other);
+- :mod:`~lmc_sim_bridge.worlds.floating`: ``floating_funnel`` (the funnel as a free body on a table);
+- :mod:`~lmc_sim_bridge.worlds.thesis`: ``hose_coupler`` and ``table_edge`` (compliance at the wrist);
 - :mod:`~lmc_sim_bridge.worlds.base`: the spec dataclasses and the pieces the families share;
 - :mod:`~lmc_sim_bridge.worlds.catalog`: :data:`BUILDERS`, :data:`WORLDS`, :func:`get_world`.
 
@@ -18,8 +21,8 @@ Frames and units: world frame (z up, the robot base at the origin), metres, radi
 along world -z.
 """
 from lmc_sim_bridge.worlds.base import (DIR_KEYS, DIR_LIST_KEYS, POINT_KEYS, SQRT1_2, SUCCESS_TESTS, TASK_X,
-                                        TOOL_DOWN, Body, StartRegion, ToolSpec, WorldSpec, goal_test,
-                                        perturbed)
+                                        TOOL_DOWN, Body, StartRegion, ToolSpec, WorldSpec, arm_options,
+                                        goal_test, perturbed)
 from lmc_sim_bridge.worlds.basic import make_free, make_table
 from lmc_sim_bridge.worlds.bores import LugToolSpec, make_coupler, make_peg_hole
 from lmc_sim_bridge.worlds.catalog import BUILDERS, WORLDS, get_world
@@ -31,7 +34,7 @@ from lmc_sim_bridge.worlds.search import (PLUG_YAW_STD, SEARCH_OFFSET_CORR, SEAR
                                           search_offset_cov)
 
 __all__ = [
-    "BUILDERS", "Body", "DIR_KEYS", "DIR_LIST_KEYS", "KeyedPegSpec", "LugToolSpec", "PLUG_YAW_STD",
+    "BUILDERS", "Body", "arm_options", "DIR_KEYS", "DIR_LIST_KEYS", "KeyedPegSpec", "LugToolSpec", "PLUG_YAW_STD",
     "POINT_KEYS", "SEARCH_OFFSET_CORR", "SEARCH_OFFSET_MAX_SIGMA", "SEARCH_OFFSET_STD", "SEARCH_PRIORS", "SQRT1_2",
     "check_prior", "search_offset_mean",
     "SUCCESS_TESTS", "StartRegion", "TASK_X", "TOOL_DOWN", "ToolSpec", "WORLDS", "WorldSpec",

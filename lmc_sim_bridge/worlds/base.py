@@ -136,6 +136,21 @@ def goal_test(spec, position_world, speed=0.0, quat_xyzw=None, angular_speed=0.0
     return spec.goal_reached(position_world, speed)
 
 
+def arm_options(spec, namespaces):
+    """Per robot namespace, the :class:`~lmc_sim_bridge.physics.RobotSpec` fields a multi-robot world fixes
+    for it (base pose, rest posture; ``spec.arms``), as a list of dicts; empty dicts for a single-robot world.
+
+    ValueError in one line for a namespace that is no arm of a multi-robot world."""
+    arms = getattr(spec, "arms", None)
+    if not arms:
+        return [{} for _ in namespaces]
+    bad = [ns for ns in namespaces if ns not in arms]
+    if bad:
+        raise ValueError(f"robots: {bad[0]!r} is not an arm of world {spec.name!r}; expected namespaces among "
+                         f"{', '.join(arms)}")
+    return [arms[ns].robot_options() for ns in namespaces]
+
+
 POINT_KEYS = ("bottom_point", "goal_point", "hole_center", "pivot")
 Z_KEYS = ("top_z", "groove_z")
 DIR_KEYS = ("bottom_dir", "across_dir", "hole_axis", "slide_dir")
@@ -227,5 +242,10 @@ def perturbed(spec: WorldSpec, object_offset) -> WorldSpec:
     for k in DIR_LIST_KEYS:
         if k in geom:
             geom[k] = tuple(_rotate(v, c, s) for v in geom[k])
+    # a world's free bodies (worlds/floating.py) start where their geometry went
+    moving = tuple(dataclasses.replace(m, position=_transform(m.position, pivot, dx, dy, c, s, dz),
+                                       quat_xyzw=quat_multiply_tuple(qyaw, m.quat_xyzw))
+                   for m in getattr(spec, "moving", ()))
     return dataclasses.replace(spec, bodies=tuple(bodies), geometry=geom,
-                               object_offset=(dx, dy, dyaw) if dz == 0.0 else (dx, dy, dyaw, dz))
+                               object_offset=(dx, dy, dyaw) if dz == 0.0 else (dx, dy, dyaw, dz),
+                               **({"moving": moving} if moving else {}))

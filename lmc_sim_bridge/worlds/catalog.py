@@ -6,9 +6,11 @@ import inspect
 from lmc_sim_bridge.worlds.base import WorldSpec, perturbed
 from lmc_sim_bridge.worlds.basic import make_free, make_table
 from lmc_sim_bridge.worlds.bores import make_coupler, make_peg_hole
+from lmc_sim_bridge.worlds.dual_arm import make_dual_arm
 from lmc_sim_bridge.worlds.floating import make_floating_funnel
 from lmc_sim_bridge.worlds.plates import make_funnel, make_valley, make_valley_slide
 from lmc_sim_bridge.worlds.search import make_peg_hole_search, make_plug_socket
+from lmc_sim_bridge.worlds.thesis import make_hose_coupler, make_table_edge
 
 #: world name -> builder (keyword parameters with defaults); this order is the order worlds are listed in
 BUILDERS = {
@@ -22,6 +24,9 @@ BUILDERS = {
     "coupler": make_coupler,
     "plug_socket": make_plug_socket,
     "floating_funnel": make_floating_funnel,
+    "hose_coupler": make_hose_coupler,
+    "table_edge": make_table_edge,
+    "dual_arm": make_dual_arm,
 }
 
 #: world name -> the spec built with the default parameters

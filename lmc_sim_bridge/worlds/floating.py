@@ -128,6 +128,42 @@ def make_floating_funnel(mass=2.0, table_friction=AIR_OFF, mu=0.2, bottom_z=0.10
         moving=(funnel,))
 
 
+MOVING_PARAMS = {"object_mass": "mass", "table_friction": "table_friction"}
+"""Sim node parameters of a world with a moving body -> the builder parameter they set."""
+
+
+def moving_overrides(spec, object_mass=0.0, table_friction=-1.0):
+    """Builder overrides of world ``spec`` (its default :class:`WorldSpec`) from the sim node's
+    ``object_mass`` (kg, 0 = the world's default) and ``table_friction`` (-1 = the world's default).
+
+    Returns
+    -------
+    overrides : dict
+        For :func:`lmc_sim_bridge.worlds.get_world`; empty when both are at their defaults.
+
+    Raises
+    ------
+    ValueError
+        A value set for a world without a moving body, or a bad value (one line, naming the parameter and
+        what it expects).
+    """
+    given = {}
+    if object_mass != 0.0:
+        if not (math.isfinite(object_mass) and object_mass > 0):
+            raise ValueError(f"object_mass: expected a mass > 0 kg (0 = the world's default), got {object_mass!r}")
+        given["object_mass"] = float(object_mass)
+    if table_friction != -1.0:
+        if not (math.isfinite(table_friction) and table_friction >= 0):
+            raise ValueError(f"table_friction: expected a coefficient >= 0 (-1 = the world's default), got "
+                             f"{table_friction!r}")
+        given["table_friction"] = float(table_friction)
+    if given and not getattr(spec, "moving", ()):
+        key = next(iter(given))
+        raise ValueError(f"{key}: world {spec.name!r} has no moving object; expected the default "
+                         f"({'0' if key == 'object_mass' else '-1'}) or a world with one, e.g. floating_funnel")
+    return {MOVING_PARAMS[k]: v for k, v in given.items()}
+
+
 @success_test("floating_funnel")
 def _static_test(g, p, tol):
     """The success test at the funnel's initial pose (a world whose object has not moved)."""

@@ -1,0 +1,697 @@
+"""``lmc bench dual-arm``: dual-arm peg-in-hole with decentralised compliance (thesis §7.2-7.4).
+
+Two iiwas face each other (world ``dual_arm``): the master holds a peg and moves along the insertion axis,
+the slave holds the bore and is commanded to stay where it is. Each arm has its own
+:class:`~lmc_control.executor_core.ExecutorCore` (one impedance controller per arm, no central controller),
+driven in one process through the sim node's lockstep core (:class:`~lmc_sim_bridge.sim_core.SimCore`, the
+world stepping once both arms answered the newest state), exactly as two ``lmc-executor`` processes would be.
+
+Configurations (:data:`CONFIGS`): where each arm's centre of compliance sits and which axes are compliant
+
+* A: master at the wrist, translation + rotation; slave stiff;
+* B: master at the tooltip, translation + rotation; slave stiff;
+* C: master stiff; slave at the tooltip, translation + rotation;
+* D: both at the tooltip, rotation only;
+* E: both at the tooltip, translation + rotation.
+
+The compliant axes are world axes: translation along the lateral axis of the insertion plane, rotation about
+its normal (the axis of the start tilt). Every trial starts the master tilted by theta about that normal,
+its tip offset laterally (seeded); it succeeds when the tip is ``goal_depth`` inside the bore, < 2 mm off
+its axis, both arms settled (< 5 mm/s for 0.3 s), with no contact between the arms other than peg on bore and
+a peak |F| below 50 N at both sensors. Failures: ``rotation`` (the relative tilt grew past theta + 5 deg),
+``jam`` (the master's run ended short of the goal, stopped on force, or the arms touched elsewhere),
+``timeout``.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from lmc.bench.stats import rate_with_ci
+from lmc_control.executor_core import ExecutorCore
+from lmc_learning.lmc.steps import stiffness_damping
+from lmc_msgs_py.policy import new_policy, validate_policy
+from lmc_msgs_py.robot_policy import check_policy_robots, policy_for_robot
+from lmc_sim_bridge.worlds import get_world
+from lmc_sim_bridge.worlds.dual_arm import (INSERTION_AXIS, LATERAL_AXIS, MASTER, SLAVE, TILT_AXIS,
+                                            insertion_error, relative_tilt, tilted_master_quat)
+
+ARMS = (MASTER, SLAVE)
+CONFIG_NAMES = ("A", "B", "C", "D", "E")
+CONFIGS = {
+    "A": {MASTER: ("wrist", ("translation", "rotation")), SLAVE: None},
+    "B": {MASTER: ("tooltip", ("translation", "rotation")), SLAVE: None},
+    "C": {MASTER: None, SLAVE: ("tooltip", ("translation", "rotation"))},
+    "D": {MASTER: ("tooltip", ("rotation",)), SLAVE: ("tooltip", ("rotation",))},
+    "E": {MASTER: ("tooltip", ("translation", "rotation")), SLAVE: ("tooltip", ("translation", "rotation"))},
+}
+"""Per configuration and arm: (centre of compliance, compliant parts) or None (stiff on every axis)."""
+
+THESIS_THETA_MAX = {"A": 4.0, "B": 12.0, "C": None, "D": 8.0, "E": 12.0}
+"""Table 7.1: the largest start orientation error (deg) that still aligned; C failed at 4 deg."""
+THESIS_AT_8 = {"B": {"time": 26.5, "master": 1.45, "slave": None}, "D": {"time": 13.0, "master": 0.64, "slave": 0.35},
+               "E": {"time": 5.0, "master": 0.41, "slave": 0.18}}
+"""Table 7.2 at 8 deg: time (s) and joint distance (rad) per arm."""
+
+GAINS = {"stiffness": 500.0, "rot_stiffness": 20.0, "mass": 2.0, "inertia": 0.05, "compliant_damping": 20.0,
+         "rot_compliant_damping": 0.5, "speed": 0.01}
+"""The gains of every configuration: the LMC learner's defaults (:class:`lmc_learning.lmc.LMCLearner`:
+N/m, N m/rad, kg, kg m^2 for critical damping on stiff axes, N s/m and N m s/rad on compliant ones) so the
+hand-set configurations and the learned policy differ only in their axes; the master's speed m/s."""
+
+FRICTION = {"joint_static_friction": (1.0, 1.0, 0.8, 0.8, 0.5, 0.3, 0.3), "joint_viscous_friction": 0.3}
+"""``--friction on``: static (N m per joint) and viscous (N m s/rad) joint friction of both arms. The static
+values are a few per cent of the iiwa 14's torque limits on joints 1-4 and ~1 % on the wrist, the order
+that torque-controlled arms show without friction compensation; chosen once, not fitted to a result."""
+
+SUCCESS = {"radial": 0.002, "speed": 0.005, "settle": 0.3, "max_force": 50.0, "tilt_margin_deg": 5.0}
+"""Success and failure thresholds: radial error m, settled speed m/s held for ``settle`` s, peak |F| N, the
+tilt growth (deg) beyond the start tilt that counts as a ``rotation`` failure."""
+
+LATERAL_OFFSET = 0.001
+"""m: the tip's start offset from the bore axis is uniform within +-this along both lateral axes (inside what
+the 2 mm chamfer catches)."""
+
+MAX_TIME = 40.0
+"""Sim seconds per trial (the thesis' slowest configuration took 26.5 s at 8 deg)."""
+
+
+# ------------------------------------------------------------------------------------------- metrics
+def link_weights(lengths):
+    """Link-length weights normalised to mean 1.
+
+    Parameters
+    ----------
+    lengths : array, shape (n,)
+        m, the length of the link each joint moves (to the next joint, the last one to the TCP).
+
+    Returns
+    -------
+    array, shape (n,)
+    """
+    w = np.asarray(lengths, dtype=float)
+    return w / w.mean()
+
+
+def joint_distances(q_path, weights):
+    """Distances travelled in joint space along a path.
+
+    Parameters
+    ----------
+    q_path : array, shape (T, n)
+        Joint angles, rad, in time order.
+    weights : array, shape (n,)
+        Per-joint weights (:func:`link_weights`).
+
+    Returns
+    -------
+    dict
+        ``joint_dist`` = sum of ||dq||_2, ``weighted_joint_dist`` = sum of ||w * dq||_2, ``max_joint_dist``
+        = sum of ||dq||_inf, all rad.
+    """
+    q = np.asarray(q_path, dtype=float)
+    if len(q) < 2:
+        return {"joint_dist": 0.0, "weighted_joint_dist": 0.0, "max_joint_dist": 0.0}
+    dq = np.diff(q, axis=0)
+    w = np.asarray(weights, dtype=float)
+    return {"joint_dist": float(np.linalg.norm(dq, axis=1).sum()),
+            "weighted_joint_dist": float(np.linalg.norm(dq * w, axis=1).sum()),
+            "max_joint_dist": float(np.abs(dq).max(axis=1).sum())}
+
+
+def theta_max(cells, min_fraction=0.9):
+    """The largest theta whose cell and every cell of a smaller theta had at least ``min_fraction`` successes
+    (9/10 for ten trials); None when even the smallest did not.
+
+    Parameters
+    ----------
+    cells : list of dict
+        ``theta_deg``, ``trials``, ``successes``.
+    """
+    best = None
+    for c in sorted(cells, key=lambda c: c["theta_deg"]):
+        if c["trials"] == 0 or c["successes"] < min_fraction * c["trials"] - 1e-9:
+            break
+        best = c["theta_deg"]
+    return best
+
+
+# ------------------------------------------------------------------------------------------- policies
+def _stiffness_damping(compliant, k, m, d_c):
+    """``K = k (I - P)``, ``D = 2 sqrt(k m) (I - P) + d_c P`` (the learner's rule, lmc_learning.lmc.steps)."""
+    K, D = stiffness_damping(np.asarray(compliant, float).reshape(-1, 3), k, m, d_c)
+    return K.tolist(), D.tolist()
+
+
+def config_phase(arm, setting, gains=GAINS, max_time=MAX_TIME):
+    """The phase one arm runs in a configuration.
+
+    Parameters
+    ----------
+    arm : str
+        ``master`` (moves along :data:`INSERTION_AXIS` at ``gains["speed"]``) or ``slave`` (stays).
+    setting : tuple or None
+        (centre of compliance, compliant parts) of :data:`CONFIGS`; None = stiff on every axis at the tooltip.
+    """
+    centre, parts = setting if setting is not None else ("tooltip", ())
+    t_axes = [list(LATERAL_AXIS)] if "translation" in parts else []
+    r_axes = [list(TILT_AXIS)] if "rotation" in parts else []
+    Kt, Dt = _stiffness_damping(t_axes, gains["stiffness"], gains["mass"], gains["compliant_damping"])
+    Kr, Dr = _stiffness_damping(r_axes, gains["rot_stiffness"], gains["inertia"], gains["rot_compliant_damping"])
+    moving = arm == MASTER
+    return {"name": f"{arm} {'insert' if moving else 'hold'}", "robot": arm,
+            "translation": {"desired_direction": list(INSERTION_AXIS) if moving else None,
+                            "speed": gains["speed"] if moving else 0.0, "compliant_axes": t_axes,
+                            "stiffness": Kt, "damping": Dt},
+            "rotation": {"desired_direction": None, "speed": 0.0, "compliant_axes": r_axes, "stiffness": Kr,
+                         "damping": Dr},
+            "pitch": None, "centre_of_compliance": centre, "execution": {"timeout": max_time}}
+
+
+def config_policy(name, gains=GAINS, max_time=MAX_TIME):
+    """The two-arm policy (phases naming their robot) of configuration ``name`` (:data:`CONFIGS`)."""
+    if name not in CONFIGS:
+        raise ValueError(f"--configs: unknown configuration {name!r}; expected some of {', '.join(CONFIGS)}")
+    return validate_policy(new_policy([config_phase(arm, CONFIGS[name][arm], gains, max_time) for arm in ARMS],
+                                      configuration=name))
+
+
+def split_policy(policy):
+    """``{arm: single-robot policy}`` of a two-arm policy; PolicyError naming a robot the world does not have."""
+    check_policy_robots(policy, ARMS)
+    return {arm: policy_for_robot(policy, arm, ARMS) for arm in ARMS}
+
+
+# ------------------------------------------------------------------------------------------- one trial
+def start_offsets(n, seed):
+    """``n`` seeded lateral offsets of the master's tip (m, along world y and z), uniform in
+    +-:data:`LATERAL_OFFSET`; the same for every configuration and angle."""
+    rng = np.random.default_rng(seed)
+    return [tuple(float(v) for v in rng.uniform(-LATERAL_OFFSET, LATERAL_OFFSET, 2)) for _ in range(n)]
+
+
+def friction_options(scale=1.0):
+    """:data:`FRICTION` times ``scale`` (RobotSpec fields)."""
+    return {k: (tuple(scale * v for v in val) if isinstance(val, tuple) else scale * val)
+            for k, val in FRICTION.items()}
+
+
+def arm_specs(spec, friction=False):
+    """The two arms' :class:`RobotSpec` in world ``spec`` (base, rest posture, tool mass, joint friction:
+    False, True = :data:`FRICTION`, or a number = :data:`FRICTION` times it)."""
+    from lmc_sim_bridge.physics import RobotSpec  # PyBullet: loaded when a trial runs, not for `lmc --help`
+
+    g = spec.geometry
+    scale = float(friction) if not isinstance(friction, bool) else (1.0 if friction else 0.0)
+    extra = friction_options(scale) if scale > 0 else {}
+    return [RobotSpec(namespace=arm, tool_mass=g["peg_mass"] if arm == MASTER else g["bore_mass"],
+                      **spec.arms[arm].robot_options(), **extra) for arm in ARMS]
+
+
+IIWA_LINK_LENGTHS = (0.2025, 0.2045, 0.2155, 0.1845, 0.2155, 0.081, 0.045)
+"""m: per joint of the iiwa URDF (pybullet_data kuka_iiwa), the offset of the next joint's origin (the last:
+joint 7 -> flange, :data:`lmc_sim_bridge.physics.FLANGE_Z`); the tool length is added to the last
+(:func:`arm_link_lengths`)."""
+
+
+def arm_link_lengths(tcp_offset):
+    """m: the length of the link each joint moves (to the next joint; the last to the TCP)."""
+    return IIWA_LINK_LENGTHS[:-1] + (IIWA_LINK_LENGTHS[-1] + float(tcp_offset),)
+
+
+def arms_touch(world, master, slave):
+    """True when the two arms touch anywhere but peg on bore (PyBullet contact points; not in the hot loop)."""
+    for cp in world.client.getContactPoints(bodyA=master.body, bodyB=slave.body):
+        if not (cp[3] == master.tool_link and cp[4] == slave.tool_link):
+            return True
+    return False
+
+
+def run_dual_trial(policies, theta_deg, offset, *, friction=False, max_time=MAX_TIME, steps_per_command=2,
+                   path_every=25, contact_every=10):
+    """One dual-arm trial in lockstep, in process.
+
+    Parameters
+    ----------
+    policies : dict
+        ``{"master": policy, "slave": policy}``, single-robot lmc-policy/1 dicts.
+    theta_deg : float
+        Start tilt of the master about :data:`TILT_AXIS`, deg.
+    offset : (float, float)
+        The tip's start offset along world y and z, m.
+    friction : bool
+        Joint friction (:data:`FRICTION`) on both arms.
+    max_time : float
+        Sim seconds before a ``timeout``.
+
+    Returns
+    -------
+    dict
+        ``success``, ``time`` (s from the master's start to the start of the settled insertion, or of the end),
+        ``joint_dist`` / ``weighted_joint_dist`` / ``max_joint_dist`` (``{"master": rad, "slave": rad}``),
+        ``failure`` (None, ``jam``, ``rotation`` or ``timeout``), ``reason`` (why, in words), ``peak_force``
+        (N per arm), ``max_tilt_deg`` and, every ``path_every`` cycles, ``path`` (``t``, master and slave TCP
+        positions, relative tilt deg).
+    """
+    from lmc.bench.trials import feed_state
+    from lmc_sim_bridge.physics import World
+    from lmc_sim_bridge.sim_core import SimCore
+
+    spec = get_world("dual_arm")
+    g = spec.geometry
+    theta = math.radians(theta_deg)
+    with World(spec, robots=arm_specs(spec, friction)) as world:
+        master, slave = world.robots
+        p0, _ = master.default_start_pose()
+        p0 = p0 + offset[0] * np.asarray(LATERAL_AXIS) + offset[1] * np.asarray(TILT_AXIS)
+        master.reset(p0, np.asarray(tilted_master_quat(theta)))
+        slave.reset(*slave.default_start_pose())
+        cores = {}
+        for arm, robot in ((MASTER, master), (SLAVE, slave)):
+            cores[arm] = ExecutorCore(policies[arm], lockstep=True, max_force=SUCCESS["max_force"],
+                                      wrist_offset=(0.0, 0.0, -robot.tcp_offset))
+        lock = SimCore(world, lockstep=True, steps_per_command=steps_per_command, lockstep_wait=(0, 1))
+        weights = {arm: link_weights(arm_link_lengths(r.tcp_offset)) for arm, r in ((MASTER, master), (SLAVE, slave))}
+        t0 = world.t
+        for core in cores.values():
+            core.start(t0)
+        lock.start()
+        q_path = {MASTER: [], SLAVE: []}
+        path, k = [], 0
+        ok_since, failure, reason, end_t, max_tilt = None, None, None, None, 0.0
+        limit_tilt = theta_deg + SUCCESS["tilt_margin_deg"]
+        done_since = None
+        while True:
+            sm, ss = master.state(), slave.state()
+            t = world.t
+            q_path[MASTER].append(sm.q)
+            q_path[SLAVE].append(ss.q)
+            depth, radial = insertion_error(sm.position_world, ss.position_world, ss.quat_xyzw)
+            tilt = math.degrees(relative_tilt(sm.quat_xyzw, ss.quat_xyzw))
+            max_tilt = max(max_tilt, tilt)
+            if k % path_every == 0:
+                path.append([round(t - t0, 3), *[round(float(v), 5) for v in sm.position_world],
+                             *[round(float(v), 5) for v in ss.position_world], round(tilt, 3)])
+            settled = (np.linalg.norm(sm.linear_velocity_world) < SUCCESS["speed"]
+                       and np.linalg.norm(ss.linear_velocity_world) < SUCCESS["speed"])
+            if depth >= g["goal_depth"] and radial < SUCCESS["radial"] and settled:
+                ok_since = t if ok_since is None else ok_since
+            else:
+                ok_since = None
+            mc = cores[MASTER]
+            if ok_since is not None and t - ok_since >= SUCCESS["settle"]:
+                end_t = ok_since
+            elif tilt > limit_tilt:
+                failure, reason = "rotation", f"relative tilt {tilt:.1f} deg > {limit_tilt:g} deg"
+            elif k % contact_every == 0 and arms_touch(world, master, slave):
+                failure, reason = "jam", "the arms touch beside peg and bore"
+            elif any(c.state in ("stopped", "fault") for c in cores.values()):
+                arm = next(a for a, c in cores.items() if c.state in ("stopped", "fault"))
+                failure, reason = "jam", f"{arm} executor {cores[arm].state}: {cores[arm].last_fault}"
+            elif mc.state == "done":
+                done_since = t if done_since is None else done_since
+                if t - done_since >= SUCCESS["settle"] + 0.2 and ok_since is None:
+                    failure = "timeout" if mc.runner.current.reason == "timeout" else "jam"
+                    reason = f"master phase ended ({mc.runner.current.reason}) at depth {1e3 * depth:.1f} mm"
+            if failure is None and end_t is None and t - t0 >= max_time:
+                failure, reason = "timeout", f"{max_time:g} s at depth {1e3 * depth:.1f} mm"
+            stop = failure is not None or end_t is not None
+            for arm, robot, s in ((MASTER, master, sm), (SLAVE, slave, ss)):
+                feed_state(cores[arm], s, t)
+                lock.command(robot.index, cores[arm].step(t), None if stop else lock.last_pub_ns)
+            if stop:
+                break
+            k += 1
+        peak = {arm: round(float(lock.channels[i].peak_force), 3) for i, arm in enumerate(ARMS)}
+        if end_t is not None and max(peak.values()) >= SUCCESS["max_force"]:
+            failure, reason, end_t = "jam", f"peak |F| {max(peak.values()):.1f} N >= {SUCCESS['max_force']:g} N", None
+        t_end = end_t if end_t is not None else world.t
+        # the joint path up to the success (the settling window is not part of the motion)
+        n_keep = max(2, int(round((t_end - t0) / (world.dt * steps_per_command))) + 1)
+        dists = {arm: joint_distances(np.asarray(q_path[arm][:n_keep]), weights[arm]) for arm in ARMS}
+        return {"success": end_t is not None and failure is None, "time": round(float(t_end - t0), 4),
+                "joint_dist": {a: round(dists[a]["joint_dist"], 5) for a in ARMS},
+                "weighted_joint_dist": {a: round(dists[a]["weighted_joint_dist"], 5) for a in ARMS},
+                "max_joint_dist": {a: round(dists[a]["max_joint_dist"], 5) for a in ARMS},
+                "failure": failure, "reason": reason or "inserted", "peak_force": peak,
+                "max_tilt_deg": round(max_tilt, 3), "path": path}
+
+
+# ------------------------------------------------------------------------------------------- learning
+DEMO_TO_DUAL = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+"""Rotation from the single-arm ``peg_hole`` world (insertion along -z, demonstrations tilted about y, tip
+offsets along x) to the dual-arm world (insertion along +x = :data:`INSERTION_AXIS`, tilt about
+:data:`TILT_AXIS`, lateral :data:`LATERAL_AXIS`): columns = where x, y, z go (x -> +y, y -> -z, z -> -x)."""
+
+
+def _angle_deg(a, b, sign_free=False):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    c = float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)))
+    c = abs(c) if sign_free else c
+    return round(math.degrees(math.acos(max(-1.0, min(1.0, c)))), 3)
+
+
+def learning_report(policy):
+    """What the learned single-arm policy says, against the thesis' (direction along z, one translational
+    compliant axis along x, rotational compliance about y), in the demonstrations' world: angles in deg."""
+    ph = policy["phases"][0]
+    tr, rot = ph["translation"], ph["rotation"]
+    d = tr.get("desired_direction")
+    t_axes, r_axes = tr.get("compliant_axes") or [], rot.get("compliant_axes") or []
+    return {"direction": d, "direction_deg_from_z": None if d is None else _angle_deg(d, (0, 0, 1), True),
+            "translational_axes": t_axes,
+            "translational_axes_deg_from_x": [_angle_deg(a, (1, 0, 0), True) for a in t_axes],
+            "rotational_axes": r_axes,
+            "rotational_axes_deg_from_y": [_angle_deg(a, (0, 1, 0), True) for a in r_axes],
+            "rotation_3dof": len(r_axes) == 3,
+            "translation_determined": (tr.get("confidence") or {}).get("determined"),
+            "rotation_determined": (rot.get("confidence") or {}).get("determined")}
+
+
+def learn_transfer(seed=0, n_demos=2, say=print):
+    """Learn from ``n_demos`` single-arm demonstrations tilted +-8 deg, map the policy into the dual-arm world
+    and give the slave its compliance (:func:`lmc_learning.transfer.transfer_to_slave`).
+
+    Returns
+    -------
+    policies : dict
+        ``{"L": two-arm policy as learned}``, plus ``"L1"`` (rotation restricted to the demonstrations'
+        dominant axis, :func:`lmc_learning.transfer.restrict_rotation`) when the learner found rotation 3-DoF
+        compliant.
+    report : dict
+        :func:`learning_report`, the demonstrations' dominant rotation axis and angles.
+    """
+    from lmc_learning.lmc import LMCLearner
+    from lmc_learning.transfer import dominant_rotation_axis, restrict_rotation, rotate_policy, transfer_to_slave
+    from lmc_sim_bridge.tilted_peg_teacher import tilted_peg_demo
+
+    demos = [tilted_peg_demo(i, seed) for i in range(n_demos)]
+    learner = LMCLearner(when_unsure="bic").fit(demos)
+    single = learner.to_policy(name="insert")
+    say(learner.summary())
+    report = learning_report(single)
+    axis, angles = dominant_rotation_axis([d.quat_xyzw for d in demos])
+    report.update({"demo_rotation_axis": [round(float(v), 5) for v in axis],
+                   "demo_rotation_deg": [round(math.degrees(a), 3) for a in angles],
+                   "demos_done": [bool(d.meta["done"]) for d in demos]})
+    variants = {"L": single}
+    if report["rotation_3dof"]:
+        variants["L1"] = restrict_rotation(single, axis, GAINS["rot_stiffness"])
+    out = {}
+    for name, pol in variants.items():
+        mapped = rotate_policy(pol, DEMO_TO_DUAL)
+        for ph in mapped["phases"]:
+            ph["execution"] = {**(ph.get("execution") or {}), "timeout": MAX_TIME}
+        out[name] = transfer_to_slave(mapped, to=SLAVE, source=MASTER)
+    return out, report
+
+
+# ------------------------------------------------------------------------------------------- the bench
+def _job(args):
+    (label, theta, i), policies, offset, friction, max_time = args
+    r = run_dual_trial(policies, theta, offset, friction=friction, max_time=max_time)
+    return (label, theta), {**r, "index": i}
+
+
+def bench_dual_arm(configs=CONFIG_NAMES, angles=(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20), trials=10,
+                   friction=True, seed=0, workers=1, say=print, policies=None, max_time=MAX_TIME,
+                   all_angles=False, extra_friction_off=()):
+    """Every configuration at every start tilt, ``trials`` seeded lateral offsets each (the same for all).
+
+    Parameters
+    ----------
+    configs : sequence of str
+        Names of :data:`CONFIGS`, or of ``policies``.
+    angles : sequence of float
+        Start tilts, deg, ascending.
+    policies : dict, optional
+        ``{name: two-arm policy}`` for names not in :data:`CONFIGS` (the learned ones).
+    all_angles : bool
+        Run every angle; otherwise a configuration stops after its first angle below 9/10 (its theta_max is
+        known then).
+    extra_friction_off : sequence of str
+        Configurations also run without joint friction (reported as ``<name>_friction_off``).
+
+    Returns
+    -------
+    dict
+        ``{"configs": {name: {"theta_max_deg", "cells": [{"theta_deg", "trials", "successes", "results":
+        [...]}]}}, "friction": "on"|"off"}`` and, with a leading underscore (left out of the JSON), the paths
+        of the first trial at 8 deg per configuration (``_paths``) and each result's reason (``_reasons``).
+    """
+    from lmc.bench.trials import run_jobs
+
+    policies = dict(policies or {})
+    runs = []  # (label, split policies, friction)
+    for name in configs:
+        pol = policies[name] if name in policies else config_policy(name, max_time=max_time)
+        runs.append((name, split_policy(pol), friction))
+    for name in extra_friction_off:
+        pol = policies[name] if name in policies else config_policy(name, max_time=max_time)
+        runs.append((f"{name}_friction_off", split_policy(pol), False))
+    offsets = start_offsets(trials, seed)
+    cells = {label: [] for label, _, _ in runs}
+    active = {label for label, _, _ in runs}
+    paths, reasons = {}, {}
+    t0 = time.perf_counter()
+    for theta in sorted(float(a) for a in angles):
+        jobs = [((label, theta, i), pols, off, fr, max_time) for label, pols, fr in runs if label in active
+                for i, off in enumerate(offsets)]
+        if not jobs:
+            break
+        out = run_jobs(_job, jobs, workers, say, f"dual-arm {theta:g} deg")
+        for label, _, _ in runs:
+            res = out.get((label, theta))
+            if res is None:
+                continue
+            res = sorted(res, key=lambda r: r["index"])
+            if abs(theta - 8.0) < 1e-9:
+                paths[label] = res[0]["path"]
+            reasons[(label, theta)] = [r["reason"] for r in res]
+            keep = ("success", "time", "joint_dist", "weighted_joint_dist", "max_joint_dist", "failure")
+            cell = {"theta_deg": theta, "trials": len(res), "successes": int(sum(r["success"] for r in res)),
+                    "results": [{k: r[k] for k in keep} for r in res]}
+            cells[label].append(cell)
+            if not all_angles and cell["successes"] < 0.9 * cell["trials"] - 1e-9:
+                active.discard(label)
+    result = {"configs": {label: {"theta_max_deg": theta_max(c), "cells": c} for label, c in cells.items()},
+              "friction": "on" if friction else "off"}
+    result["_paths"], result["_reasons"] = paths, reasons
+    result["_wall_time"] = round(time.perf_counter() - t0, 1)
+    return result
+
+
+def cell_summary(cell):
+    """Success rate with its Wilson interval and the medians of time and joint distances of the successes."""
+    ok = [r for r in cell["results"] if r["success"]]
+
+    def med(f):
+        return round(float(np.median([f(r) for r in ok])), 4) if ok else None
+    out = rate_with_ci(cell["successes"], cell["trials"])
+    out.update({"time": med(lambda r: r["time"])})
+    for key in ("joint_dist", "weighted_joint_dist", "max_joint_dist"):
+        for arm in ARMS:
+            out[f"{key}_{arm}"] = med(lambda r, k=key, a=arm: r[k][a])
+    fails = [r["failure"] for r in cell["results"] if not r["success"]]
+    out["failures"] = {f: fails.count(f) for f in sorted(set(fails))}
+    return out
+
+
+def format_table(result):
+    """Table 7.1 (theta_max per configuration, the thesis' beside it) and Table 7.2 (8 deg: time and joint
+    distance per arm) as text."""
+    lines = [f"joint friction {result['friction']}", "",
+             "config  theta_max  thesis  | per theta: successes/trials (failures)"]
+    for name, c in result["configs"].items():
+        tm = c["theta_max_deg"]
+        base = name.split("_")[0]
+        th = THESIS_THETA_MAX.get(base, "-") if base in THESIS_THETA_MAX else "-"
+        cells = "  ".join(f"{cl['theta_deg']:g}:{cl['successes']}/{cl['trials']}"
+                          + (f"({','.join(f'{k[0]}{v}' for k, v in cell_summary(cl)['failures'].items())})"
+                             if cl['successes'] < cl['trials'] else "") for cl in c["cells"])
+        lines.append(f"{name:<7} {'none' if tm is None else f'{tm:g}':>9}  {'none' if th is None else th!s:>6}  | "
+                     f"{cells}")
+    lines += ["", "at 8 deg (medians of the successes): time s, joint distance master / slave rad "
+                  "(weighted; max), success rate [95% CI]"]
+    for name, c in result["configs"].items():
+        cell = next((cl for cl in c["cells"] if abs(cl["theta_deg"] - 8.0) < 1e-9), None)
+        if cell is None:
+            continue
+        s = cell_summary(cell)
+        thesis = THESIS_AT_8.get(name)
+        tt = f"  thesis {thesis['time']} s, {thesis['master']} / {thesis['slave'] or '-'}" if thesis else ""
+        lines.append(f"{name:<7} t {s['time']} s  JD {s['joint_dist_master']} / {s['joint_dist_slave']}  "
+                     f"(w {s['weighted_joint_dist_master']} / {s['weighted_joint_dist_slave']}; max "
+                     f"{s['max_joint_dist_master']} / {s['max_joint_dist_slave']})  "
+                     f"{s['success_rate']} [{s['ci95'][0]}, {s['ci95'][1]}]{tt}")
+    return "\n".join(lines)
+
+
+def ratios_at_8(result):
+    """t_B / t_E, t_D / t_E and JD_E / JD_B (master) at 8 deg from the medians, beside the thesis' (5.3, 2.6,
+    0.41); None where a configuration has no success there."""
+    med = {}
+    for name in ("B", "D", "E"):
+        c = result["configs"].get(name)
+        cell = next((cl for cl in (c or {}).get("cells", []) if abs(cl["theta_deg"] - 8.0) < 1e-9), None)
+        med[name] = cell_summary(cell) if cell else None
+
+    def ratio(a, b):
+        return round(a / b, 3) if a is not None and b else None
+    get = (lambda n, k: med[n][k] if med[n] else None)
+    return {"t_B/t_E": ratio(get("B", "time"), get("E", "time")), "thesis t_B/t_E": 5.3,
+            "t_D/t_E": ratio(get("D", "time"), get("E", "time")), "thesis t_D/t_E": 2.6,
+            "JD_E/JD_B": ratio(get("E", "joint_dist_master"), get("B", "joint_dist_master")),
+            "thesis JD_E/JD_B": 0.41}
+
+
+def plot_result(result, path):
+    """Left: success rate per theta per configuration (Wilson 95 % bars); middle: the master's tip path at
+    8 deg (lateral offset vs depth); right: the relative tilt over time at 8 deg."""
+    import matplotlib.pyplot as plt
+
+    from lmc.bench.stats import wilson_interval
+
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.8))
+    ax = axes[0]
+    names = list(result["configs"])
+    for k, name in enumerate(names):
+        cells = result["configs"][name]["cells"]
+        x = np.array([c["theta_deg"] for c in cells]) + 0.15 * (k - len(names) / 2)
+        y = np.array([c["successes"] / c["trials"] for c in cells])
+        ci = np.array([wilson_interval(c["successes"], c["trials"]) for c in cells]).reshape(-1, 2)
+        ax.errorbar(x, y, yerr=[y - ci[:, 0], ci[:, 1] - y], marker="o", capsize=2, label=name)
+    ax.axhline(0.9, color="0.6", lw=0.8, ls=":")
+    ax.set_xlabel("start tilt theta (deg)")
+    ax.set_ylabel("success rate (95% Wilson)")
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_title(f"success per start tilt (joint friction {result['friction']})")
+    ax.legend(fontsize=8, ncol=2)
+    lat, ins = np.asarray(LATERAL_AXIS), np.asarray(INSERTION_AXIS)
+    for name, trace in result.get("_paths", {}).items():
+        P = np.asarray(trace, float)
+        if not len(P):
+            continue
+        m, s = P[:, 1:4], P[:, 4:7]
+        axes[1].plot(1e3 * ((m - s) @ ins), 1e3 * ((m - s) @ lat), label=name)
+        axes[2].plot(P[:, 0], P[:, 7], label=name)
+    axes[1].axvline(0.0, color="0.5", lw=0.8)
+    axes[1].set_xlabel("tip along the insertion axis from the bore mouth (mm)")
+    axes[1].set_ylabel("tip lateral offset from the mouth (mm)")
+    axes[1].set_title("8 deg: master tip relative to the slave's bore")
+    if result.get("_paths"):
+        axes[1].legend(fontsize=8)
+        axes[2].legend(fontsize=8)
+    axes[2].set_xlabel("time (s)")
+    axes[2].set_ylabel("relative tilt peg / bore (deg)")
+    axes[2].set_title("8 deg: tilt over time")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_json(result, path):
+    """The result without its ``_`` keys, as JSON."""
+    Path(path).write_text(json.dumps({k: v for k, v in result.items() if not str(k).startswith("_")}, indent=1))
+
+
+# ------------------------------------------------------------------------------------------- CLI
+def _parse_list(text, flag, kind=float):
+    try:
+        vals = [kind(v) for v in str(text).split(",") if v.strip()]
+    except ValueError:
+        raise ValueError(f"{flag}: expected comma-separated {'numbers' if kind is float else 'names'}, got "
+                         f"{text!r}") from None
+    if not vals:
+        raise ValueError(f"{flag}: expected at least one value, got {text!r}")
+    return vals
+
+
+def add_parser(bench_subparsers):
+    """Add ``dual-arm`` to the ``lmc bench`` subparsers."""
+    from lmc_msgs_py.json_output import add_json_option
+
+    c = bench_subparsers.add_parser(
+        "dual-arm", help="dual-arm peg-in-hole, configurations A-E of decentralised compliance (thesis 7.2-7.4)",
+        description="Two iiwas, one executor core per arm in lockstep (no central controller): the master "
+                    "inserts a peg into the bore the slave holds, from start tilts theta; where each arm's "
+                    "centre of compliance sits and which axes are compliant (A-E) decides how far theta can "
+                    "go. --learn adds the policy learned from two single-arm demonstrations (+-8 deg) and "
+                    "transferred to the slave.")
+    c.add_argument("--configs", default=",".join(CONFIG_NAMES), help="comma-separated subset of A,B,C,D,E")
+    c.add_argument("--angles", default="0,2,4,6,8,10,12,14,16,18,20", help="start tilts, deg (comma-separated)")
+    c.add_argument("--trials", type=int, default=10, help="seeded lateral offsets per angle (default 10)")
+    c.add_argument("--friction", choices=("on", "off"), default="on", help="joint friction of both arms")
+    c.add_argument("--friction-off-too", default="", metavar="CONFIGS",
+                   help="these configurations also without joint friction (e.g. C)")
+    c.add_argument("--policy", default=None, metavar="POLICY.yaml",
+                   help="also run this two-arm policy (phases naming robots master and slave), as 'P'")
+    c.add_argument("--learn", action="store_true",
+                   help="also learn from two single-arm demonstrations and run the transferred policy ('L'; "
+                        "'L1' too when the learner finds rotation 3-DoF compliant)")
+    c.add_argument("--all-angles", action="store_true",
+                   help="run every angle (default: a configuration stops after its first angle below 9/10)")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--workers", type=int, default=1, help="parallel trials (default 1)")
+    c.add_argument("--max-time", type=float, default=MAX_TIME, help=f"sim seconds per trial (default {MAX_TIME:g})")
+    add_json_option(c, "the results")
+    c.add_argument("--plot", default=None, metavar="FILE.png", help="success per angle and the 8 deg paths")
+    c.set_defaults(func=_cmd)
+    return c
+
+
+def _cmd(a):
+    from lmc_msgs_py.json_output import STDOUT, emit_json, human_stream
+    from lmc_msgs_py.policy import load_policy
+
+    configs = _parse_list(a.configs, "--configs", str)
+    bad = [c for c in configs if c not in CONFIGS]
+    if bad:
+        raise ValueError(f"--configs: unknown configuration {bad[0]!r}; expected some of {', '.join(CONFIGS)}")
+    off = [c for c in _parse_list(a.friction_off_too, "--friction-off-too", str)] if a.friction_off_too else []
+    bad = [c for c in off if c not in CONFIGS]
+    if bad:
+        raise ValueError(f"--friction-off-too: unknown configuration {bad[0]!r}; expected some of "
+                         f"{', '.join(CONFIGS)}")
+    angles = _parse_list(a.angles, "--angles")
+    if any(not (0.0 <= v <= 30.0) for v in angles):
+        raise ValueError(f"--angles: expected tilts in [0, 30] deg, got {a.angles!r}")
+    for flag, v, lo in (("--trials", a.trials, 1), ("--workers", a.workers, 1)):
+        if v < lo:
+            raise ValueError(f"{flag}: expected at least {lo}, got {v}")
+    if not (0 < a.max_time <= 600):
+        raise ValueError(f"--max-time: expected sim seconds in (0, 600], got {a.max_time}")
+    out = human_stream(a.json)
+    say = (lambda s: print(s, file=out, flush=True))
+    policies = {}
+    if a.policy:
+        pol = load_policy(a.policy)
+        split_policy(pol)  # a robot the world does not have: refused here, in one line
+        policies["P"] = pol
+        configs.append("P")
+    report = None
+    if a.learn:
+        learned, report = learn_transfer(seed=a.seed, say=say)
+        policies.update(learned)
+        configs.extend(learned)
+    res = bench_dual_arm(configs, angles, a.trials, friction=a.friction == "on", seed=a.seed, workers=a.workers,
+                         say=say, policies=policies, max_time=a.max_time, all_angles=a.all_angles,
+                         extra_friction_off=off)
+    if report is not None:
+        res["learning"] = report
+    res["ratios_at_8"] = ratios_at_8(res)
+    print(format_table(res), file=out)
+    print(json.dumps(res["ratios_at_8"]), file=out)
+    if a.json == STDOUT:
+        emit_json({k: v for k, v in res.items() if not str(k).startswith("_")}, STDOUT, indent=1)
+    elif a.json:
+        write_json(res, a.json)
+        print(f"wrote {a.json}", file=out)
+    if a.plot:
+        plot_result(res, a.plot)
+        print(f"wrote {a.plot}", file=out)
+    return 0
