@@ -520,7 +520,10 @@ def test_executor_node_runs_on_the_sim_nodes_sensor_frame_wrench(tmp_path):
         with NodeGroup(log_dir=tmp_path / "logs") as group:
             group.start("sim", "sim", {"world": "valley", "lockstep": True, "steps_per_command": 2,
                                        "ft_frame": "sensor", "ft_sensor_offset": [*MOVED[0], *MOVED[1]]})
-            group.start("executor", "executor", {"policy": str(policy), "lockstep": True}, name="lmc_executor")
+            # startup_timeout: on a loaded machine the first feedback after the start can come later than the
+            # default 1 s of wall time ("no messages on ..."): a wait on the machine, not what this test checks
+            group.start("executor", "executor", {"policy": str(policy), "lockstep": True, "startup_timeout": 10.0},
+                        name="lmc_executor")
             assert change_state(client, "/lmc_executor", CONFIGURE) and change_state(client, "/lmc_executor",
                                                                                      ACTIVATE)
             ok, msg = client.trigger("/lmc_sim/reset", 30.0)
@@ -542,6 +545,6 @@ def test_executor_node_runs_on_the_sim_nodes_sensor_frame_wrench(tmp_path):
             client.trigger("/lmc_executor/stop")
     finally:
         client.close()
-    assert status["state"] in ("running", "done") and status["last_fault"] is None, status
+    assert status["state"] in ("running", "done") and status["last_fault"] is None, (status["last_fault"], status)
     assert status["skipped_wrenches"] <= 1, status
     assert moved > 0.002, moved
