@@ -260,8 +260,11 @@ def _dds_run(tmp_path, tag, policies, master_pose, stamp_window):
                         name="lmc_executor", namespace=f"/{arm}")
         client = RosClient(f"dual_arm_test_{tag}")
         try:
+            newest = [-1.0]  # the newest stamp heard (the callback runs in the client's own thread)
+
             def record(msg):
                 st = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+                newest[0] = max(newest[0], st)
                 if stamp_window[0] <= st <= stamp_window[1]:
                     p, o = msg.pose.position, msg.pose.orientation
                     poses[round(st, 6)] = (p.x, p.y, p.z, o.x, o.y, o.z, o.w)
@@ -281,7 +284,7 @@ def _dds_run(tmp_path, tag, policies, master_pose, stamp_window):
                                        # the first state again only after 2 s of silence (it may be lost
                                        # before the executors are matched); no copy comes mid-run
                                        "idle_republish": 2.0})
-            wait_until(lambda: (group.check_alive() or True) and any(s >= stamp_window[1] - 0.01 for s in poses),
+            wait_until(lambda: (group.check_alive() or True) and newest[0] >= stamp_window[1] - 0.01,
                        90.0, f"master tcp_pose stamps up to {stamp_window[1]} s")
         finally:
             client.close()
@@ -296,11 +299,13 @@ def test_the_same_seed_in_lockstep_gives_the_same_result_through_two_executor_pr
     p0 = (np.asarray(spec.arms[MASTER].start.center) + offset[0] * np.asarray(da.LATERAL_AXIS)
           + offset[1] * np.asarray(da.TILT_AXIS))
     pose = [*p0, *tilted_master_quat(math.radians(4.0))]
-    window = (0.45, 0.5)
+    # a wide window: the test's own subscriber is not part of the lockstep loop and may match the sim's
+    # publisher only after the first stamps have gone by (a loaded machine: run b saw only 0.5 s of 0.45-0.5)
+    window = (0.45, 3.0)
     a = _dds_run(tmp_path, "a", policies, pose, window)
     b = _dds_run(tmp_path, "b", policies, pose, window)
     common = sorted(set(a) & set(b))
-    assert common, (sorted(a)[:3], sorted(b)[:3])
+    assert len(common) >= 20, (sorted(a)[:3], sorted(b)[:3])
     assert all(a[s] == b[s] for s in common)  # bit for bit
     first = np.array(a[common[0]][:3])
     assert np.linalg.norm(first - p0) > 0.001  # the master did move in between (2.5 mm measured by 0.45 s)
