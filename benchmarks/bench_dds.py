@@ -14,6 +14,9 @@ Run: ``python benchmarks/bench_dds.py [--seconds S] [--json PATH]``; prints one 
    them), its mean / p99 / max, and the gaps over 3 ms per 10 s; ``arrival_period_*``: the same from the
    arrival times here (what a robot would see, DDS delivery included). ``--executor-without-sim``: the
    executor alone (configured, active, no run), its timer without feedback traffic.
+   ``--executor-priority P``: section 4 once more with the executor node under SCHED_FIFO at P (its
+   ``realtime_priority`` parameter), as ``executor_realtime_fifo``: what the scheduler of a shared machine
+   costs a 1 kHz loop.
 
 The dummy controller of (2) and the subscriber of (4) run on an EventsExecutor (``--bench-executor``), as
 the executor node does. DDS stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) on a domain id of
@@ -178,7 +181,7 @@ def ping_pong(kind, seconds, env):
         node.destroy_node()
 
 
-def executor_realtime(rate, seconds, ex, node, with_sim=True):
+def executor_realtime(rate, seconds, ex, node, with_sim=True, priority=0):
     """Period figures of an executor node at ``rate`` Hz against a real-time sim node (both processes);
     ``with_sim=False``: the executor alone, configured and active (it sends zero wrenches, no run)."""
     from geometry_msgs.msg import WrenchStamped
@@ -205,7 +208,10 @@ def executor_realtime(rate, seconds, ex, node, with_sim=True):
             policy.write_text(dump_policy(valley_policy()))
             if with_sim:
                 group.start("sim", "sim", {"world": "valley"}, namespace=ns)
-            group.start("exec", "executor", {"policy": str(policy), "rate": float(rate)}, namespace=ns)
+            params = {"policy": str(policy), "rate": float(rate)}
+            if priority:
+                params["realtime_priority"] = int(priority)
+            group.start("exec", "executor", params, namespace=ns)
             if not (change_state(client, f"{ns}/executor", CONFIGURE, 60)
                     and change_state(client, f"{ns}/executor", ACTIVATE, 30)):
                 raise RuntimeError("bench_dds: the executor refused configure / activate")
@@ -234,7 +240,8 @@ def executor_realtime(rate, seconds, ex, node, with_sim=True):
             "gaps_over_3ms_per_10s": sum(p > GAP for p in periods) * 10.0 / span,
             "arrival_period_p99_ms": 1e3 * pct(arr, 99), "arrival_period_max_ms": 1e3 * max(arr),
             "arrival_gaps_over_3ms_per_10s": sum(p > GAP for p in arr) * 10.0 / span,
-            "executor_cpu_cores": cpu["exec"], "sim_cpu_cores": cpu.get("sim"), "with_sim": with_sim}
+            "executor_cpu_cores": cpu["exec"], "sim_cpu_cores": cpu.get("sim"), "with_sim": with_sim,
+            "realtime_priority": int(priority)}
 
 
 def main():
@@ -246,6 +253,9 @@ def main():
                                                "ping_pong, executor")
     ap.add_argument("--executor-without-sim", action="store_true",
                     help="section 4 with the executor alone (no sim node, no run): its timer without feedback")
+    ap.add_argument("--executor-priority", type=int, default=0,
+                    help="section 4 also with the executor node at this SCHED_FIFO priority (its "
+                         "realtime_priority parameter; 0: not): executor_realtime_fifo")
     ap.add_argument("--json", default=None, help="also write the JSON object to this file")
     a = ap.parse_args()
     skip = {s for s in a.skip.split(",") if s}
@@ -304,6 +314,10 @@ def main():
         results["executor_realtime"] = {str(r): executor_realtime(r, a.seconds, ex, node,
                                                                   with_sim=not a.executor_without_sim)
                                         for r in (500, 1000)}
+        if a.executor_priority:
+            results["executor_realtime_fifo"] = {
+                str(r): executor_realtime(r, a.seconds, ex, node, with_sim=not a.executor_without_sim,
+                                          priority=a.executor_priority) for r in (500, 1000)}
 
     ex.shutdown(timeout_sec=1.0)
     node.destroy_node()

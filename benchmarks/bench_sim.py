@@ -2,7 +2,9 @@
 
 Not a test. Run: ``python benchmarks/bench_sim.py [--steps N] [--json PATH]``. Prints steps/s, real-time
 factor and the ratio to the raw rate, for control at 1 kHz and at 500 Hz (torques re-applied for two 1 ms
-steps), plus the in-process teacher demo rate and the peg_hole effective clearance. CPU time
+steps). Raw is the same motion without the control: the torques a controlled run applied, replayed step by
+step into a fresh world (it ends where the controlled run did), timed in turn with World.step;
+``raw_step_constant_torque`` holds the first torques instead, and that arm leaves the plate. Then the in-process teacher demo rate and the peg_hole effective clearance. CPU time
 (``time.process_time``) is reported next to wall time because the machine may be shared; ``--json`` writes
 the same figures (and ``os.getloadavg()`` at the start and the end) to a file.
 """
@@ -43,15 +45,56 @@ def _sliding_world(control_period=1):
     return w, r
 
 
-def bench_raw(steps):
-    """Bare loop on the same scene: set the (constant) torques and step, with the pybullet functions bound
-    to the client id (going through BulletClient.__getattr__ costs ~5 us a call)."""
+def _bound_calls(w, r):
+    """setJointMotorControlArray (torques) and stepSimulation bound to the client id (going through
+    BulletClient.__getattr__ costs ~5 us a call)."""
+    cid = w.client._client
+    return (functools.partial(pybullet.setJointMotorControlArray, r.body, r.joints, pybullet.TORQUE_CONTROL,
+                              physicsClientId=cid),
+            functools.partial(pybullet.stepSimulation, physicsClientId=cid))
+
+
+def controlled_torques(steps, control_period=1):
+    """The joint torques World.step applies at each of ``steps`` steps of the sliding scene, and the tool
+    position at the end (the replay's check)."""
+    w, r = _sliding_world(control_period)
+    taus = []
+    for _ in range(steps):
+        w.step(1)
+        taus.append(r._tau)
+    p = tuple(r._p)
+    w.close()
+    return taus, p
+
+
+def bench_raw(taus, p_end, control_period=1):
+    """Bare loop on the same scene and the same motion: the torques of a controlled run (``taus``) set and
+    stepped, nothing else. The tool ends where the controlled run's did (checked), so the two rates compare
+    the same physics: contacts, solver work and all."""
+    w, r = _sliding_world(control_period)
+    set_torques, step = _bound_calls(w, r)
+    p_start = r._p
+    t0, c0 = time.perf_counter(), time.process_time()
+    for tau in taus:
+        set_torques(forces=tau)
+        step()
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    r._read()
+    off, slid = np.linalg.norm(np.subtract(r._p, p_end)), np.linalg.norm(np.subtract(p_end, p_start))
+    if off > 1e-4 * slid:  # bit for bit at 1 ms; at 2 ms within ~1e-9 m (the queries' order differs)
+        raise RuntimeError(f"bench_sim: the replayed torques ended {off:.3g} m from the controlled run's end")
+    w.close()
+    n = len(taus)
+    return n / wall, n / cpu
+
+
+def bench_raw_constant(steps):
+    """The first step's torques held constant for ``steps`` steps: with no control the arm leaves the plate
+    after ~2 s and flails in free space, cheaper physics than the controlled scene's (kept for comparison
+    with earlier figures)."""
     w, r = _sliding_world()
     tau = r._tau
-    cid = w.client._client
-    set_torques = functools.partial(pybullet.setJointMotorControlArray, r.body, r.joints,
-                                    pybullet.TORQUE_CONTROL, physicsClientId=cid)
-    step = functools.partial(pybullet.stepSimulation, physicsClientId=cid)
+    set_torques, step = _bound_calls(w, r)
     t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(steps):
         set_torques(forces=tau)
@@ -121,17 +164,25 @@ def main():
     args = ap.parse_args()
     out = {"load_average": {"start": os.getloadavg()[0]}, "steps": args.steps, "repeat": args.repeat}
     best = lambda runs: tuple(max(col) for col in zip(*runs))  # noqa: E731 (best of the repeats)
-    raw_wall, raw_cpu = best([bench_raw(args.steps) for _ in range(args.repeat)])
-    print(f"raw stepSimulation (valley, tool sliding): {raw_wall:8.0f} steps/s wall, {raw_cpu:8.0f} steps/s cpu")
-    out["raw_step"] = {"steps_per_s_wall": raw_wall, "steps_per_s_cpu": raw_cpu}
+    const_wall, const_cpu = best([bench_raw_constant(args.steps) for _ in range(args.repeat)])
+    out["raw_step_constant_torque"] = {"steps_per_s_wall": const_wall, "steps_per_s_cpu": const_cpu}
+    print(f"raw stepSimulation, constant torques (the arm leaves the plate): {const_wall:8.0f} steps/s wall")
     for cp in (1, 2):
-        sw, sc, moved, F = best([bench_world(args.steps, cp) for _ in range(args.repeat)])
-        print(f"World.step, control every {cp} ms:        {sw:8.0f} steps/s wall ({sw / 1000:5.1f}x real time, "
-              f"{100 * sw / raw_wall:4.0f} % of raw), {sc:8.0f} cpu ({100 * sc / raw_cpu:4.0f} % of raw); "
-              f"slid {1e3 * moved:.0f} mm, |F| {F:.2f} N")
+        taus, p_end = controlled_torques(args.steps, cp)
+        runs = []
+        for _ in range(args.repeat):  # raw and World.step in turn: a drift of the machine hits both alike
+            runs.append(bench_raw(taus, p_end, cp) + bench_world(args.steps, cp))
+        raw_wall, raw_cpu, sw, sc = best([run[:4] for run in runs])
+        moved, F = runs[-1][4:]
+        if cp == 1:
+            out["raw_step"] = {"steps_per_s_wall": raw_wall, "steps_per_s_cpu": raw_cpu}
+        print(f"control every {cp} ms: raw (the same torques replayed) {raw_wall:8.0f} steps/s wall; World.step "
+              f"{sw:8.0f} steps/s wall ({sw / 1000:5.1f}x real time, {100 * sw / raw_wall:4.0f} % of raw), "
+              f"{sc:8.0f} cpu ({100 * sc / raw_cpu:4.0f} % of raw); slid {1e3 * moved:.0f} mm, |F| {F:.2f} N")
         out[f"world_step_control_{cp}ms"] = {"steps_per_s_wall": sw, "steps_per_s_cpu": sc,
                                              "real_time_factor": sw / 1000, "ratio_to_raw": sw / raw_wall,
-                                             "ratio_to_raw_cpu": sc / raw_cpu, "slid_m": moved, "force_n": F}
+                                             "ratio_to_raw_cpu": sc / raw_cpu, "slid_m": moved, "force_n": F,
+                                             "raw_steps_per_s_wall": raw_wall, "raw_steps_per_s_cpu": raw_cpu}
     dur, wall, cpu = bench_demo()
     print(f"valley demo in-process (teacher at 500 Hz): {dur:.2f} s sim in {wall:.2f} s wall "
           f"({dur / wall:.1f}x), {cpu:.2f} s cpu ({dur / cpu:.1f}x)")

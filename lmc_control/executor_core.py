@@ -232,14 +232,18 @@ class ExecutorCore:
         clock : float, optional
             The node's clock at arrival, s (real time: stamps are judged against it); None in lockstep.
         """
-        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
         if topic == FT_WRENCH:  # its frame is resolved at the step; the force norm is the same in any frame
             self.wrench_frame = frame_id
             frame_id = self.watchdog.frame
+        # the watchdog takes the numbers as they came (plain floats from the node are cheapest to check)
         self.watchdog.observe(topic, now, frame_id, a, b, force=a if topic == FT_WRENCH else None, stamp=stamp,
                               clock=clock, pose=(a, b) if topic == TCP_POSE else None)
-        self.feedback[topic] = (float(stamp), a, b)
+        self.feedback[topic] = (float(stamp), np.asarray(a, dtype=float), np.asarray(b, dtype=float))
         self._fresh.add(topic)
+
+    def refuse(self, topic, why):
+        """A feedback message that could not be read at all (``why``): a latched fault naming ``topic``."""
+        self.watchdog.latch(FAULT, f"unreadable message on {topic}: {why}")
 
     def feed_frame_pose(self, frame, stamp, position, quat_xyzw, frame_id=WORLD_FRAME):
         """The world pose of ``frame`` (e.g. ``robot1/ft_sensor`` from ``robot1/ft_sensor_pose``) at ``stamp``

@@ -25,6 +25,7 @@ Rules (times are the caller's monotonic seconds, ``now``):
 """
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -54,9 +55,14 @@ def check_frame(topic, frame_id, frame):
     return None
 
 
+def _norm(v):
+    """Euclidean norm of a short vector (plain floats: numpy costs more than the arithmetic here)."""
+    return math.sqrt(sum(x * x for x in v))
+
+
 def check_quat(topic, quat):
     """Fault message if ``quat`` (x, y, z, w) is not a unit quaternion within :data:`QUAT_NORM_TOLERANCE`."""
-    n = float(np.linalg.norm(quat))
+    n = _norm(quat)
     if not abs(n - 1.0) <= QUAT_NORM_TOLERANCE:
         return (f"{topic}: quaternion norm {n:.6g}, expected a unit quaternion "
                 f"(|norm - 1| <= {QUAT_NORM_TOLERANCE:g})")
@@ -67,14 +73,14 @@ def check_jump(topic, previous, stamp, position, quat):
     """Fault message if the pose moved implausibly far since ``previous`` = (stamp, position, quat), else None."""
     t0, p0, q0 = previous
     dt = max(float(stamp) - t0, 0.0)
-    d = float(np.linalg.norm(np.asarray(position) - p0))
+    d = math.dist(position, p0)  # inf, not OverflowError, for the extreme values a fuzzer sends
     limit = JUMP_MARGIN + JUMP_SPEED * dt
     if d > limit:
         return (f"{topic} jumped {1000 * d:.0f} mm in {1000 * dt:.1f} ms, expected at most {1000 * limit:.0f} mm "
                 f"({JUMP_SPEED:g} m/s + {1000 * JUMP_MARGIN:.0f} mm)")
     # angle between unit quaternions; |dot| so that q and -q are the same orientation
-    cos_half = min(abs(float(np.dot(quat, q0))) / (np.linalg.norm(quat) * np.linalg.norm(q0)), 1.0)
-    angle = 2.0 * np.arccos(cos_half)
+    cos_half = min(abs(sum(a * b for a, b in zip(quat, q0))) / (_norm(quat) * _norm(q0)), 1.0)
+    angle = 2.0 * math.acos(cos_half)
     limit = JUMP_ANGLE_MARGIN + JUMP_ANGULAR_SPEED * dt
     if angle > limit:
         return (f"{topic} jumped {angle:.2f} rad in {1000 * dt:.1f} ms, expected at most {limit:.2f} rad "
@@ -85,14 +91,15 @@ def check_jump(topic, previous, stamp, position, quat):
 def check_finite(topic, *arrays):
     """Fault message if any value is NaN or infinite, else None."""
     for a in arrays:
-        if not np.all(np.isfinite(np.asarray(a, dtype=float))):
+        values = a if isinstance(a, tuple) else np.ravel(a).tolist()
+        if not all(math.isfinite(v) for v in values):
             return f"non-finite value on {topic}"
     return None
 
 
 def check_force(force, max_force):
     """Stop message if the measured force norm (N) exceeds ``max_force`` (N), else None."""
-    n = float(np.linalg.norm(force))
+    n = _norm(force)
     if n > max_force:
         return f"measured force {n:.1f} N above max_force {max_force:.1f} N"
     return None
@@ -194,12 +201,12 @@ class Watchdog:
                 # reset can still arrive after the start, and the step to the reset pose is no jump of the arm
                 if self._pose is not None and self.stale_timeout:
                     msg = check_jump(topic, self._pose, stamp, *pose)
-                self._pose = (float(stamp), np.asarray(pose[0], dtype=float), np.asarray(pose[1], dtype=float))
+                self._pose = (float(stamp), tuple(pose[0]), tuple(pose[1]))
         if msg:
             self.latch(FAULT, msg)
             return self._latched
         if force is not None:
-            n = float(np.linalg.norm(force))
+            n = _norm(force)
             msg = check_force(force, self.max_force) if self._last_force > self.max_force else None
             self._last_force = n
             if msg:

@@ -19,6 +19,7 @@ the spin loop raises), so a node whose service callback is ``async`` wraps that 
 :func:`serve_coroutines`."""
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -160,6 +161,9 @@ def run_node(factory, prog, description, parameters=(), args=None, executor="sin
         node = factory()
         ex = make_executor(executor)
         ex.add_node(node)
+        # what start-up built (modules, the world, the policy) lives as long as the node: the collector need
+        # not walk it again in every full collection, a pause in the middle of a control loop
+        gc.freeze()
         while not signalled and rclpy.ok():
             ex.spin_once(timeout_sec=SPIN_TIMEOUT)
         if signalled and hasattr(node, "on_signal"):

@@ -404,10 +404,11 @@ class Robot:
         self._nullT = None
         self._null_count = 0
         self._tau = [0.0] * 7
-        self._state = None
+        self._state = self._measured = None
         # hot-loop calls bound to this world's client id: BulletClient.__getattr__ costs ~5 us per call
         cid = c._client
-        self._getJointStates = functools.partial(pybullet.getJointStates, self.body, self.joints,
+        # the arm's joints and the F/T joint in one query (its reaction wrench is the sensor reading)
+        self._getJointStates = functools.partial(pybullet.getJointStates, self.body, self.joints + [self.ft_joint],
                                                  physicsClientId=cid)
         self._getLinkState = functools.partial(pybullet.getLinkState, self.body, self.tool_link, 1, 1,
                                                physicsClientId=cid)
@@ -420,7 +421,6 @@ class Robot:
                                                     physicsClientId=cid)
         self._calculateInverseDynamics = functools.partial(pybullet.calculateInverseDynamics, self.body,
                                                            physicsClientId=cid)
-        self._getFT = functools.partial(pybullet.getJointState, self.body, self.ft_joint, physicsClientId=cid)
         self._setTorques = functools.partial(pybullet.setJointMotorControlArray, self.body, self.joints,
                                              pybullet.TORQUE_CONTROL, physicsClientId=cid)
         # velocity mode: joint velocity motors (trap 1 used on purpose), the twist's delay line and lag state
@@ -572,15 +572,18 @@ class Robot:
             F2 -= dl * v[2]
         Jl0, Jl1, Jl2 = self._Jl
         Ja0, Ja1, Ja2 = self._Ja
-        tau = [g + a0 * F0 + a1 * F1 + a2 * F2 + b0 * T0 + b1 * T1 + b2 * T2
-               for g, a0, a1, a2, b0, b1, b2 in zip(self._gc, Jl0, Jl1, Jl2, Ja0, Ja1, Ja2)]
-        if self.spec.null_damping:
+        if self.spec.null_damping:  # tau = g + J^T F - D_null N^T qdot, one pass over the joints
             if self._null_count <= 0:
                 self._refresh_null()
             self._null_count -= 1
             q0, q1, q2, q3, q4, q5, q6 = self._qd
-            tau = [t - (r0 * q0 + r1 * q1 + r2 * q2 + r3 * q3 + r4 * q4 + r5 * q5 + r6 * q6)
-                   for t, (r0, r1, r2, r3, r4, r5, r6) in zip(tau, self._nullT)]
+            tau = [g + a0 * F0 + a1 * F1 + a2 * F2 + b0 * T0 + b1 * T1 + b2 * T2
+                   - (r0 * q0 + r1 * q1 + r2 * q2 + r3 * q3 + r4 * q4 + r5 * q5 + r6 * q6)
+                   for g, a0, a1, a2, b0, b1, b2, (r0, r1, r2, r3, r4, r5, r6)
+                   in zip(self._gc, Jl0, Jl1, Jl2, Ja0, Ja1, Ja2, self._nullT)]
+        else:
+            tau = [g + a0 * F0 + a1 * F1 + a2 * F2 + b0 * T0 + b1 * T1 + b2 * T2
+                   for g, a0, a1, a2, b0, b1, b2 in zip(self._gc, Jl0, Jl1, Jl2, Ja0, Ja1, Ja2)]
         if self.spec.joint_viscous_friction:
             tau = [t - b * qd for t, b, qd in zip(tau, self._viscous, self._qd)]
         self._tau = tau
@@ -617,6 +620,8 @@ class Robot:
         T_env,com = I alpha + w x I w - T_s, moved to the TCP, minus the bias taken at reset.
         """
         js = self._getJointStates()
+        ft = js[7][2]
+        js = js[:7]
         q = [s[0] for s in js]
         qd = [s[1] for s in js]
         com, _, _, _, flange, quat, vc, w = self._getLinkState()
@@ -632,7 +637,6 @@ class Robot:
         if self._base_R is not None:
             Jl, Ja = _rows_rotated(self._base_R, Jl), _rows_rotated(self._base_R, Ja)
         gc = self._calculateInverseDynamics(q, qd, self._zeros7)
-        ft = self._getFT()[2]
         if first:
             self._v_com_prev, self._w_prev = vc, w
         inv_dt = 1.0 / (self.world.dt * self._read_stride)
@@ -663,15 +667,29 @@ class Robot:
         self._flange = flange
         self._v, self._w = v, w
         self._Jl, self._Ja, self._gc = Jl, Ja, gc
-        self._state = None
+        self._state = self._measured = None
 
     _read_stride = 1
 
     # ------------------------------------------------------------------------------ state
+    def measured_wrench(self):
+        """tuple of 6 float: the F/T reading after the latest step (force N, torque N m about the TCP, world
+        axes), the sensor noise drawn once per step (built on demand)."""
+        if self._measured is None:
+            w = self._wrench if self.noise is None else self.noise.apply(self._wrench, self.world.t).tolist()
+            self._measured = tuple(w)
+        return self._measured
+
+    def feedback(self):
+        """The latest step's state in plain floats, for a publisher: position (3), quat_xyzw (4), linear and
+        angular velocity (3 each; world frame, at the TCP), :meth:`measured_wrench` (6), q and qdot (7 each).
+        The numbers of :meth:`state`, without building its arrays."""
+        return self._p, self._quat, self._v, self._w, self.measured_wrench(), self._q, self._qd
+
     def state(self) -> RobotState:
         """State after the latest step (built once per step, on demand)."""
         if self._state is None:
-            w = self._wrench if self.noise is None else self.noise.apply(self._wrench, self.world.t)
+            w = self.measured_wrench()
             self._state = RobotState(
                 t=self.world.t,
                 position_world=np.array(self._p), quat_xyzw=np.array(self._quat),

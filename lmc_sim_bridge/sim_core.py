@@ -107,11 +107,10 @@ class RobotChannel:
             warn(f"{self.prefix}{topic}: {what}: clamped to them ({self.clamped[topic]} clamped so far, sim "
                  f"t {self.robot.world.t:.3f} s)")
 
-    def observe(self, state):
-        """Track a state about to be published."""
-        self.peak.update(state.force_world)
-        self.last_position = [float(v) for v in state.position_world]
-        self.last_quat = [float(v) for v in state.quat_xyzw]
+    def observe(self, position, quat_xyzw, wrench):
+        """Track a state about to be published (plain floats: TCP position, orientation, measured wrench)."""
+        self.peak.update(wrench)
+        self.last_position, self.last_quat = position, quat_xyzw
 
 
 def parse_start_pose(values):
@@ -231,11 +230,20 @@ def ft_sensor_reading(state, offset_position, offset_quat):
     wrench_s : tuple of 6 float
         Force (N) and torque about the sensor origin (N m), sensor axes.
     """
-    p_tcp = _floats(state.position_world)
-    position_s, quat_s = sensor_pose_tuple(p_tcp, _floats(state.quat_xyzw), offset_position, offset_quat)
-    wrench_s = tcp_world_to_frame_tuple(_floats(state.force_world), _floats(state.torque_world), p_tcp,
-                                        position_s, quat_s)
-    return position_s, quat_s, wrench_s
+    return ft_sensor_frame(_floats(state.position_world), _floats(state.quat_xyzw),
+                           _floats(state.force_world) + _floats(state.torque_world), offset_position, offset_quat)
+
+
+def ft_sensor_frame(position_tcp, quat_tcp, wrench, offset_position, offset_quat):
+    """:func:`ft_sensor_reading` of plain floats: the TCP position (3), orientation (4, x y z w) and wrench (6:
+    force N world, torque N m about the TCP, world axes) -> (position_s, quat_s, wrench_s) as it returns."""
+    position_s, quat_s = sensor_pose_tuple(position_tcp, quat_tcp, offset_position, offset_quat)
+    return position_s, quat_s, tcp_world_to_frame_tuple(wrench[:3], wrench[3:], position_tcp, position_s, quat_s)
+
+
+def _list(v):
+    """A list of plain floats, or None."""
+    return None if v is None else [float(x) for x in v]
 
 
 def _floats(v):
@@ -401,7 +409,6 @@ class SimCore:
             k += 1
             if k % pub_every == 0:
                 self.publish_all()
-                time.sleep(0)  # let the executor thread take the GIL
 
     def in_physics(self, fn, timeout=30.0):
         """Run ``fn()`` where the world may be touched: at once in lockstep, else in the physics thread."""
@@ -513,7 +520,8 @@ class SimCore:
             self._answered = set()
         self.last_pub_ns = stamp
         for ch in self.channels:
-            ch.observe(ch.robot.state())
+            p, quat, _, _, wrench, _, _ = ch.robot.feedback()
+            ch.observe(p, quat, wrench)
         self.on_publish(sec, nsec)
 
     def status(self):
@@ -526,8 +534,8 @@ class SimCore:
                     "clamped_commands": ch.clamped[names.WRENCH_COMMAND],
                     "clamped_twist_commands": ch.clamped[names.TWIST_COMMAND],
                     "clamped_teacher_wrenches": ch.clamped[names.TEACHER_WRENCH],
-                    "peak_force": ch.peak_force, "tcp_position": ch.last_position,
-                    "tcp_quat_xyzw": ch.last_quat}
+                    "peak_force": ch.peak_force, "tcp_position": _list(ch.last_position),
+                    "tcp_quat_xyzw": _list(ch.last_quat)}
         return {"t": self.world.t, "wall_time": time.time(), "world": self.world.spec.name,
                 "world_params": dict(self.world.spec.params or {}),
                 "robots": {ch.prefix.rstrip("/") or "/": robot(ch) for ch in self.channels}}

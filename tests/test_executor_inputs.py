@@ -105,3 +105,19 @@ def test_frame_with_a_leading_slash_is_the_same_frame(rig_factory):  # noqa: F81
     rig.sim.frame = "/world"
     _running(rig)
     assert rig.sim.status["last_fault"] is None
+
+
+def test_bytes_that_are_no_message_are_a_fault(rig_factory):  # noqa: F811
+    """A publisher that sends serialized bytes of the wrong layout (the executor reads its feedback raw)."""
+    from lmc_msgs_py import names
+
+    rig = rig_factory()
+    _running(rig)
+    bad = b"\x00\x01\x00\x00\x05\x00"
+    # the feedback queue keeps the newest message only: sent until one is read before a good pose replaces it
+    wait_until(lambda: rig.sim.pubs[names.TCP_POSE].publish(bad) or rig.status_is("fault"), 5.0,
+               lambda: f"a fault; status {rig.sim.status}")
+    _zero_and_status(rig, "fault", "unreadable message on tcp_pose")
+    assert "\n" not in rig.sim.status["last_fault"]
+    assert rig.call(Trigger, "/executor/start", Trigger.Request()).success  # the node lives: a new run
+    wait_until(lambda: pushing(rig), 5.0, "pushing again")

@@ -138,8 +138,8 @@ def _wrench(fx=0.0, tz=0.0, frame="world", sec=0, nanosec=0, value=None):
 
 
 def test_extreme_inputs_are_dropped_or_clamped_and_the_sim_lives_on(client, tmp_path):
-    """Every subscribed topic with NaN, inf, 1e308, 1e9 N, wrong / empty / 10 000-character frames, stamps 0,
-    far future and negative; start poses of the wrong length, far away or with a 1e308 quaternion; two resets
+    """Every subscribed topic with NaN, inf, 1e308, 1e9 N, wrong / empty / 10 000-character frames, bytes that
+    are no message, stamps 0, far future and negative; start poses of the wrong length, far away or with a 1e308 quaternion; two resets
     at once: no crash, each refused or counted, the TCP stays where a 200 N limit can take it."""
     from geometry_msgs.msg import WrenchStamped
     from std_msgs.msg import String
@@ -154,7 +154,8 @@ def test_extreme_inputs_are_dropped_or_clamped_and_the_sim_lives_on(client, tmp_
             wait_until(lambda: pub.get_subscription_count() >= 1, 10.0, "the sim subscribing")
         p0 = _status(client)["robots"]["/"]["tcp_position"]
         dropped = [_wrench(value=math.nan), _wrench(value=math.inf), _wrench(fx=-math.inf), _wrench(frame=""),
-                   _wrench(frame="tool"), _wrench(frame="w" * 10_000), _wrench(value=math.nan, frame="tool")]
+                   _wrench(frame="tool"), _wrench(frame="w" * 10_000), _wrench(value=math.nan, frame="tool"),
+                   b"\x00\x01\x00\x00\x01", b"\xff" * 80]  # serialized bytes that are no WrenchStamped
         clamped = [_wrench(fx=1e9), _wrench(value=1e308), _wrench(value=-1e308, sec=2**31 - 1),
                    _wrench(tz=1e6, sec=-5), _wrench(fx=1e300, sec=0, nanosec=999_999_999)]
         for topic, pub in pubs.items():

@@ -15,10 +15,16 @@ clock (``lmc_control.safety``; under ``use_sim_time`` that is ``/clock``). ``loc
 feedback set (one new message on each of tcp_pose, tcp_twist, ft_wrench) triggers exactly one update and one
 wrench_command, stamped with the tcp_pose stamp, so a simulator waiting for the command advances
 deterministically (``~/stop`` then sends nothing extra; deactivate and shutdown still send one zero wrench).
+
+Speed: the node runs on the EventsExecutor; feedback is read serialized (``raw=True``) and commands go out
+serialized (``lmc_msgs_py.cdr``), the topics keeping their standard types; bytes that are no such message are a
+latched fault naming the topic. ``realtime_priority`` (1-99) puts the process under SCHED_FIFO at start, as a
+1 kHz robot interface on a shared machine wants (docs/PERFORMANCE.md).
 """
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 
@@ -31,8 +37,7 @@ from std_srvs.srv import Trigger
 
 from lmc_control.executor_core import SETTINGS as PARAMS, ExecutorCore
 from lmc_control.nodes.lifecycle_guard import attempt, guard_transitions
-from lmc_msgs_py import convert as cv
-from lmc_msgs_py import names
+from lmc_msgs_py import cdr, names
 from lmc_msgs_py.diagnostics import DiagnosticsPublisher, executor_entry
 from lmc_msgs_py.frames import frame_of_pose_topic
 from lmc_msgs_py.params import declare_from_table, from_rows, help_rows
@@ -43,26 +48,43 @@ _QOS_FB = {False: QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
            True: QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)}  # lockstep: lose nothing
 
 RANGES = {"rate": (1.0, 10000.0), "max_force": (0.0, 10000.0), "stale_timeout": (1e-4, 60.0),
-          "startup_timeout": (1e-3, 3600.0)}
+          "startup_timeout": (1e-3, 3600.0), "realtime_priority": (0, 99)}
 """Closed bounds of the numeric settings (ExecutorCore refuses what is inside them but wrong, e.g. 0)."""
-TABLE = from_rows([(k, d, t) for k, (d, t) in PARAMS.items()], RANGES)
-"""The parameters with their descriptors; none read-only: every one is read again at each configure."""
+TABLE = from_rows([(k, d, t) for k, (d, t) in PARAMS.items()]
+                  + [("realtime_priority", 0, "SCHED_FIFO priority of the process, 1-99, set at start (0: the "
+                                              "normal scheduler); a 1 kHz robot loop on a shared machine needs "
+                                              "it, and the account must be allowed it (else a warning)")],
+                  RANGES, read_only=["realtime_priority"])
+"""The parameters with their descriptors; all but realtime_priority are read again at each configure."""
 
 
-def _unpack(topic, msg):
-    """(a, b) of a feedback message as ExecutorCore.feed takes them."""
-    if topic == names.TCP_POSE:
-        return cv.pose_to_numpy(msg)
-    w = cv.twist_to_numpy(msg) if topic == names.TCP_TWIST else cv.wrench_to_numpy(msg)
-    return w[:3], w[3:]
+def set_realtime_priority(priority):
+    """Run this process under SCHED_FIFO at ``priority`` (1-99); 0 leaves the scheduler alone.
+
+    Returns None when done (or not asked), else one line saying why not (no permission, no such policy)."""
+    if not priority:
+        return None
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+    except (OSError, AttributeError) as exc:
+        return (f"realtime_priority {priority}: not set ({exc.strerror if isinstance(exc, OSError) else exc}); "
+                f"running under the normal scheduler (allow it with `ulimit -r` or CAP_SYS_NICE)")
+    return None
+
+
+_DOUBLES = {names.TCP_POSE: 7, names.TCP_TWIST: 6, names.FT_WRENCH: 6, names.FT_SENSOR_POSE: 7}
+"""float64 fields of each feedback topic's message after its header (lmc_msgs_py.cdr)."""
 
 
 class ExecutorNode(LifecycleNode):
     def __init__(self, node_name="executor", **kwargs):
         super().__init__(node_name, **kwargs)
         declare_from_table(self, TABLE)
+        why = set_realtime_priority(self.get_parameter("realtime_priority").value)
+        if why:
+            self.get_logger().warning(why)
         self.core, self.active, self.last_fault, self.lockstep, self.run = None, False, None, False, 0
-        self._io, self._control_timer, self._velocity, self._cmd = [], None, False, None
+        self._io, self._control_timer, self._velocity = [], None, False
         self._status_pub = self.create_publisher(String, names.EXECUTOR_STATUS, 10)
         self.create_timer(0.1, self._status_tick)
         self._diag, self._diag_key = DiagnosticsPublisher(self, self.get_fully_qualified_name()), None
@@ -81,17 +103,21 @@ class ExecutorNode(LifecycleNode):
             self.get_logger().error(self.last_fault)
             return TransitionCallbackReturn.FAILURE
         self.core, self.lockstep, self._velocity = core, core.lockstep, core.command_interface == "velocity"
-        new, cls, topic = ((cv.new_twist_stamped, TwistStamped, names.TWIST_COMMAND) if self._velocity
-                           else (cv.new_wrench_stamped, WrenchStamped, names.WRENCH_COMMAND))
-        self._cmd, self._pub = new(names.WORLD_FRAME), self.create_publisher(cls, topic, _QOS_CMD)
+        cls, topic = (TwistStamped, names.TWIST_COMMAND) if self._velocity else (WrenchStamped, names.WRENCH_COMMAND)
+        self._pub = self.create_publisher(cls, topic, _QOS_CMD)
         qos = _QOS_FB[self.lockstep]
+        self._enc = cdr.stamped_encoder(names.WORLD_FRAME, 6)  # a WrenchStamped or a TwistStamped
+        # feedback comes in serialized (raw) and is read with lmc_msgs_py.cdr: no message objects per sample
         self._io = [self._pub] + [
-            self.create_subscription(cls, topic, lambda m, t=topic: self._feedback(t, m), qos)
+            self.create_subscription(cls, topic, lambda m, t=topic: self._feedback(t, m), qos, raw=True)
             for cls, topic in ((PoseStamped, names.TCP_POSE), (TwistStamped, names.TCP_TWIST),
                                (WrenchStamped, names.FT_WRENCH))]
         sensor = frame_of_pose_topic(self.resolve_topic_name(names.FT_SENSOR_POSE))  # a wrench may be in it
         self._io.append(self.create_subscription(PoseStamped, names.FT_SENSOR_POSE,
-                                                 lambda m: self._frame_pose(sensor, m), qos))
+                                                 lambda m: self._frame_pose(sensor, m), qos, raw=True))
+        # the node's clock as float s; without sim time that is the system clock, read without rclpy's Time
+        self._clock_s = ((lambda: self.get_clock().now().nanoseconds * 1e-9)
+                         if self.get_parameter("use_sim_time").value else time.time)
         rate = self.get_parameter("rate").value
         self._control_timer = None if self.lockstep else self.create_timer(1.0 / rate, self._control_tick)
         self.last_fault = None
@@ -141,39 +167,50 @@ class ExecutorNode(LifecycleNode):
             self.destroy_publisher(self._io[0])
         self._io, self._control_timer, self.core = [], None, None
 
-    def _feedback(self, topic, msg):
+    def _decode(self, topic, data):
+        """(sec, nanosec, frame_id, values) of a serialized feedback message; None for bytes that are not one
+        (a latched fault names the topic: a driver that sends such bytes cannot be trusted)."""
+        try:
+            return cdr.decode_stamped(data, _DOUBLES[topic])
+        except ValueError as exc:
+            self.core.refuse(topic, str(exc))
+            return None
+
+    def _feedback(self, topic, data):
         if self.core is None:
             return
-        a, b = _unpack(topic, msg)
+        msg = self._decode(topic, data)
+        if msg is None:
+            return self._diag_check()
+        sec, nsec, frame_id, v = msg
+        a, b = v[:3], v[3:]
         # real time: stamps are judged against the node's clock (0 = no /clock heard yet under sim time)
-        clock = None if self.lockstep else (self.get_clock().now().nanoseconds * 1e-9 or None)
-        self.core.feed(topic, time.monotonic(), msg.header.frame_id, cv.stamp_to_sec(msg.header.stamp), a, b,
-                       clock=clock)
+        clock = None if self.lockstep else (self._clock_s() or None)
+        self.core.feed(topic, time.monotonic(), frame_id, sec + nsec * 1e-9, a, b, clock=clock)
         if self.lockstep and self.active and self.core.set_complete():
             self._send(self.core.step(time.monotonic()), self.core.feedback[names.TCP_POSE][0])
         self._diag_check()
 
-    def _frame_pose(self, frame, msg):
+    def _frame_pose(self, frame, data):
         if self.core is not None:
-            self.core.feed_frame_pose(frame, cv.stamp_to_sec(msg.header.stamp), *cv.pose_to_numpy(msg),
-                                      frame_id=msg.header.frame_id)
+            msg = self._decode(names.FT_SENSOR_POSE, data)
+            if msg is None:
+                return self._diag_check()
+            sec, nsec, frame_id, v = msg
+            self.core.feed_frame_pose(frame, sec + nsec * 1e-9, v[:3], v[3:], frame_id=frame_id)
             if self.lockstep and self.active and self.core.set_complete():  # it may complete a feedback set
                 self._send(self.core.step(time.monotonic()), self.core.feedback[names.TCP_POSE][0])
 
     def _control_tick(self):
         if self.active:
-            now = self.get_clock().now().nanoseconds * 1e-9
+            now = self._clock_s()
             self._send(self.core.step(time.monotonic(), now), now)
             self._diag_check()
 
     def _send(self, command, stamp):  # a wrench, or in velocity mode a twist; stamp s (None: now)
-        msg = self._cmd
-        if stamp is None:
-            msg.header.stamp = self.get_clock().now().to_msg()
-        else:
-            cv.fill_stamp_sec(msg.header.stamp, stamp)
-        self._pub.publish(cv.fill_twist(msg, command[:3], command[3:]) if self._velocity
-                          else cv.fill_wrench(msg, command))
+        ns = round((self._clock_s() if stamp is None else stamp) * 1e9)
+        sec, nsec = divmod(ns, 1_000_000_000)
+        self._pub.publish(self._enc.encode(sec, nsec, [float(v) for v in command]))
 
     def _diag_check(self):
         """A fault, a stop or a hold goes to /diagnostics at once, not at the next status tick."""
@@ -222,7 +259,7 @@ class ExecutorNode(LifecycleNode):
 
 def main(args=None):
     """``lmc-executor`` / ``python -m lmc_control.nodes.executor_node``: spin until Ctrl-C (Jazzy form)."""
-    return run_node(ExecutorNode, "lmc-executor", __doc__.strip(), help_rows(TABLE), args=args)
+    return run_node(ExecutorNode, "lmc-executor", __doc__.strip(), help_rows(TABLE), args=args, executor="events")
 
 
 if __name__ == "__main__":

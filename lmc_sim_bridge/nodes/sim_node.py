@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 
 import rclpy
@@ -25,14 +26,14 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from lmc_msgs_py import convert, names
+from lmc_msgs_py import cdr, names
 from lmc_msgs_py.diagnostics import DiagnosticsPublisher, rate_entry
 from lmc_msgs_py.frames import FT_SENSOR, robot_frame
 from lmc_msgs_py.params import declare_from_table, from_rows, help_rows
 from lmc_msgs_py.ros_main import run_node
 from lmc_sim_bridge.physics import RobotSpec, World
 from lmc_sim_bridge.sensor_noise import parse_noise
-from lmc_sim_bridge.sim_core import (DEFAULT_FT_FRAME, SimCore, ft_sensor_reading, lockstep_indices,
+from lmc_sim_bridge.sim_core import (DEFAULT_FT_FRAME, SimCore, ft_sensor_frame, lockstep_indices,
                                      parse_ft_frame, parse_ft_sensor_offset, parse_robot_bases,
                                      parse_start_poses)
 from lmc_sim_bridge.worlds import arm_options, get_world
@@ -99,6 +100,10 @@ ROBOT_PARAMS = ("max_command_force", "max_command_torque", "command_interface", 
                 "servo_bandwidth", "max_command_speed", "max_command_angular_speed", "joint_static_friction",
                 "joint_viscous_friction")  # to RobotSpec as they are
 
+GIL_SWITCH_INTERVAL = 5e-4
+"""s a thread holding the GIL keeps it while another waits (``sys.setswitchinterval``): the longest a command
+callback waits for the physics thread when that one cannot keep up with the real-time factor."""
+
 RANGES = {  # closed bounds (rclpy ranges); the world and RobotSpec refuse what is inside them but wrong
     "object_mass": (0.0, 1e4), "table_friction": (-1.0, 10.0),
     "dt": (1e-5, 0.1), "publish_rate": (1.0, 1e5), "real_time_factor": (0.0, 1000.0),
@@ -119,6 +124,9 @@ class SimNode(Node):
 
     def __init__(self):
         super().__init__("lmc_sim")
+        # the physics thread runs without yielding (a yield per feedback set cost a third of the step rate);
+        # a callback waiting for the GIL gets it within this interval (Python's default is 5 ms)
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL)
         p = declare_from_table(self, TABLE)
         spec = get_world(p["world"])
         moving = moving_overrides(spec, p["object_mass"], p["table_friction"])  # a free body's mass, friction
@@ -152,11 +160,11 @@ class SimNode(Node):
         self.ports = [_RobotPort(self, ch, reliable, js_every, parse_ft_sensor_offset(
             p["ft_sensor_offset"], ch.robot.tcp_offset) if sensor_frame else None) for ch in self.core.channels]
         self.clock_pub = self.create_publisher(Clock, names.CLOCK, 10)
-        self.clock_msg = Clock()
+        self.clock_enc = cdr.clock_encoder()
         # a world with a moving task object: its pose, ground truth for benchmarks and bags
         self.object_pub = (self.create_publisher(PoseStamped, names.OBJECT_POSE, reliable)
                            if world.moving_ids else None)
-        self.object_msg = convert.new_pose_stamped()
+        self.object_enc = cdr.stamped_encoder(names.WORLD_FRAME, 7)
         self.status_pub = self.create_publisher(String, names.SIM_STATUS, 10)
         self.create_service(Trigger, names.SRV_RESET, self.on_reset)
         self.create_timer(0.1, self.publish_status)
@@ -175,14 +183,12 @@ class SimNode(Node):
                                f"{'lockstep' if p['lockstep'] else 'real time'}")
 
     def publish_all(self, sec, nsec):
-        self.clock_msg.clock.sec, self.clock_msg.clock.nanosec = sec, nsec
-        self.clock_pub.publish(self.clock_msg)
+        self.clock_pub.publish(self.clock_enc.encode(sec, nsec))
         for port in self.ports:
             port.publish(sec, nsec)
         if self.object_pub is not None:
-            self.object_msg.header.stamp.sec, self.object_msg.header.stamp.nanosec = sec, nsec
-            convert.fill_pose(self.object_msg, *self.core.world.object_pose())
-            self.object_pub.publish(self.object_msg)
+            position, quat = self.core.world.object_pose()
+            self.object_pub.publish(self.object_enc.encode(sec, nsec, (*_floats(position), *_floats(quat))))
 
     def publish_status(self):
         self.status_pub.publish(String(data=json.dumps(self.core.status())))
@@ -212,8 +218,17 @@ class SimNode(Node):
         self.core.close()
 
 
+def _floats(v):
+    """Plain floats of a small vector (``tolist`` for an array)."""
+    return v.tolist() if hasattr(v, "tolist") else [float(x) for x in v]
+
+
 class _RobotPort:
-    """Publishers, subscriptions and reusable messages of one robot (its RobotChannel in the core)."""
+    """Publishers, subscriptions and message encoders of one robot (its RobotChannel in the core).
+
+    The hot path skips rclpy's message objects: states go out as serialized bytes of their standard types
+    (``lmc_msgs_py.cdr``) and commands come in raw (``raw=True``) and are read with ``cdr.decode_stamped``;
+    any other node reads and writes the topics as usual."""
 
     def __init__(self, node, channel, qos, js_every, sensor=None):
         self.node, self.ch, self.pre = node, channel, channel.prefix
@@ -226,39 +241,36 @@ class _RobotPort:
         self.js_pub = node.create_publisher(JointState, pre + names.JOINT_STATES, qos)
         if channel.robot.velocity_mode:  # a velocity robot takes twists, a torque robot wrenches
             node.create_subscription(TwistStamped, pre + names.TWIST_COMMAND,
-                                     lambda m: self.on_wrench(m, node.core.twist, "twist"), qos)
+                                     lambda m: self.on_command(m, node.core.twist, "twist"), qos, raw=True)
         else:
             node.create_subscription(WrenchStamped, pre + names.WRENCH_COMMAND,
-                                     lambda m: self.on_wrench(m, node.core.command), qos)
+                                     lambda m: self.on_command(m, node.core.command), qos, raw=True)
         node.create_subscription(WrenchStamped, pre + names.TEACHER_WRENCH,
-                                 lambda m: self.on_wrench(m, node.core.teacher), qos)
-        self.pose, self.twist, self.ft, self.js = PoseStamped(), TwistStamped(), WrenchStamped(), JointState()
+                                 lambda m: self.on_command(m, node.core.teacher), qos, raw=True)
+        world = names.WORLD_FRAME
+        self.pose_enc = cdr.stamped_encoder(world, 7)
+        self.twist_enc = cdr.stamped_encoder(world, 6)
+        self.ft_enc = cdr.stamped_encoder(robot_frame(pre, FT_SENSOR) if sensor is not None else world, 6)
+        self.js_enc = cdr.joint_state_encoder(world, list(channel.robot.arm.joint_names))
         self.js_every = max(1, js_every)
         self._n_pub = -1
-        for m in (self.pose, self.twist, self.ft, self.js):
-            m.header.frame_id = names.WORLD_FRAME
         if sensor is not None:
-            self.ft.header.frame_id = robot_frame(pre, FT_SENSOR)
-            self.sensor_pose = convert.new_pose_stamped()
+            self.sensor_pose_enc = cdr.stamped_encoder(world, 7)
             self.sensor_pose_pub = node.create_publisher(PoseStamped, pre + names.FT_SENSOR_POSE, qos)
-        # the hot path fills these sub-messages in place (one attribute walk at start, not per message)
-        self._stamps = [m.header.stamp for m in (self.pose, self.twist, self.ft, self.js)]
-        self._vecs = (self.pose.pose.position, self.pose.pose.orientation, self.twist.twist.linear,
-                      self.twist.twist.angular, self.ft.wrench.force, self.ft.wrench.torque)
-        self.js.name = list(channel.robot.arm.joint_names)  # fixed: set once, not validated per message
 
-    def on_wrench(self, msg, deliver, kind="wrench"):
-        """A wrench_command or teacher_wrench (or a twist_command, ``kind="twist"``): to the core
-        (``deliver``) if finite and in the world frame."""
-        a, b = (msg.twist.linear, msg.twist.angular) if kind == "twist" else (msg.wrench.force, msg.wrench.torque)
-        values = (a.x, a.y, a.z, b.x, b.y, b.z)  # a tuple: the core takes any 6 floats, numpy costs more here
+    def on_command(self, data, deliver, kind="wrench"):
+        """A serialized wrench_command or teacher_wrench (or a twist_command, ``kind="twist"``): to the core
+        (``deliver``) if it decodes, is finite and is in the world frame; else dropped, counted and told."""
+        try:
+            sec, nsec, frame, values = cdr.decode_stamped(data, 6)
+        except ValueError as exc:
+            return self.count_drop(f"bytes that are no {kind} message ({exc})", kind)
         if not all(math.isfinite(v) for v in values):
             return self.count_drop("a NaN/inf value", kind)
-        if not convert.has_frame(msg, names.WORLD_FRAME):
-            frame = msg.header.frame_id
+        if frame.lstrip("/") != names.WORLD_FRAME:
             return self.count_drop(f"frame {frame[:40]!r}" + (f" ({len(frame)} characters)" if len(frame) > 40
                                                               else ""), kind)
-        deliver(self.ch.index, values, convert.stamp_to_ns(msg.header.stamp))
+        deliver(self.ch.index, values, sec * 1_000_000_000 + nsec)
 
     def count_drop(self, why, kind="wrench"):
         self.ch.dropped += 1
@@ -269,35 +281,22 @@ class _RobotPort:
                                         f"far, the last for {why}; expected finite values in frame 'world'")
 
     def publish(self, sec, nsec):
-        s = self.ch.robot.state()
-        for st in self._stamps:
-            st.sec, st.nanosec = sec, nsec
-        pp, po, tl, ta, ff, fq = self._vecs
-        pp.x, pp.y, pp.z = s.position_world.tolist()  # tolist: Python floats, as the message fields want
-        po.x, po.y, po.z, po.w = s.quat_xyzw.tolist()
-        tl.x, tl.y, tl.z = s.linear_velocity_world.tolist()
-        ta.x, ta.y, ta.z = s.angular_velocity_world.tolist()
-        if self.sensor is None:
-            ff.x, ff.y, ff.z = s.force_world.tolist()
-            fq.x, fq.y, fq.z = s.torque_world.tolist()
-        else:  # the sensor's pose first: a reader of the wrench finds it
-            position_s, quat_s, wrench_s = ft_sensor_reading(s, *self.sensor)
-            convert.fill_wrench(self.ft, wrench_s)
-            self.sensor_pose.header.stamp.sec, self.sensor_pose.header.stamp.nanosec = sec, nsec
-            self.sensor_pose_pub.publish(convert.fill_pose(self.sensor_pose, position_s, quat_s))
-        self.pose_pub.publish(self.pose)
-        self.twist_pub.publish(self.twist)
-        self.ft_pub.publish(self.ft)
+        p, quat, v, w, wrench, q, qd = self.ch.robot.feedback()
+        if self.sensor is not None:  # the sensor's pose first: a reader of the wrench finds it
+            position_s, quat_s, wrench = ft_sensor_frame(p, quat, wrench, *self.sensor)
+            self.sensor_pose_pub.publish(self.sensor_pose_enc.encode(sec, nsec, (*position_s, *quat_s)))
+        self.pose_pub.publish(self.pose_enc.encode(sec, nsec, (*p, *quat)))
+        self.twist_pub.publish(self.twist_enc.encode(sec, nsec, (*v, *w)))
+        self.ft_pub.publish(self.ft_enc.encode(sec, nsec, wrench))
         self._n_pub += 1
         if self._n_pub % self.js_every == 0:
-            self.js.position = s.q.tolist()
-            self.js.velocity = s.qdot.tolist()
-            self.js_pub.publish(self.js)
+            self.js_pub.publish(self.js_enc.encode(sec, nsec, (*q, *qd)))
 
 
 def main(args=None):
-    # the SingleThreadedExecutor: the EventsExecutor measured no faster here (docs/PERFORMANCE.md)
-    return run_node(SimNode, "lmc-sim", __doc__.strip(), help_rows(TABLE), args=args)
+    # the EventsExecutor: the lockstep loop ran ~1.6x the loops/s of the SingleThreadedExecutor's
+    # (docs/PERFORMANCE.md); every callback here is plain (no coroutine)
+    return run_node(SimNode, "lmc-sim", __doc__.strip(), help_rows(TABLE), args=args, executor="events")
 
 
 if __name__ == "__main__":
