@@ -3,8 +3,8 @@ another process (best effort / reliable), over loopback DDS (not a test).
 
 Run: ``python benchmarks/bench_publish.py [--messages N] [--json PATH]``; prints one JSON object
 ``{"no_subscriber": us, "best_effort": us, "reliable": us, "load_average": ...}`` (CPU us per publish,
-``time.process_time``, less the same paced loop without the publish). What a message the control loop delivers costs next to one nobody reads
-(docs/PERFORMANCE.md: fewer messages per loop).
+``time.process_time``, less the same paced loop without the publish): what a message the control loop
+delivers costs next to one nobody reads (docs/PERFORMANCE.md: fewer messages per loop).
 """
 from __future__ import annotations
 
@@ -71,7 +71,8 @@ def cpu_per_publish(node, kind, n_messages):
                 if time.monotonic() > deadline:
                     raise RuntimeError("bench_publish: the subscriber was not matched within 60 s")
                 time.sleep(0.05)
-        return 1e6 * (_paced(n_messages, lambda: pub.publish(data)) - _paced(n_messages, lambda: None)) / n_messages
+        spent = _paced(n_messages, lambda: pub.publish(data)) - _paced(n_messages, lambda: None)
+        return 1e6 * spent / n_messages
     finally:
         if sub is not None:
             sub.terminate()

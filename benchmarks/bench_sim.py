@@ -4,9 +4,10 @@ Not a test. Run: ``python benchmarks/bench_sim.py [--steps N] [--json PATH]``. P
 factor and the ratio to the raw rate, for control at 1 kHz and at 500 Hz (torques re-applied for two 1 ms
 steps). Raw is the same motion without the control: the torques a controlled run applied, replayed step by
 step into a fresh world (it ends where the controlled run did), timed in turn with World.step;
-``raw_step_constant_torque`` holds the first torques instead, and that arm leaves the plate. Then the in-process teacher demo rate and the peg_hole effective clearance. CPU time
-(``time.process_time``) is reported next to wall time because the machine may be shared; ``--json`` writes
-the same figures (and ``os.getloadavg()`` at the start and the end) to a file.
+``raw_step_constant_torque`` holds the first torques instead, and that arm leaves the plate. Then the
+in-process teacher demo rate and the peg_hole effective clearance. CPU time (``time.process_time``) is
+reported next to wall time because the machine may be shared; ``--json`` writes the same figures (and
+``os.getloadavg()`` at the start and the end) to a file.
 """
 from __future__ import annotations
 
@@ -176,8 +177,9 @@ def main():
         moved, F = runs[-1][4:]
         if cp == 1:
             out["raw_step"] = {"steps_per_s_wall": raw_wall, "steps_per_s_cpu": raw_cpu}
-        print(f"control every {cp} ms: raw (the same torques replayed) {raw_wall:8.0f} steps/s wall; World.step "
-              f"{sw:8.0f} steps/s wall ({sw / 1000:5.1f}x real time, {100 * sw / raw_wall:4.0f} % of raw), "
+        print(f"control every {cp} ms: raw (the same torques replayed) {raw_wall:8.0f} steps/s wall; "
+              f"World.step {sw:8.0f} steps/s wall ({sw / 1000:5.1f}x real time, "
+              f"{100 * sw / raw_wall:4.0f} % of raw), "
               f"{sc:8.0f} cpu ({100 * sc / raw_cpu:4.0f} % of raw); slid {1e3 * moved:.0f} mm, |F| {F:.2f} N")
         out[f"world_step_control_{cp}ms"] = {"steps_per_s_wall": sw, "steps_per_s_cpu": sc,
                                              "real_time_factor": sw / 1000, "ratio_to_raw": sw / raw_wall,

@@ -245,6 +245,8 @@ class StatePublisher:
         self._last = 0.0
 
     def __call__(self, t, state, status, policy=None):
+        """One sample: sim time ``t`` s, a RobotState, the executor's status (a dict, or a callable giving
+        one: called only for a sample that goes out) and the policy run."""
         now = time.monotonic()
         if now - self._last < self.period:
             return
@@ -265,6 +267,7 @@ class StatePublisher:
         wrench = convert.fill_wrench(convert.new_wrench_stamped(), state.force_world, state.torque_world, ns)
         self.pubs[names.TCP_POSE].publish(pose)
         self.pubs[names.FT_WRENCH].publish(wrench)
+        status = status() if callable(status) else status
         self.pubs[names.EXECUTOR_STATUS].publish(String(data=json.dumps(status)))
 
     def close(self):

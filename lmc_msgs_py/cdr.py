@@ -1,4 +1,4 @@
-"""The serialized form (CDR, little endian) of the hot-path standard messages, written and read with ``struct``.
+"""The serialized form (CDR) of the hot-path standard messages, written and read with ``struct``.
 
 rclpy converts a message object to C field by field on every publish (~8 us for a WrenchStamped here) and back
 on every take; a publisher also takes the serialized bytes as they are (``Publisher.publish(bytes)``) and a
@@ -62,7 +62,7 @@ class _Layout:
         self.offset += 8
 
     def doubles(self, n):
-        """A slot for ``n`` float64 values, filled at each :meth:`Encoder.encode` (none, and no padding, for 0)."""
+        """A slot for ``n`` float64 values, filled at each :meth:`Encoder.encode` (0: none, no padding)."""
         if n == 0:
             return
         self.align(8)
@@ -98,7 +98,7 @@ class Encoder:
         self.n_values = n - 2
 
     def encode(self, sec, nanosec, values=()):
-        """bytes of the message stamped ``sec``, ``nanosec`` with ``values`` (floats, ``n_values`` of them)."""
+        """bytes of the message stamped ``sec``, ``nanosec`` with ``values`` (``n_values`` floats)."""
         buf = self._buf
         self._stamp.pack_into(buf, 4, sec, nanosec)
         if self._one is not None:

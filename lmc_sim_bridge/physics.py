@@ -408,8 +408,8 @@ class Robot:
         # hot-loop calls bound to this world's client id: BulletClient.__getattr__ costs ~5 us per call
         cid = c._client
         # the arm's joints and the F/T joint in one query (its reaction wrench is the sensor reading)
-        self._getJointStates = functools.partial(pybullet.getJointStates, self.body, self.joints + [self.ft_joint],
-                                                 physicsClientId=cid)
+        self._getJointStates = functools.partial(pybullet.getJointStates, self.body,
+                                                 self.joints + [self.ft_joint], physicsClientId=cid)
         self._getLinkState = functools.partial(pybullet.getLinkState, self.body, self.tool_link, 1, 1,
                                                physicsClientId=cid)
         # PyBullet's Jacobian is in the base frame (measured: a base turned 180 deg about z flips its x and y

@@ -230,15 +230,18 @@ def ft_sensor_reading(state, offset_position, offset_quat):
     wrench_s : tuple of 6 float
         Force (N) and torque about the sensor origin (N m), sensor axes.
     """
-    return ft_sensor_frame(_floats(state.position_world), _floats(state.quat_xyzw),
-                           _floats(state.force_world) + _floats(state.torque_world), offset_position, offset_quat)
+    wrench = _floats(state.force_world) + _floats(state.torque_world)
+    return ft_sensor_frame(_floats(state.position_world), _floats(state.quat_xyzw), wrench, offset_position,
+                           offset_quat)
 
 
 def ft_sensor_frame(position_tcp, quat_tcp, wrench, offset_position, offset_quat):
-    """:func:`ft_sensor_reading` of plain floats: the TCP position (3), orientation (4, x y z w) and wrench (6:
-    force N world, torque N m about the TCP, world axes) -> (position_s, quat_s, wrench_s) as it returns."""
+    """:func:`ft_sensor_reading` of plain floats: the TCP position (3), orientation (4, x y z w) and wrench
+    (6: force N world, torque N m about the TCP, world axes) -> (position_s, quat_s, wrench_s) as it
+    returns."""
     position_s, quat_s = sensor_pose_tuple(position_tcp, quat_tcp, offset_position, offset_quat)
-    return position_s, quat_s, tcp_world_to_frame_tuple(wrench[:3], wrench[3:], position_tcp, position_s, quat_s)
+    wrench_s = tcp_world_to_frame_tuple(wrench[:3], wrench[3:], position_tcp, position_s, quat_s)
+    return position_s, quat_s, wrench_s
 
 
 def _list(v):

@@ -1,5 +1,5 @@
-"""The executor node's ``realtime_priority``: SCHED_FIFO when the account may have it, else one warning line and
-the normal scheduler; a priority outside 0-99 refused at start. Each case runs in a process of its own (the
+"""The executor node's ``realtime_priority``: SCHED_FIFO when the account may have it, else one warning line
+and the normal scheduler; a priority outside 0-99 refused at start. Each case runs in a process of its own (the
 test process keeps its scheduler)."""
 import subprocess
 import sys
@@ -18,7 +18,8 @@ print("FIFO" if policy == os.SCHED_FIFO else "OTHER", os.sched_getparam(0).sched
 
 
 def _probe(priority):
-    out = subprocess.run([sys.executable, "-c", PROBE, str(priority)], capture_output=True, text=True, timeout=60)
+    out = subprocess.run([sys.executable, "-c", PROBE, str(priority)], capture_output=True, text=True,
+                         timeout=60)
     assert out.returncode == 0, out.stderr[-2000:]
     policy, level, why = (out.stdout.strip().split(" ", 2) + [""])[:3]
     return policy, int(level), why

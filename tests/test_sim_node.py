@@ -139,8 +139,9 @@ def _wrench(fx=0.0, tz=0.0, frame="world", sec=0, nanosec=0, value=None):
 
 def test_extreme_inputs_are_dropped_or_clamped_and_the_sim_lives_on(client, tmp_path):
     """Every subscribed topic with NaN, inf, 1e308, 1e9 N, wrong / empty / 10 000-character frames, bytes that
-    are no message, stamps 0, far future and negative; start poses of the wrong length, far away or with a 1e308 quaternion; two resets
-    at once: no crash, each refused or counted, the TCP stays where a 200 N limit can take it."""
+    are no message, stamps 0, far future and negative; start poses of the wrong length, far away or with a
+    1e308 quaternion; two resets at once: no crash, each refused or counted, the TCP stays where a 200 N limit
+    can take it."""
     from geometry_msgs.msg import WrenchStamped
     from std_msgs.msg import String
     from std_srvs.srv import Trigger

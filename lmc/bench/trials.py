@@ -267,7 +267,8 @@ def run_lockstep(sim, robot, core, *, max_time, settle_time=0.3, steps_per_comma
         if observe is not None:
             observe(k, s)
         if _WATCH:
-            _WATCH[-1](sim.t, s, core.status(), getattr(core.runner, "policy", None))
+            # the status is built only when the publisher's rate limit lets a sample out
+            _WATCH[-1](sim.t, s, core.status, getattr(core.runner, "policy", None))
         feed_state(core, s, sim.t)
         wrench = core.step(sim.t)
         if core.state in FINISHED and done_at is None:

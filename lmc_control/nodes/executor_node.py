@@ -17,9 +17,9 @@ wrench_command, stamped with the tcp_pose stamp, so a simulator waiting for the 
 deterministically (``~/stop`` then sends nothing extra; deactivate and shutdown still send one zero wrench).
 
 Speed: the node runs on the EventsExecutor; feedback is read serialized (``raw=True``) and commands go out
-serialized (``lmc_msgs_py.cdr``), the topics keeping their standard types; bytes that are no such message are a
-latched fault naming the topic. ``realtime_priority`` (1-99) puts the process under SCHED_FIFO at start, as a
-1 kHz robot interface on a shared machine wants (docs/PERFORMANCE.md).
+serialized (``lmc_msgs_py.cdr``), the topics keeping their standard types; bytes that are no such message
+are a latched fault naming the topic. ``realtime_priority`` (1-99) puts the process under SCHED_FIFO at
+start, as a 1 kHz robot interface on a shared machine wants (docs/PERFORMANCE.md).
 """
 from __future__ import annotations
 
@@ -51,9 +51,10 @@ RANGES = {"rate": (1.0, 10000.0), "max_force": (0.0, 10000.0), "stale_timeout": 
           "startup_timeout": (1e-3, 3600.0), "realtime_priority": (0, 99)}
 """Closed bounds of the numeric settings (ExecutorCore refuses what is inside them but wrong, e.g. 0)."""
 TABLE = from_rows([(k, d, t) for k, (d, t) in PARAMS.items()]
-                  + [("realtime_priority", 0, "SCHED_FIFO priority of the process, 1-99, set at start (0: the "
-                                              "normal scheduler); a 1 kHz robot loop on a shared machine needs "
-                                              "it, and the account must be allowed it (else a warning)")],
+                  + [("realtime_priority", 0,
+                      "SCHED_FIFO priority of the process, 1-99, set at start (0: the normal scheduler); a "
+                      "1 kHz robot loop on a shared machine needs it, and the account must be allowed it "
+                      "(else a warning)")],
                   RANGES, read_only=["realtime_priority"])
 """The parameters with their descriptors; all but realtime_priority are read again at each configure."""
 
@@ -67,8 +68,9 @@ def set_realtime_priority(priority):
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
     except (OSError, AttributeError) as exc:
-        return (f"realtime_priority {priority}: not set ({exc.strerror if isinstance(exc, OSError) else exc}); "
-                f"running under the normal scheduler (allow it with `ulimit -r` or CAP_SYS_NICE)")
+        why = exc.strerror if isinstance(exc, OSError) else exc
+        return (f"realtime_priority {priority}: not set ({why}); running under the normal scheduler (allow it "
+                f"with `ulimit -r` or CAP_SYS_NICE)")
     return None
 
 
@@ -103,7 +105,8 @@ class ExecutorNode(LifecycleNode):
             self.get_logger().error(self.last_fault)
             return TransitionCallbackReturn.FAILURE
         self.core, self.lockstep, self._velocity = core, core.lockstep, core.command_interface == "velocity"
-        cls, topic = (TwistStamped, names.TWIST_COMMAND) if self._velocity else (WrenchStamped, names.WRENCH_COMMAND)
+        cls, topic = ((TwistStamped, names.TWIST_COMMAND) if self._velocity
+                      else (WrenchStamped, names.WRENCH_COMMAND))
         self._pub = self.create_publisher(cls, topic, _QOS_CMD)
         qos = _QOS_FB[self.lockstep]
         self._enc = cdr.stamped_encoder(names.WORLD_FRAME, 6)  # a WrenchStamped or a TwistStamped
@@ -259,7 +262,8 @@ class ExecutorNode(LifecycleNode):
 
 def main(args=None):
     """``lmc-executor`` / ``python -m lmc_control.nodes.executor_node``: spin until Ctrl-C (Jazzy form)."""
-    return run_node(ExecutorNode, "lmc-executor", __doc__.strip(), help_rows(TABLE), args=args, executor="events")
+    return run_node(ExecutorNode, "lmc-executor", __doc__.strip(), help_rows(TABLE), args=args,
+                    executor="events")
 
 
 if __name__ == "__main__":
