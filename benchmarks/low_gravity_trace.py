@@ -6,7 +6,8 @@ The trial is the bench's (:func:`lmc.bench.low_gravity.run_floating_trial`'s set
 500 Hz), with a state recorder in place of the bench's bookkeeping.
 
 Run: ``python benchmarks/low_gravity_trace.py --seed 102 --start 0 --mass 2 --method low_gravity
-[--gain damping_orthogonal=100] [--until 0.12]``; prints one line per 10 ms.
+[--gain damping_orthogonal=100] [--since 0] [--until 0.12] [--every 5]``; prints one line every ``--every``
+control steps (5: 10 ms) and the contact losses by the bench's rule and its centre rule.
 """
 from __future__ import annotations
 
@@ -48,6 +49,18 @@ def trace(seed, start, mass, friction, method, gains, trials=4, max_time=6.0):
     return np.array(rows), axis
 
 
+def loss_episodes(rows, clearance):
+    """``[(begin, end), ...]`` s: the contact losses of the bench's rule
+    (:class:`lmc.bench.low_gravity.ContactLossCounter`, the TCP ``clearance`` m above the rim) in ``rows`` of
+    :func:`trace`."""
+    from lmc.bench.low_gravity import ContactLossCounter
+
+    counter = ContactLossCounter(clearance)
+    for r in rows:
+        counter.update(r[0], float(np.linalg.norm(r[7:10])), r[3] - r[12])
+    return counter.episodes
+
+
 def main(argv=None):
     from lmc.bench.low_gravity import parse_gains
 
@@ -60,6 +73,8 @@ def main(argv=None):
     ap.add_argument("--method", choices=("impedance", "low_gravity"), default="low_gravity")
     ap.add_argument("--gain", action="append", default=[], metavar="KEY=NUMBER")
     ap.add_argument("--until", type=float, default=0.12, help="s after first contact to print (default 0.12)")
+    ap.add_argument("--since", type=float, default=0.0, help="s after first contact to start printing (default 0)")
+    ap.add_argument("--every", type=int, default=5, help="control steps (2 ms) per printed line (default 5)")
     a = ap.parse_args(argv)
     try:
         gains = parse_gains(a.gain)
@@ -72,16 +87,27 @@ def main(argv=None):
         print("no contact")
         return 0
     i0 = int(np.argmax(f > 1.0))
-    print(f"first contact at t = {R[i0, 0]:.3f} s; per 10 ms: |F_m| N, F_m N, TCP - funnel origin mm, "
+    print(f"first contact at t = {R[i0, 0]:.3f} s; every {2 * max(1, a.every)} ms: |F_m| N, F_m N, "
+          f"TCP - funnel origin mm, "
           f"TCP velocity mm/s, funnel displacement mm")
-    for i in range(i0, len(R), 5):
+    for i in range(i0, len(R), max(1, a.every)):
         r = R[i]
         if r[0] - R[i0, 0] > a.until + 1e-9:
             break
+        if r[0] - R[i0, 0] < a.since - 1e-9:
+            continue
         rel, d = 1e3 * (r[1:4] - r[10:13]), 1e3 * (r[10:13] - axis)
         print(f"{r[0] - R[i0, 0]:6.3f}  {f[i]:6.2f}  [{r[7]:6.2f} {r[8]:6.2f} {r[9]:6.2f}]  "
               f"[{rel[0]:6.1f} {rel[1]:6.1f} {rel[2]:6.1f}]  [{1e3 * r[4]:5.0f} {1e3 * r[5]:5.0f} {1e3 * r[6]:5.0f}]  "
               f"[{d[0]:5.1f} {d[1]:5.1f}]")
+    from lmc.bench.low_gravity import LOSS_FORCE, LOSS_TIME
+    from lmc_sim_bridge.worlds.base import ToolSpec
+
+    for rule, clearance in (("ball", ToolSpec().tip_to_surface), ("centre", 0.0)):
+        gaps = loss_episodes(R, clearance)
+        print(f"contact losses (|F_m| < {LOSS_FORCE} N for >= {1e3 * LOSS_TIME:g} ms, the {rule} above the rim), "
+              f"s after first contact: " + (", ".join(f"{b - R[i0, 0]:.3f}-{e - R[i0, 0]:.3f}" for b, e in gaps)
+                                            or "none"))
     return 0
 
 

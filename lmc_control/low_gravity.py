@@ -18,8 +18,13 @@ The law written here, with damping so that it is defined in free space too::
     F* = W (K_p e + K_i ∫ e - D_W v) + (I - W) (K_f (x_d - x) - D_f v)       (force: eq. 2.2 along W,
                                                                               the phase's impedance across)
 
-and the phase's rotational impedance for the torque. The integral grows only in contact (``|F_m|`` at least
-``engage_force``) and while the command is not saturated (:class:`~lmc_control.force_control.PIForce`).
+and the phase's rotational impedance for the torque. ``F_m`` in the law is the component-wise median of the
+last ``force_median`` samples (:func:`median_force`; 1 = the sample itself): the approach's impact on a rigid
+contact reads as one sample many times the contact force, which through ``K_p`` would pull the tool back
+along ``W`` and through ``K_RI`` throw it sideways, off a free object the impact has just pushed away; a
+median of 3 does not pass one such sample and follows a lasting force one sample late. The integral grows
+only in contact (``|F_m|`` at least ``engage_force``) and while the command is not saturated
+(:class:`~lmc_control.force_control.PIForce`).
 
 **Stability.** The force measured responds to the command through the contact. Sampled at the loop period
 ``T`` with the command held, one orthogonal axis is a tool of mass ``Λ`` on a contact spring ``k_c`` (damping
@@ -28,11 +33,15 @@ that sampled loop; :func:`k_ri_bound` the largest stable ``K_RI``. For a rigid c
 stiffer than the loop can see) the command and the force it causes are linked without dynamics, the force
 on the tool is ``-m u / (Λ + m)``, and the loop gain per sample is ``K_RI m / (Λ + m)``: stable only for
 ``K_RI < 1 + Λ / m`` (``K_RI < 1`` against a fixed environment). A phase asking for more is refused when its
-controller is built, naming the bound.
+controller is built, naming the bound. For a lasting force the median is a delay of
+``d = force_median // 2`` samples; against a rigid contact the loop is then ``z^(d+1) = -K_RI m / (Λ + m)``,
+stable for the same bound (with slower decay); the spring model of :func:`closed_loop_radius` does not
+include the delay.
 """
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 from scipy.linalg import expm
@@ -64,6 +73,7 @@ DEFAULT_FORCE_GAINS = {
     "object_mass": None,  # kg, the free object the tool touches; None = a fixed environment
     "contact_stiffness": None,  # N/m of the tool-object contact; None = rigid
     "contact_damping": 0.0,  # N s/m of the contact
+    "force_median": 1,  # samples: the law acts on the running median of the last this many F_m (1 = raw)
 }
 """Gains of a ``controller: force`` or ``low_gravity`` phase (its ``force_gains:`` mapping overrides them)."""
 
@@ -103,6 +113,16 @@ def low_gravity_force(force_measured_world, linear_velocity_world, selection, pi
 def apparent_inertia(mass, k_ri):
     """The tool's apparent mass across ``W`` under positive feedback ``k_ri``: ``Λ / (1 + k_ri)`` (kg)."""
     return float(mass) / (1.0 + float(k_ri))
+
+
+def median_force(samples):
+    """The component-wise median of the last force samples, shape (n, 3) -> (3,), N.
+
+    An impact on a rigid contact reads as one or two samples many times the contact force; a median over
+    ``n`` samples passes fewer than ``n // 2 + 1`` such samples not at all, and a force that lasts follows
+    with a delay of ``n // 2`` samples.
+    """
+    return np.median(np.asarray(samples, float).reshape(-1, 3), axis=0)
 
 
 # ----------------------------------------------------------------------------------------- stability
@@ -238,6 +258,10 @@ def force_gains(phase, loop_rate=None):
         positive = key in ("loop_rate", "apparent_mass", "object_mass", "contact_stiffness")
         if value < 0 or (positive and value == 0):
             raise ValueError(f"force_gains.{key}: expected a number {'>' if positive else '>='} 0, got {value}")
+    if g["force_median"] < 1 or g["force_median"] != int(g["force_median"]) or g["force_median"] % 2 == 0:
+        raise ValueError(f"force_gains.force_median: expected an odd whole number of samples >= 1, got "
+                         f"{g['force_median']!r}")
+    g["force_median"] = int(g["force_median"])
     direction = g["direction"]
     if direction is None:
         direction = (phase.get("translation") or {}).get("desired_direction")
@@ -311,6 +335,7 @@ class ContactForceController:
         self.engaged_at = None
         self.phase_time = 0.0
         self.position_d = self.quat_d_xyzw = None
+        self._forces = deque(maxlen=int(g["force_median"]))
 
     def reset(self, position, quat_xyzw, t):
         """Start the phase at the TCP pose (world, m, xyzw) at time ``t`` (s)."""
@@ -321,6 +346,7 @@ class ContactForceController:
         self._stall_since = None
         self._start = np.array(position, dtype=float)
         self.pi.reset()
+        self._forces.clear()
         if self.approach is not None:
             self.approach.reset(position, quat_xyzw, t)
         else:
@@ -357,6 +383,11 @@ class ContactForceController:
         self._t_last = t
         self.phase_time = t - self.t0
         force = np.asarray(force, float)
+        # the history runs through the approach too, so the sample that makes first contact is filtered
+        # against the free-space samples before it; before the first sample, the history is that sample
+        while len(self._forces) < self._forces.maxlen - 1:
+            self._forces.append(force)
+        self._forces.append(force)
         if self.engaged_at is None:
             if float(np.linalg.norm(force)) <= self.gains["engage_force"]:
                 w = self.approach.update(t, position, quat_xyzw, linear_velocity, angular_velocity, force, torque)
@@ -365,12 +396,13 @@ class ContactForceController:
                 return w
             self._engage(position, quat_xyzw, t)
         g = self.gains
+        f_law = median_force(self._forces)
         # out of contact the integral cannot reduce the error, only store a push for the next impact: it is
         # held like a saturated one (it may shrink, not grow)
         touching = float(np.linalg.norm(force)) >= max(g["engage_force"], 1e-9)
-        pi_term = self.pi.update(force_error(g["force_desired"], force), dt, self.saturated or not touching)
+        pi_term = self.pi.update(force_error(g["force_desired"], f_law), dt, self.saturated or not touching)
         if self.kind == "low_gravity":
-            f = low_gravity_force(force, linear_velocity, g["W"], pi_term, g["k_ri"], g["damping"],
+            f = low_gravity_force(f_law, linear_velocity, g["W"], pi_term, g["k_ri"], g["damping"],
                                   g["damping_orthogonal"])
         else:
             Q = np.eye(3) - g["W"]

@@ -131,3 +131,39 @@ def test_the_runner_picks_the_controller_by_phase_and_the_force_law_holds_the_pu
     w = runner.update(0.004, x, q, zero, zero, zero, zero)
     assert w[2] < 0 and abs(w[0]) < 1e-9 and abs(w[1]) < 1e-9
     assert force_gains(policy["phases"][0])["force_desired"][2] == pytest.approx(-4.0)
+
+
+def test_a_one_sample_impact_does_not_drive_the_law_with_a_median_of_three():
+    # pressing with the desired 3 N down (the sensor reads +3 N up) and one sample of a 25 N impact
+    def commands(force_median):
+        ph = _phase(controller="low_gravity",
+                    force_gains={"engage_force": 0.0, "force": 3.0, "kp": 0.9, "ki": 0.0, "damping": 0.0,
+                                 "damping_orthogonal": 0.0, "k_ri": 0.5, "force_median": force_median})
+        ctrl = ContactForceController(ph)
+        x, q, zero = np.array([0.6, 0.0, 0.1]), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3)
+        ctrl.reset(x, q, 0.0)
+        pressing, impact = np.array([0.0, 0.0, 3.0]), np.array([0.0, 14.0, 21.0])
+        return [ctrl.update(0.002 * (i + 1), x, q, zero, zero, f, zero)[:3]
+                for i, f in enumerate([pressing, pressing, impact, pressing, pressing])]
+    raw, filtered = commands(1), commands(3)
+    # raw: the impact sample pulls the tool back along W with kp x 18 N and throws it sideways with k_ri x 14 N
+    assert raw[2][2] == pytest.approx(0.9 * 18.0) and raw[2][1] == pytest.approx(0.5 * 14.0)
+    # median of three: the impact sample is passed not at all, the law holds the push it had
+    for w in filtered:
+        assert np.allclose(w, 0.0, atol=1e-9)
+    # a force that lasts is followed one sample late
+    ph = _phase(controller="force", force_gains={"engage_force": 0.0, "force": 3.0, "ki": 0.0, "damping": 0.0,
+                                                 "force_median": 3})
+    ctrl = ContactForceController(ph)
+    x, q, zero = np.array([0.6, 0.0, 0.1]), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3)
+    ctrl.reset(x, q, 0.0)
+    out = [ctrl.update(0.002 * (i + 1), x, q, zero, zero, np.array([0.0, 0.0, 8.0]) * (i >= 1), zero)[2]
+           for i in range(4)]
+    assert out[1] == pytest.approx(out[0]) and out[2] == pytest.approx(out[3]) and out[2] > out[0]
+
+
+def test_force_median_must_be_an_odd_number_of_samples():
+    for bad in (2, 0, 2.5):
+        with pytest.raises(ValueError, match=r"^force_gains\.force_median: expected an odd whole number"):
+            force_gains(_phase(controller="force", force_gains={"force_median": bad}))
+    assert force_gains(_phase(controller="force", force_gains={"force_median": 5.0}))["force_median"] == 5

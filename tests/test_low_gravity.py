@@ -271,3 +271,33 @@ def test_bench_gain_overrides_are_checked_by_the_controller_in_one_line():
     policy = {"phases": [{"translation": {"desired_direction": [0.0, 0.0, -1.0]}}]}
     g = low_gravity_policy(policy, 2.0, None, {"damping_orthogonal": 40.0})["phases"][0]["force_gains"]
     assert g["damping_orthogonal"] == 40.0 and g["object_mass"] == 2.0 and 0 < g["k_ri"] < 1 + 0.8 / 2.0
+
+
+def test_contact_losses_count_the_tool_leaving_the_funnel_not_the_ball_rolling_into_the_hole():
+    from lmc.bench.low_gravity import LOSS_TIME, ContactLossCounter
+    from lmc_sim_bridge.worlds.base import ToolSpec
+
+    r = ToolSpec().tip_to_surface
+
+    def count(gap, height_begin, height_end, clearance):
+        c = ContactLossCounter(clearance)
+        t, T = 0.0, 0.002
+        for _ in range(10):  # in contact on the funnel's side
+            c.update(t, 2.0, 0.02)
+            t += T
+        n = int(round(gap / T))
+        for i in range(n):  # no force, the TCP going from height_begin to height_end
+            c.update(t, 0.0, height_begin + (height_end - height_begin) * i / max(n - 1, 1))
+            t += T
+        c.update(t, 1.5, height_end)  # contact again
+        return len(c.episodes)
+    # off the side and back onto it, for longer than LOSS_TIME: a loss by either rule; shorter: none
+    assert count(1.5 * LOSS_TIME, 0.02, 0.018, r) == count(1.5 * LOSS_TIME, 0.02, 0.018, 0.0) == 1
+    assert count(0.8 * LOSS_TIME, 0.02, 0.018, r) == 0
+    # a ball that rolls over the 45° edge of the hole leaves it with its centre r / sqrt(2) above the rim and
+    # meets the tube wall with its centre still above the rim: the centre rule counts that drop, the ball
+    # rule does not
+    drop = (3.0 * LOSS_TIME, r / math.sqrt(2.0), 0.15 * r)
+    assert count(*drop, 0.0) == 1 and count(*drop, r) == 0
+    # a drop that ends below the rim is none by either rule
+    assert count(3.0 * LOSS_TIME, r / math.sqrt(2.0), -0.01, 0.0) == 0

@@ -6,8 +6,10 @@ low-gravity phase takes over (``controller: low_gravity``), the impedance phase 
 
 * ``success``: the TCP inside the hole of the funnel *where it is at the end*, settled;
 * ``contact_losses``: after first contact, episodes of ``|F_m| < 0.3 N`` lasting at least 20 ms that begin
-  and end (contact again) with the TCP above the funnel's rim: the tool left the funnel and came back. The
-  drop of the ball over the rim into the tube, which ends the alignment, is not one;
+  and end (contact again) with the ball above the funnel's rim (:class:`ContactLossCounter`): the tool left
+  the funnel and came back. The drop of the ball over the rim into the tube, which ends the alignment, is
+  not one; ``contact_losses_centre_rule`` counts with the ball's centre above the rim instead, which counts
+  a ball that rolls over the rim's edge while its centre is still above it;
 * ``displacement_mm`` and ``yaw_change_deg``: how far the funnel moved and turned from the start to the end;
 * ``peak_force``: the sim's peak-force filter (the smaller of two consecutive samples, so a one-step impact
   spike of the rigid contact does not count);
@@ -44,14 +46,15 @@ smallest eigenvalue of (J_v M^-1 J_v^T)^-1 of the iiwa there, measured 0.78-0.95
 ``apparent_mass``."""
 
 LOW_GRAVITY_GAINS = {"force": 3.0, "kp": 0.9, "ki": 5.0, "integral_limit": 5.0, "damping": 10.0,
-                     "damping_orthogonal": 200.0, "engage_force": ENGAGE_FORCE, "loop_rate": 500.0,
-                     "apparent_mass": APPARENT_MASS}
+                     "damping_orthogonal": 100.0, "engage_force": ENGAGE_FORCE, "loop_rate": 500.0,
+                     "apparent_mass": APPARENT_MASS, "force_median": 3}
 """The low-gravity phase's gains besides ``k_ri`` and ``object_mass`` (:func:`low_gravity_policy`): 3 N of
 contact force; ``kp`` below 1 (against a rigid contact the sampled force loop has the gain ``kp`` per
 sample); little damping along W, so the tool can follow a surface that gives way; high damping across W
 (the 2-D study's favourable side), so the tool the contact pushes sideways does not run off the side faster
-than the 3 N along W can bring it after: chosen on seeds 101 and 102, disjoint from the benchmark's
-(docs/LOW_GRAVITY.md)."""
+than the 3 N along W can bring it after; the law acting on the median of the last 3 force samples, so the
+one-sample impact of the approach on the rigid contact neither pulls the tool back along W nor throws it
+sideways through ``k_ri``: chosen on seeds 101-106, disjoint from the benchmark's (docs/LOW_GRAVITY.md)."""
 
 LEARN_WORLDS = ("floating_funnel", "funnel")
 """Worlds the bench's policy can be learned on (``--learn-on``): the floating funnel with its defaults (2 kg,
@@ -130,6 +133,44 @@ def start_offsets(n, seed):
     return [(float(ri * math.cos(ai)), float(ri * math.sin(ai))) for ri, ai in zip(r, a)]
 
 
+class ContactLossCounter:
+    """The contact losses of the module doc, from the samples of one trial.
+
+    An episode of ``|F_m| < LOSS_FORCE`` after first contact counts when it lasts ``LOSS_TIME`` or longer and
+    the tool is above the rim when it begins and when it ends: the TCP more than ``clearance`` (m) above
+    the rim. With ``clearance`` the ball's radius the whole ball is above the rim; a ball that rolls over the
+    rim's edge into the hole has its centre above the rim for the first ~9 mm of the drop, and that drop ends
+    the alignment, it is not the tool leaving the funnel.
+
+    Attributes
+    ----------
+    contact : float or None
+        Time of first contact (``|F_m| > ENGAGE_FORCE``), s.
+    episodes : list of (float, float)
+        ``(begin, end)`` s of every counted loss.
+    """
+
+    def __init__(self, clearance):
+        self.clearance = float(clearance)
+        self.contact = self._since = None
+        self.episodes = []
+
+    def update(self, t, force_norm, height):
+        """One sample: time ``t`` (s), ``|F_m|`` (N), the TCP's height above the rim (m)."""
+        if self.contact is None:
+            if force_norm > ENGAGE_FORCE:
+                self.contact = t
+            return
+        above = height > self.clearance
+        if force_norm < LOSS_FORCE:
+            if self._since is None and above:
+                self._since = t
+        elif self._since is not None:  # contact again: a loss if it was long and still above
+            if above and t - self._since >= LOSS_TIME - 1e-9:
+                self.episodes.append((self._since, t))
+            self._since = None
+
+
 def run_floating_trial(policy, friction, mass, offset, max_time=15.0, settle_time=0.3, steps_per_command=2):
     """One trial on ``floating_funnel`` (table friction ``friction``, funnel ``mass`` kg), the TCP starting
     ``offset`` (dx, dy, m) off the funnel axis at the world's start height; the controller runs once every
@@ -151,23 +192,14 @@ def run_floating_trial(policy, friction, mass, offset, max_time=15.0, settle_tim
         p0, q0 = sim.object_pose()
         core = ExecutorCore(policy, lockstep=True, max_force=80.0)
         lock = SimCore(sim, lockstep=True, steps_per_command=int(steps_per_command))
-        track = {"contact": None, "below_since": None, "losses": 0}
+        losses = ContactLossCounter(spec.tool.tip_to_surface)
+        losses_centre = ContactLossCounter(0.0)
 
         def observe(k, s):
             f = float(np.linalg.norm(s.force_world))
-            if track["contact"] is None:
-                if f > ENGAGE_FORCE:
-                    track["contact"] = sim.t
-                return
-            pos, _ = sim.object_pose()
-            above = s.position_world[2] > pos[2]
-            if f < LOSS_FORCE:
-                if track["below_since"] is None and above:
-                    track["below_since"] = sim.t
-            elif track["below_since"] is not None:  # contact again: a loss if it was long and still above
-                if above and sim.t - track["below_since"] >= LOSS_TIME - 1e-9:
-                    track["losses"] += 1
-                track["below_since"] = None
+            height = float(s.position_world[2] - sim.object_pose()[0][2])  # its origin: the hole centre at the rim
+            losses.update(sim.t, f, height)
+            losses_centre.update(sim.t, f, height)
         t0, done_at = run_lockstep(sim, robot, core, max_time=max_time, settle_time=settle_time, observe=observe,
                                    sim_core=lock)
         s = robot.state()
@@ -176,12 +208,14 @@ def run_floating_trial(policy, friction, mass, offset, max_time=15.0, settle_tim
         yaw = (yaw + 180.0) % 360.0 - 180.0
         speed = float(np.linalg.norm(s.linear_velocity_world))
         ok = core.state in ("done", "running") and goal_in_object(spec, s.position_world, p1, yaw_of(q1), speed)
-        return {"success": bool(ok), "contact_losses": int(track["losses"]),
+        return {"success": bool(ok), "contact_losses": len(losses.episodes),
+                "contact_losses_centre_rule": len(losses_centre.episodes),
                 "displacement_mm": round(1e3 * math.hypot(p1[0] - p0[0], p1[1] - p0[1]), 3),
                 "yaw_change_deg": round(abs(yaw), 3),
                 "peak_force": round(float(lock.channels[robot.index].peak_force), 3),
                 "time": round(float((done_at or sim.t) - t0), 4),
-                "first_contact": None if track["contact"] is None else round(track["contact"] - t0, 4),
+                "first_contact": None if losses.contact is None else round(losses.contact - t0, 4),
+                "loss_starts": [round(b - losses.contact, 4) for b, _ in losses.episodes],
                 "reason": core.runner.current.reason if core.state == "done" else (core.last_fault or "timeout"),
                 "start_offset_mm": [round(1e3 * v, 2) for v in offset]}
 
@@ -201,6 +235,8 @@ def summarize(results):
         return round(float(np.median([r[key] for r in results])), 3) if results else None
     out.update({"successes": k, "trials": n,
                 "trials_without_contact_loss": sum(r["contact_losses"] == 0 for r in results),
+                "trials_without_contact_loss_centre_rule": sum(r.get("contact_losses_centre_rule", 0) == 0
+                                                               for r in results),
                 "median_displacement_mm": med("displacement_mm"), "median_yaw_change_deg": med("yaw_change_deg"),
                 "median_peak_force": med("peak_force"), "median_time": med("time")})
     return out
@@ -246,7 +282,7 @@ def bench_low_gravity(policy, frictions=(0.3, 0.005), masses=(0.5, 2.0, 8.0), tr
 
 def format_table(result):
     """A plain-text table of the conditions (rates with their 95 % Wilson intervals, medians)."""
-    lines = [f"{'friction':>8} {'mass':>5} {'method':>12} {'success':>16} {'no loss':>7} {'disp mm':>8} "
+    lines = [f"{'friction':>8} {'mass':>5} {'method':>12} {'success':>16} {'no loss':>7} {'(centre)':>8} {'disp mm':>8} "
              f"{'yaw deg':>8} {'peak N':>7} {'time s':>7}"]
     for c in result["conditions"]:
         for method in c["methods"]:
@@ -254,7 +290,8 @@ def format_table(result):
             lo, hi = s["ci95"]
             lines.append(f"{c['friction']:>8g} {c['mass']:>5g} {method:>12} "
                          f"{s['successes']:>2}/{s['trials']:<2} [{lo:.2f},{hi:.2f}] "
-                         f"{s['trials_without_contact_loss']:>4}/{s['trials']:<2} {s['median_displacement_mm']:>8.2f} "
+                         f"{s['trials_without_contact_loss']:>4}/{s['trials']:<2} "
+                         f"{s['trials_without_contact_loss_centre_rule']:>5}/{s['trials']:<2} {s['median_displacement_mm']:>8.2f} "
                          f"{s['median_yaw_change_deg']:>8.2f} {s['median_peak_force']:>7.2f} {s['median_time']:>7.2f}")
     return "\n".join(lines)
 
