@@ -245,8 +245,8 @@ def ft_sensor_frame(position_tcp, quat_tcp, wrench, offset_position, offset_quat
 
 
 def _list(v):
-    """A list of plain floats, or None."""
-    return None if v is None else [float(x) for x in v]
+    """:func:`_floats` of ``v``, or None."""
+    return None if v is None else _floats(v)
 
 
 def _floats(v):

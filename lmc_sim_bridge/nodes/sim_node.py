@@ -188,7 +188,7 @@ class SimNode(Node):
             port.publish(sec, nsec)
         if self.object_pub is not None:
             position, quat = self.core.world.object_pose()
-            self.object_pub.publish(self.object_enc.encode(sec, nsec, (*_floats(position), *_floats(quat))))
+            self.object_pub.publish(self.object_enc.encode(sec, nsec, (*position, *quat)))  # plain floats
 
     def publish_status(self):
         self.status_pub.publish(String(data=json.dumps(self.core.status())))
@@ -216,11 +216,6 @@ class SimNode(Node):
 
     def close(self):
         self.core.close()
-
-
-def _floats(v):
-    """Plain floats of a small vector (``tolist`` for an array)."""
-    return v.tolist() if hasattr(v, "tolist") else [float(x) for x in v]
 
 
 class _RobotPort:
