@@ -125,6 +125,80 @@ def test_static_joint_friction_holds_a_light_push_and_yields_to_a_hard_one():
         RobotSpec(command_interface="velocity", joint_static_friction=1.0)
 
 
+def test_the_identified_friction_model_is_the_sigmoid_slope_at_rest():
+    phi = np.asarray(da.PANDA_FRICTION_PHI)
+
+    def tau(qd):  # the identified model itself, N m per joint
+        p1, p2, p3 = phi
+        return p1 / (1 + np.exp(-p2 * (qd + p3))) - p1 / (1 + np.exp(-p2 * p3))
+
+    h = 1e-6
+    numeric = (tau(h) - tau(-h)) / (2 * h)
+    assert np.allclose(da.sigmoid_friction_slope(phi), numeric, rtol=1e-6)
+    ident = da.FRICTION_MODELS["identified"]
+    assert ident["joint_static_friction"] == 0.0
+    assert np.allclose(ident["joint_viscous_friction"], numeric, atol=1e-3)
+    assert da.friction_options(0.5)["joint_static_friction"] == tuple(
+        0.5 * v for v in da.FRICTION_MODELS["stick"]["joint_static_friction"])
+    with pytest.raises(ValueError, match=r"^--friction-model: unknown model 'coulomb'; expected one of"):
+        da.friction_options(1.0, "coulomb")
+
+
+def test_contact_joint_torques_are_the_jacobian_transpose_of_the_wrench():
+    rng = np.random.default_rng(3)
+    Jl, Ja = rng.normal(size=(3, 7)), rng.normal(size=(3, 7))
+    f, t = rng.normal(size=3), rng.normal(size=3)
+    tau = da.contact_joint_torques(Jl, Ja, f, t)
+    assert np.allclose(tau, np.vstack([Jl, Ja]).T @ np.concatenate([f, t]))
+    # a pure torque about a joint's axis loads that joint alone when the other columns are orthogonal to it
+    Ja = np.zeros((3, 7))
+    Ja[2, 4] = 1.0
+    assert np.allclose(da.contact_joint_torques(np.zeros((3, 7)), Ja, np.zeros(3), [0.0, 0.0, 0.2]),
+                       [0, 0, 0, 0, 0.2, 0, 0])
+
+
+def test_a_flat_peg_end_is_a_plain_cylinder_and_a_bad_end_is_refused():
+    assert get_world("dual_arm").tool.kind == "peg"
+    flat = get_world("dual_arm", peg_end="flat")
+    assert flat.tool.kind == "flat_peg" and flat.tool.radius == get_world("dual_arm").tool.radius
+    with pytest.raises(ValueError, match=r"^peg_end: expected 'round' or 'flat', got 'square'$"):
+        get_world("dual_arm", peg_end="square")
+
+
+def test_one_trial_inserts_before_it_settles_and_the_probe_sees_the_contact():
+    """One real trial (configuration E, 0 deg, the identified friction): the tip reaches the goal depth before
+    the settled window starts, the joint distance up to then is part of the whole, and the probe's contact
+    torques are zero before the first contact."""
+    probe = da.FrictionProbe(every=5)
+    pol = da.split_policy(da.config_policy("E"))
+    r = da.run_dual_trial(pol, 0.0, (0.0005, -0.0003), friction="identified", probe=probe)
+    assert r["success"], r["reason"]
+    assert 0.0 < r["time_inserted"] <= r["time"]
+    for arm in ARMS:
+        assert 0.0 <= r["joint_dist_inserted"][arm] <= r["joint_dist"][arm]
+    f = np.asarray(probe.force[MASTER])
+    first = int(np.flatnonzero(f > 0.5)[0])
+    assert first > 0 and np.abs(np.asarray(probe.tau_contact[MASTER])[:first]).max() < 0.05
+    summary = da.sticking_summary(probe, np.zeros(7))
+    assert summary[MASTER]["contact_cycles"] > 0 and len(summary[SLAVE]["max_contact_torque"]) == 7
+
+
+def test_a_sweep_stops_after_its_first_cell_below_nine_in_ten_and_says_so():
+    # 0.5 sim s: the tip has not reached the mouth, every trial times out
+    res = da.bench_dual_arm(("B",), (0, 4), trials=1, friction=False, workers=1, say=lambda s: None,
+                            max_time=0.5)
+    b = res["configs"]["B"]
+    assert [c["theta_deg"] for c in b["cells"]] == [0.0] and b["stopped_after_deg"] == 0.0
+    assert b["theta_max_deg"] is None and b["cells"][0]["results"][0]["failure"] == "timeout"
+    assert res["friction"] == "off" and res["friction_model"] is None
+    seen = []
+    res = da.bench_dual_arm(("B",), (0,), trials=1, friction="stick", workers=1, say=lambda s: None,
+                            max_time=0.5, all_angles=True, on_angle=seen.append,
+                            execution={"stall_time": 10.0})
+    assert res["configs"]["B"]["stopped_after_deg"] is None and res["friction_model"] == "stick"
+    assert [r["partial_up_to_deg"] for r in seen] == [0.0] and "partial_up_to_deg" not in res
+
+
 # ------------------------------------------------------------------------------------------- policies
 def _single_policy():
     return da.split_policy(da.config_policy("B"))[MASTER]
@@ -300,8 +374,9 @@ def test_the_same_seed_in_lockstep_gives_the_same_result_through_two_executor_pr
           + offset[1] * np.asarray(da.TILT_AXIS))
     pose = [*p0, *tilted_master_quat(math.radians(4.0))]
     # a wide window: the test's own subscriber is not part of the lockstep loop and may match the sim's
-    # publisher only after the first stamps have gone by (a loaded machine: run b saw only 0.5 s of 0.45-0.5)
-    window = (0.45, 3.0)
+    # publisher only after the first stamps have gone by (a loaded machine: one run's first stamp was at
+    # 2.6 s; the loop runs faster than real time, so a late match costs seconds of sim time)
+    window = (0.45, 6.0)
     a = _dds_run(tmp_path, "a", policies, pose, window)
     b = _dds_run(tmp_path, "b", policies, pose, window)
     common = sorted(set(a) & set(b))
@@ -343,3 +418,5 @@ def test_bench_cli_refuses_a_policy_for_a_missing_robot_a_bad_centre_and_a_bad_c
     assert "centre_of_compliance: expected 'tooltip', 'wrist' or 3 numbers" in line
     line = _one_line_exit_2(_lmc(capsys, "bench", "dual-arm", "--configs", "A,F"))
     assert "unknown configuration 'F'" in line
+    line = _one_line_exit_2(_lmc(capsys, "bench", "dual-arm", "--stall-time", "0"))
+    assert "--stall-time: expected seconds in (0, 600], got 0.0" in line

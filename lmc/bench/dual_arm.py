@@ -24,6 +24,7 @@ a peak |F| below 50 N at both sensors. Failures: ``rotation`` (the relative tilt
 """
 from __future__ import annotations
 
+import copy
 import json
 import math
 import time
@@ -63,10 +64,52 @@ GAINS = {"stiffness": 500.0, "rot_stiffness": 20.0, "mass": 2.0, "inertia": 0.05
 N/m, N m/rad, kg, kg m^2 for critical damping on stiff axes, N s/m and N m s/rad on compliant ones) so the
 hand-set configurations and the learned policy differ only in their axes; the master's speed m/s."""
 
-FRICTION = {"joint_static_friction": (1.0, 1.0, 0.8, 0.8, 0.5, 0.3, 0.3), "joint_viscous_friction": 0.3}
-"""``--friction on``: static (N m per joint) and viscous (N m s/rad) joint friction of both arms. The static
-values are a few per cent of the iiwa 14's torque limits on joints 1-4 and ~1 % on the wrist, the order
-that torque-controlled arms show without friction compensation; chosen once, not fitted to a result."""
+PANDA_FRICTION_PHI = ((0.54615, 0.87224, 0.64068, 1.2794, 0.83904, 0.30301, 0.56489),
+                      (5.1181, 9.0657, 10.136, 5.5903, 8.3469, 17.133, 10.336),
+                      (0.039533, 0.025882, -0.04607, 0.036194, 0.026226, -0.021047, 0.0035526))
+"""(phi_1 N m, phi_2 s/rad, phi_3 rad/s) per joint of the Franka Emika Panda's joint friction identified from
+its joint-torque sensors under torque control (Gaz, Cognetti, Oliva, Robuffo Giordano, De Luca, IEEE RA-L
+2019): ``tau_f = phi_1 / (1 + exp(-phi_2 (qdot + phi_3))) - phi_1 / (1 + exp(-phi_2 phi_3))``. The thesis'
+dual-arm experiments ran on two Pandas."""
+
+
+def sigmoid_friction_slope(phi):
+    """d tau_f / d qdot at rest of the sigmoid friction model (:data:`PANDA_FRICTION_PHI`), N m s/rad.
+
+    Parameters
+    ----------
+    phi : array, shape (3, n)
+        phi_1 (N m), phi_2 (s/rad), phi_3 (rad/s) per joint.
+
+    Returns
+    -------
+    array, shape (n,)
+        ``phi_1 phi_2 e / (1 + e)^2`` with ``e = exp(-phi_2 phi_3)``.
+    """
+    p1, p2, p3 = (np.asarray(v, float) for v in phi)
+    e = np.exp(-p2 * p3)
+    return p1 * p2 * e / (1.0 + e) ** 2
+
+
+FRICTION_MODELS = {
+    "identified": {"joint_static_friction": 0.0,
+                   "joint_viscous_friction": tuple(round(float(v), 3)
+                                                   for v in sigmoid_friction_slope(PANDA_FRICTION_PHI))},
+    "stick": {"joint_static_friction": (1.0, 1.0, 0.8, 0.8, 0.5, 0.3, 0.3), "joint_viscous_friction": 0.3},
+}
+"""``--friction on`` of both arms (RobotSpec fields), by ``--friction-model``:
+
+* ``identified`` (default): the joint friction measured on the thesis' robot (:data:`PANDA_FRICTION_PHI`),
+  linearised at rest: viscous, 0.7-2.0 N m s/rad per joint, no static friction (the identification, from
+  motion, shows no breakaway torque). At the joint speeds of this task (measured: <= 0.14 rad/s) the slope
+  stays within 20 % of the sigmoid.
+* ``stick``: static friction as a stick constraint, (1.0, 1.0, 0.8, 0.8, 0.5, 0.3, 0.3) N m (0.3-0.75 % of
+  the iiwa 14's torque limits; 1.1-3.7 times the Panda's identified Coulomb level phi_1 / 2),
+  plus 0.3 N m s/rad viscous: the thesis' own explanation of C's failure, static joint friction, taken
+  literally. Both chosen before any result, neither fitted to one."""
+
+FRICTION = FRICTION_MODELS["stick"]
+"""The ``stick`` model (:data:`FRICTION_MODELS`); a number ``friction`` of :func:`arm_specs` scales it."""
 
 SUCCESS = {"radial": 0.002, "speed": 0.005, "settle": 0.3, "max_force": 50.0, "tilt_margin_deg": 5.0}
 """Success and failure thresholds: radial error m, settled speed m/s held for ``settle`` s, peak |F| N, the
@@ -194,20 +237,26 @@ def start_offsets(n, seed):
     return [tuple(float(v) for v in rng.uniform(-LATERAL_OFFSET, LATERAL_OFFSET, 2)) for _ in range(n)]
 
 
-def friction_options(scale=1.0):
-    """:data:`FRICTION` times ``scale`` (RobotSpec fields)."""
+def friction_options(scale=1.0, model="stick"):
+    """:data:`FRICTION_MODELS` ``[model]`` times ``scale`` (RobotSpec fields)."""
+    if model not in FRICTION_MODELS:
+        raise ValueError(f"--friction-model: unknown model {model!r}; expected one of {', '.join(FRICTION_MODELS)}")
     return {k: (tuple(scale * v for v in val) if isinstance(val, tuple) else scale * val)
-            for k, val in FRICTION.items()}
+            for k, val in FRICTION_MODELS[model].items()}
 
 
 def arm_specs(spec, friction=False):
     """The two arms' :class:`RobotSpec` in world ``spec`` (base, rest posture, tool mass, joint friction:
-    False, True = :data:`FRICTION`, or a number = :data:`FRICTION` times it)."""
+    False, True = the ``stick`` model, a model name of :data:`FRICTION_MODELS`, or a number = the ``stick``
+    model times it)."""
     from lmc_sim_bridge.physics import RobotSpec  # PyBullet: loaded when a trial runs, not for `lmc --help`
 
     g = spec.geometry
-    scale = float(friction) if not isinstance(friction, bool) else (1.0 if friction else 0.0)
-    extra = friction_options(scale) if scale > 0 else {}
+    if isinstance(friction, str):
+        extra = friction_options(1.0, friction)
+    else:
+        scale = float(friction) if not isinstance(friction, bool) else (1.0 if friction else 0.0)
+        extra = friction_options(scale) if scale > 0 else {}
     return [RobotSpec(namespace=arm, tool_mass=g["peg_mass"] if arm == MASTER else g["bore_mass"],
                       **spec.arms[arm].robot_options(), **extra) for arm in ARMS]
 
@@ -232,7 +281,7 @@ def arms_touch(world, master, slave):
 
 
 def run_dual_trial(policies, theta_deg, offset, *, friction=False, max_time=MAX_TIME, steps_per_command=2,
-                   path_every=25, contact_every=10):
+                   path_every=25, contact_every=10, probe=None, world_params=None):
     """One dual-arm trial in lockstep, in process.
 
     Parameters
@@ -243,17 +292,27 @@ def run_dual_trial(policies, theta_deg, offset, *, friction=False, max_time=MAX_
         Start tilt of the master about :data:`TILT_AXIS`, deg.
     offset : (float, float)
         The tip's start offset along world y and z, m.
-    friction : bool
-        Joint friction (:data:`FRICTION`) on both arms.
+    friction : bool, str or float
+        Joint friction of both arms (:func:`arm_specs`): False, True (``stick``), a model of
+        :data:`FRICTION_MODELS`, or a scale of the ``stick`` model.
     max_time : float
         Sim seconds before a ``timeout``.
+    probe : callable, optional
+        ``probe(t, master, slave)`` after the commands of every control cycle (the robots'
+        :class:`~lmc_sim_bridge.physics.Robot`), e.g. :class:`FrictionProbe`; it must not change the world.
+    world_params : dict, optional
+        Parameters of the ``dual_arm`` world (:func:`lmc_sim_bridge.worlds.dual_arm.make_dual_arm`), e.g.
+        ``{"peg_end": "flat"}``.
 
     Returns
     -------
     dict
         ``success``, ``time`` (s from the master's start to the start of the settled insertion, or of the end),
         ``joint_dist`` / ``weighted_joint_dist`` / ``max_joint_dist`` (``{"master": rad, "slave": rad}``),
-        ``failure`` (None, ``jam``, ``rotation`` or ``timeout``), ``reason`` (why, in words), ``peak_force``
+        ``time_inserted`` (s to the first cycle with the tip at ``goal_depth`` and < 2 mm off the axis, None
+        if never) and ``joint_dist_inserted`` (``joint_dist`` up to then: before the bottomed peg pushes the
+        slave back), ``failure`` (None, ``jam``, ``rotation`` or ``timeout``), ``reason`` (why, in words),
+        ``peak_force``
         (N per arm), ``max_tilt_deg`` and, every ``path_every`` cycles, ``path`` (``t``, master and slave TCP
         positions, relative tilt deg).
     """
@@ -261,7 +320,7 @@ def run_dual_trial(policies, theta_deg, offset, *, friction=False, max_time=MAX_
     from lmc_sim_bridge.physics import World
     from lmc_sim_bridge.sim_core import SimCore
 
-    spec = get_world("dual_arm")
+    spec = get_world("dual_arm", **(world_params or {}))
     g = spec.geometry
     theta = math.radians(theta_deg)
     with World(spec, robots=arm_specs(spec, friction)) as world:
@@ -284,7 +343,7 @@ def run_dual_trial(policies, theta_deg, offset, *, friction=False, max_time=MAX_
         path, k = [], 0
         ok_since, failure, reason, end_t, max_tilt = None, None, None, None, 0.0
         limit_tilt = theta_deg + SUCCESS["tilt_margin_deg"]
-        done_since = None
+        done_since, inserted_t = None, None
         while True:
             sm, ss = master.state(), slave.state()
             t = world.t
@@ -298,7 +357,10 @@ def run_dual_trial(policies, theta_deg, offset, *, friction=False, max_time=MAX_
                              *[round(float(v), 5) for v in ss.position_world], round(tilt, 3)])
             settled = (np.linalg.norm(sm.linear_velocity_world) < SUCCESS["speed"]
                        and np.linalg.norm(ss.linear_velocity_world) < SUCCESS["speed"])
-            if depth >= g["goal_depth"] and radial < SUCCESS["radial"] and settled:
+            inside = depth >= g["goal_depth"] and radial < SUCCESS["radial"]
+            if inside and inserted_t is None:
+                inserted_t = t
+            if inside and settled:
                 ok_since = t if ok_since is None else ok_since
             else:
                 ok_since = None
@@ -323,6 +385,8 @@ def run_dual_trial(policies, theta_deg, offset, *, friction=False, max_time=MAX_
             for arm, robot, s in ((MASTER, master, sm), (SLAVE, slave, ss)):
                 feed_state(cores[arm], s, t)
                 lock.command(robot.index, cores[arm].step(t), None if stop else lock.last_pub_ns)
+            if probe is not None:
+                probe(t - t0, master, slave)
             if stop:
                 break
             k += 1
@@ -333,12 +397,92 @@ def run_dual_trial(policies, theta_deg, offset, *, friction=False, max_time=MAX_
         # the joint path up to the success (the settling window is not part of the motion)
         n_keep = max(2, int(round((t_end - t0) / (world.dt * steps_per_command))) + 1)
         dists = {arm: joint_distances(np.asarray(q_path[arm][:n_keep]), weights[arm]) for arm in ARMS}
+        # the same up to the first cycle at goal depth (before the bottomed pair pushes the slave back)
+        n_in = n_keep if inserted_t is None else \
+            max(2, int(round((inserted_t - t0) / (world.dt * steps_per_command))) + 1)
+        dist_in = {arm: joint_distances(np.asarray(q_path[arm][:n_in]), weights[arm])["joint_dist"] for arm in ARMS}
         return {"success": end_t is not None and failure is None, "time": round(float(t_end - t0), 4),
+                "time_inserted": None if inserted_t is None else round(float(inserted_t - t0), 4),
+                "joint_dist_inserted": {a: round(dist_in[a], 5) for a in ARMS},
                 "joint_dist": {a: round(dists[a]["joint_dist"], 5) for a in ARMS},
                 "weighted_joint_dist": {a: round(dists[a]["weighted_joint_dist"], 5) for a in ARMS},
                 "max_joint_dist": {a: round(dists[a]["max_joint_dist"], 5) for a in ARMS},
                 "failure": failure, "reason": reason or "inserted", "peak_force": peak,
                 "max_tilt_deg": round(max_tilt, 3), "path": path}
+
+
+def contact_joint_torques(jac_linear, jac_angular, force, torque):
+    """The joint torques a contact wrench at the TCP exerts: ``J^T w``.
+
+    Parameters
+    ----------
+    jac_linear, jac_angular : array, shape (3, n)
+        The TCP's world-frame Jacobian rows, m/rad and 1.
+    force, torque : array, shape (3,)
+        Environment -> tool at the TCP, world frame, N and N m.
+
+    Returns
+    -------
+    array, shape (n,)
+        N m per joint.
+    """
+    return np.asarray(jac_linear, float).T @ np.asarray(force, float) + \
+        np.asarray(jac_angular, float).T @ np.asarray(torque, float)
+
+
+class FrictionProbe:
+    """Records, every ``every`` control cycles of :func:`run_dual_trial`, each arm's joint velocities and the
+    joint torques of its contact wrench (:func:`contact_joint_torques`), to see which joints stick."""
+
+    def __init__(self, every=5):
+        self.every, self._k = int(every), 0
+        self.t, self.qdot, self.tau_contact = [], {MASTER: [], SLAVE: []}, {MASTER: [], SLAVE: []}
+        self.force = {MASTER: [], SLAVE: []}
+
+    def __call__(self, t, master, slave):
+        self._k += 1
+        if (self._k - 1) % self.every:
+            return
+        self.t.append(t)
+        for arm, robot in ((MASTER, master), (SLAVE, slave)):
+            s = robot.state()
+            self.qdot[arm].append(np.asarray(s.qdot, float))
+            J = robot.jacobian()
+            self.tau_contact[arm].append(contact_joint_torques(J[:3], J[3:], s.force_world, s.torque_world))
+            self.force[arm].append(float(np.linalg.norm(s.force_world)))
+
+
+def sticking_summary(probe, static_friction, still=1e-3, in_contact=0.5):
+    """Per arm and joint, over the cycles in contact: how often the joint stood still and the largest joint
+    torque the contact exerted on it, beside its static friction.
+
+    Parameters
+    ----------
+    probe : FrictionProbe
+    static_friction : array, shape (7,)
+        N m per joint (0 = none).
+    still : float
+        rad/s below which a joint counts as standing still.
+    in_contact : float
+        N of |F| at the arm's sensor from which a cycle counts as in contact.
+
+    Returns
+    -------
+    dict
+        ``{arm: {"contact_cycles": n, "still_fraction": [7], "max_contact_torque": [7] (N m),
+        "static_friction": [7] (N m)}}``.
+    """
+    out = {}
+    for arm in ARMS:
+        f = np.asarray(probe.force[arm])
+        mask = f > in_contact
+        qd = np.abs(np.asarray(probe.qdot[arm]).reshape(-1, 7))[mask]
+        tau = np.abs(np.asarray(probe.tau_contact[arm]).reshape(-1, 7))[mask]
+        out[arm] = {"contact_cycles": int(mask.sum()),
+                    "still_fraction": [round(float(v), 3) for v in (qd < still).mean(axis=0)] if len(qd) else None,
+                    "max_contact_torque": [round(float(v), 3) for v in tau.max(axis=0)] if len(tau) else None,
+                    "static_friction": [round(float(v), 3) for v in np.asarray(static_friction, float)]}
+    return out
 
 
 # ------------------------------------------------------------------------------------------- learning
@@ -419,7 +563,7 @@ def _job(args):
 
 def bench_dual_arm(configs=CONFIG_NAMES, angles=(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20), trials=10,
                    friction=True, seed=0, workers=1, say=print, policies=None, max_time=MAX_TIME,
-                   all_angles=False, extra_friction_off=()):
+                   all_angles=False, extra_friction_off=(), on_angle=None, execution=None):
     """Every configuration at every start tilt, ``trials`` seeded lateral offsets each (the same for all).
 
     Parameters
@@ -428,6 +572,8 @@ def bench_dual_arm(configs=CONFIG_NAMES, angles=(0, 2, 4, 6, 8, 10, 12, 14, 16, 
         Names of :data:`CONFIGS`, or of ``policies``.
     angles : sequence of float
         Start tilts, deg, ascending.
+    friction : bool or str
+        Joint friction of both arms: False, True (``stick``) or a model of :data:`FRICTION_MODELS`.
     policies : dict, optional
         ``{name: two-arm policy}`` for names not in :data:`CONFIGS` (the learned ones).
     all_angles : bool
@@ -435,28 +581,41 @@ def bench_dual_arm(configs=CONFIG_NAMES, angles=(0, 2, 4, 6, 8, 10, 12, 14, 16, 
         known then).
     extra_friction_off : sequence of str
         Configurations also run without joint friction (reported as ``<name>_friction_off``).
+    execution : dict, optional
+        Execution settings given to every phase of every policy (e.g. ``{"stall_time": 10.0}``).
+    on_angle : callable, optional
+        ``on_angle(result)`` after every angle with the result so far (``partial_up_to_deg`` = that angle),
+        e.g. to write it (a long sweep cut short keeps its finished angles).
 
     Returns
     -------
     dict
-        ``{"configs": {name: {"theta_max_deg", "cells": [{"theta_deg", "trials", "successes", "results":
-        [...]}]}}, "friction": "on"|"off"}`` and, with a leading underscore (left out of the JSON), the paths
-        of the first trial at 8 deg per configuration (``_paths``) and each result's reason (``_reasons``).
+        ``{"configs": {name: {"theta_max_deg", "stopped_after_deg", "cells": [{"theta_deg", "trials",
+        "successes", "results": [...]}]}}, "friction": "on"|"off"}`` (``stopped_after_deg``: the angle after
+        which the sweep stopped, None when it ran every angle) and, with a leading underscore (left out of the
+        JSON), the paths of the first trial at 8 deg per configuration (``_paths``) and each result's reason
+        (``_reasons``).
     """
     from lmc.bench.trials import run_jobs
 
     policies = dict(policies or {})
+
+    def policy(name):
+        pol = copy.deepcopy(policies[name]) if name in policies else config_policy(name, max_time=max_time)
+        for ph in pol["phases"]:
+            ph["execution"] = {**(ph.get("execution") or {}), **(execution or {})}
+        return split_policy(validate_policy(pol))
+
     runs = []  # (label, split policies, friction)
     for name in configs:
-        pol = policies[name] if name in policies else config_policy(name, max_time=max_time)
-        runs.append((name, split_policy(pol), friction))
+        runs.append((name, policy(name), friction))
     for name in extra_friction_off:
-        pol = policies[name] if name in policies else config_policy(name, max_time=max_time)
-        runs.append((f"{name}_friction_off", split_policy(pol), False))
+        runs.append((f"{name}_friction_off", policy(name), False))
     offsets = start_offsets(trials, seed)
     cells = {label: [] for label, _, _ in runs}
     active = {label for label, _, _ in runs}
     paths, reasons = {}, {}
+    stopped = {}  # label -> the angle of its first cell below 9/10, after which it ran no larger angle
     t0 = time.perf_counter()
     for theta in sorted(float(a) for a in angles):
         jobs = [((label, theta, i), pols, off, fr, max_time) for label, pols, fr in runs if label in active
@@ -472,15 +631,28 @@ def bench_dual_arm(configs=CONFIG_NAMES, angles=(0, 2, 4, 6, 8, 10, 12, 14, 16, 
             if abs(theta - 8.0) < 1e-9:
                 paths[label] = res[0]["path"]
             reasons[(label, theta)] = [r["reason"] for r in res]
-            keep = ("success", "time", "joint_dist", "weighted_joint_dist", "max_joint_dist", "failure")
+            keep = ("success", "time", "joint_dist", "weighted_joint_dist", "max_joint_dist", "failure",
+                    "time_inserted", "joint_dist_inserted")
             cell = {"theta_deg": theta, "trials": len(res), "successes": int(sum(r["success"] for r in res)),
                     "results": [{k: r[k] for k in keep} for r in res]}
             cells[label].append(cell)
             if not all_angles and cell["successes"] < 0.9 * cell["trials"] - 1e-9:
                 active.discard(label)
-    result = {"configs": {label: {"theta_max_deg": theta_max(c), "cells": c} for label, c in cells.items()},
-              "friction": "on" if friction else "off"}
-    result["_paths"], result["_reasons"] = paths, reasons
+                stopped[label] = theta
+        if on_angle is not None:
+            on_angle(_sweep_result(cells, stopped, friction, paths, reasons, t0, up_to=theta))
+    return _sweep_result(cells, stopped, friction, paths, reasons, t0)
+
+
+def _sweep_result(cells, stopped, friction, paths, reasons, t0, up_to=None):
+    """The result dict of :func:`bench_dual_arm` (``up_to``: the last angle done, for a partial result)."""
+    result = {"configs": {label: {"theta_max_deg": theta_max(c), "stopped_after_deg": stopped.get(label),
+                                  "cells": list(c)} for label, c in cells.items()},
+              "friction": "on" if friction else "off",
+              "friction_model": (friction if isinstance(friction, str) else "stick") if friction else None}
+    if up_to is not None:
+        result["partial_up_to_deg"] = up_to
+    result["_paths"], result["_reasons"] = dict(paths), dict(reasons)
     result["_wall_time"] = round(time.perf_counter() - t0, 1)
     return result
 
@@ -492,10 +664,11 @@ def cell_summary(cell):
     def med(f):
         return round(float(np.median([f(r) for r in ok])), 4) if ok else None
     out = rate_with_ci(cell["successes"], cell["trials"])
-    out.update({"time": med(lambda r: r["time"])})
-    for key in ("joint_dist", "weighted_joint_dist", "max_joint_dist"):
+    out.update({"time": med(lambda r: r["time"]), "time_inserted": med(lambda r: r.get("time_inserted"))
+                if all(r.get("time_inserted") is not None for r in ok) else None})
+    for key in ("joint_dist", "weighted_joint_dist", "max_joint_dist", "joint_dist_inserted"):
         for arm in ARMS:
-            out[f"{key}_{arm}"] = med(lambda r, k=key, a=arm: r[k][a])
+            out[f"{key}_{arm}"] = med(lambda r, k=key, a=arm: r[k][a]) if all(key in r for r in ok) else None
     fails = [r["failure"] for r in cell["results"] if not r["success"]]
     out["failures"] = {f: fails.count(f) for f in sorted(set(fails))}
     return out
@@ -504,7 +677,8 @@ def cell_summary(cell):
 def format_table(result):
     """Table 7.1 (theta_max per configuration, the thesis' beside it) and Table 7.2 (8 deg: time and joint
     distance per arm) as text."""
-    lines = [f"joint friction {result['friction']}", "",
+    model = result.get("friction_model")
+    lines = [f"joint friction {result['friction']}" + (f" ({model})" if model else ""), "",
              "config  theta_max  thesis  | per theta: successes/trials (failures)"]
     for name, c in result["configs"].items():
         tm = c["theta_max_deg"]
@@ -524,7 +698,8 @@ def format_table(result):
         s = cell_summary(cell)
         thesis = THESIS_AT_8.get(name)
         tt = f"  thesis {thesis['time']} s, {thesis['master']} / {thesis['slave'] or '-'}" if thesis else ""
-        lines.append(f"{name:<7} t {s['time']} s  JD {s['joint_dist_master']} / {s['joint_dist_slave']}  "
+        lines.append(f"{name:<7} t {s['time']} s (inserted {s['time_inserted']} s)  "
+                     f"JD {s['joint_dist_master']} / {s['joint_dist_slave']}  "
                      f"(w {s['weighted_joint_dist_master']} / {s['weighted_joint_dist_slave']}; max "
                      f"{s['max_joint_dist_master']} / {s['max_joint_dist_slave']})  "
                      f"{s['success_rate']} [{s['ci95'][0]}, {s['ci95'][1]}]{tt}")
@@ -533,7 +708,8 @@ def format_table(result):
 
 def ratios_at_8(result):
     """t_B / t_E, t_D / t_E and JD_E / JD_B (master) at 8 deg from the medians, beside the thesis' (5.3, 2.6,
-    0.41); None where a configuration has no success there."""
+    0.41), and the time ratios to the first cycle at goal depth (``inserted``); None where a configuration has
+    no success there."""
     med = {}
     for name in ("B", "D", "E"):
         c = result["configs"].get(name)
@@ -546,7 +722,9 @@ def ratios_at_8(result):
     return {"t_B/t_E": ratio(get("B", "time"), get("E", "time")), "thesis t_B/t_E": 5.3,
             "t_D/t_E": ratio(get("D", "time"), get("E", "time")), "thesis t_D/t_E": 2.6,
             "JD_E/JD_B": ratio(get("E", "joint_dist_master"), get("B", "joint_dist_master")),
-            "thesis JD_E/JD_B": 0.41}
+            "thesis JD_E/JD_B": 0.41,
+            "inserted t_B/t_E": ratio(get("B", "time_inserted"), get("E", "time_inserted")),
+            "inserted t_D/t_E": ratio(get("D", "time_inserted"), get("E", "time_inserted"))}
 
 
 def plot_result(result, path):
@@ -569,7 +747,8 @@ def plot_result(result, path):
     ax.set_xlabel("start tilt theta (deg)")
     ax.set_ylabel("success rate (95% Wilson)")
     ax.set_ylim(-0.05, 1.05)
-    ax.set_title(f"success per start tilt (joint friction {result['friction']})")
+    model = result.get("friction_model")
+    ax.set_title(f"success per start tilt (joint friction {result['friction']}" + (f", {model})" if model else ")"))
     ax.legend(fontsize=8, ncol=2)
     lat, ins = np.asarray(LATERAL_AXIS), np.asarray(INSERTION_AXIS)
     for name, trace in result.get("_paths", {}).items():
@@ -586,6 +765,9 @@ def plot_result(result, path):
     if result.get("_paths"):
         axes[1].legend(fontsize=8)
         axes[2].legend(fontsize=8)
+    else:
+        for ax in axes[1:]:
+            ax.text(0.5, 0.5, "no trial at 8 deg in this run", ha="center", va="center", transform=ax.transAxes)
     axes[2].set_xlabel("time (s)")
     axes[2].set_ylabel("relative tilt peg / bore (deg)")
     axes[2].set_title("8 deg: tilt over time")
@@ -626,6 +808,9 @@ def add_parser(bench_subparsers):
     c.add_argument("--angles", default="0,2,4,6,8,10,12,14,16,18,20", help="start tilts, deg (comma-separated)")
     c.add_argument("--trials", type=int, default=10, help="seeded lateral offsets per angle (default 10)")
     c.add_argument("--friction", choices=("on", "off"), default="on", help="joint friction of both arms")
+    c.add_argument("--friction-model", choices=tuple(FRICTION_MODELS), default="identified",
+                   help="with --friction on: 'identified' (the thesis robot's measured joint friction, viscous "
+                        "near rest) or 'stick' (static friction as a stick constraint); default identified")
     c.add_argument("--friction-off-too", default="", metavar="CONFIGS",
                    help="these configurations also without joint friction (e.g. C)")
     c.add_argument("--policy", default=None, metavar="POLICY.yaml",
@@ -638,6 +823,8 @@ def add_parser(bench_subparsers):
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--workers", type=int, default=1, help="parallel trials (default 1)")
     c.add_argument("--max-time", type=float, default=MAX_TIME, help=f"sim seconds per trial (default {MAX_TIME:g})")
+    c.add_argument("--stall-time", type=float, default=None, metavar="S",
+                   help="the executors' stall rule lasts S s (default: the executor's, 0.5 s)")
     add_json_option(c, "the results")
     c.add_argument("--plot", default=None, metavar="FILE.png", help="success per angle and the 8 deg paths")
     c.set_defaults(func=_cmd)
@@ -665,6 +852,8 @@ def _cmd(a):
             raise ValueError(f"{flag}: expected at least {lo}, got {v}")
     if not (0 < a.max_time <= 600):
         raise ValueError(f"--max-time: expected sim seconds in (0, 600], got {a.max_time}")
+    if a.stall_time is not None and not (0 < a.stall_time <= 600):
+        raise ValueError(f"--stall-time: expected seconds in (0, 600], got {a.stall_time}")
     out = human_stream(a.json)
     say = (lambda s: print(s, file=out, flush=True))
     policies = {}
@@ -678,9 +867,17 @@ def _cmd(a):
         learned, report = learn_transfer(seed=a.seed, say=say)
         policies.update(learned)
         configs.extend(learned)
-    res = bench_dual_arm(configs, angles, a.trials, friction=a.friction == "on", seed=a.seed, workers=a.workers,
+    friction = a.friction_model if a.friction == "on" else False
+    partial = None
+    if a.json and a.json != STDOUT:
+        def partial(res_so_far):
+            write_json({**res_so_far, **({"learning": report} if report is not None else {})}, a.json)
+    res = bench_dual_arm(configs, angles, a.trials, friction=friction, seed=a.seed, workers=a.workers,
                          say=say, policies=policies, max_time=a.max_time, all_angles=a.all_angles,
-                         extra_friction_off=off)
+                         extra_friction_off=off, on_angle=partial,
+                         execution=None if a.stall_time is None else {"stall_time": a.stall_time})
+    if a.stall_time is not None:
+        res["stall_time"] = a.stall_time
     if report is not None:
         res["learning"] = report
     res["ratios_at_8"] = ratios_at_8(res)

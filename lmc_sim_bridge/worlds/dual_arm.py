@@ -172,17 +172,21 @@ def tilted_master_quat(theta_rad):
 @records_params
 def make_dual_arm(mu=0.2, distance=1.4, height=0.55, peg_radius=0.0165, peg_length=0.080, clearance=0.00025,
                   depth=0.035, chamfer=0.002, stem=0.02, wall=0.008, n_segments=24, gap=0.01,
-                  goal_depth=0.030, peg_mass=0.6, bore_mass=0.8):
+                  goal_depth=0.030, peg_mass=0.6, bore_mass=0.8, peg_end="round"):
     """Two iiwas facing each other across ``distance`` (m), horizontal insertion at ``height`` (m).
 
     The master holds a capsule peg (``peg_radius``, ``peg_length``, TCP at the rounded tip), the slave a
     bore part (radius ``peg_radius + clearance``, ``depth`` deep, 45 deg ``chamfer``, ``wall`` thick on a
     ``stem`` from the flange; :func:`bore_boxes`) whose TCP is the mouth's centre, at the world origin
     raised to ``height``. The master's TCP starts ``gap`` (m) in front of the mouth on the bore axis.
-    ``mu``: the peg-bore friction. Success (:func:`insertion_error`): the tip more than ``goal_depth``
+    ``mu``: the peg-bore friction. ``peg_end``: ``round`` (a capsule: its hemispherical nose of the peg's
+    radius guides it in like a large chamfer) or ``flat`` (a plain cylinder, TCP at the end face's centre:
+    only the bore's chamfer guides it). Success (:func:`insertion_error`): the tip more than ``goal_depth``
     inside, less than 2 mm off the bore axis."""
+    if peg_end not in ("round", "flat"):
+        raise ValueError(f"peg_end: expected 'round' or 'flat', got {peg_end!r}")
     r_in = peg_radius + clearance
-    peg = ToolSpec(kind="peg", tcp_offset=peg_length, radius=peg_radius)
+    peg = ToolSpec(kind="peg" if peg_end == "round" else "flat_peg", tcp_offset=peg_length, radius=peg_radius)
     bore = BoreToolSpec(tcp_offset=stem + depth, radius=r_in + wall, friction=mu, bore_radius=r_in, depth=depth,
                         chamfer=chamfer, boxes=bore_boxes(r_in, depth, chamfer, stem, wall, n_segments))
     mouth = (0.0, 0.0, height)
