@@ -8,7 +8,9 @@ Run: ``python benchmarks/bench_dds.py [--seconds S] [--json PATH]``; prints one 
    ``ft_wrench`` with a ``wrench_command`` (zero wrench) and the sim node advances 2 ms per command; loop
    rate and p50/p99 round trip (from the command sent to the next ``ft_wrench``).
 3. ``bare_ping_pong`` (SingleThreadedExecutor on both sides) and ``events_ping_pong`` (EventsExecutor on
-   both sides): a WrenchStamped bounced between this process and another, the floor rclpy sets for (2).
+   both sides): a WrenchStamped bounced between this process and another, the floor rclpy sets for (2);
+   ``lockstep_bound``: the rate (2) could reach by a serial model, the ping-pong's period plus the sim node's
+   extra CPU per loop (:func:`lockstep_bound`).
 4. ``executor_realtime``: a sim node in real time and an executor node running a policy at ``rate`` 500 and
    1000 Hz; the period between consecutive ``wrench_command`` stamps (the executor's timer ticks as it ran
    them), its mean / p99 / max, and the gaps over 3 ms per 10 s; ``arrival_period_*``: the same from the
@@ -244,6 +246,27 @@ def executor_realtime(rate, seconds, ex, node, with_sim=True, priority=0):
             "realtime_priority": int(priority)}
 
 
+def lockstep_bound(loop, pp):
+    """A serial model of the lockstep loop: the EventsExecutor ping-pong's period (one message each way,
+    nothing done) plus the sim node's CPU per loop beyond the ping-pong peer's (the physics steps and the
+    further messages, which no DDS delivery can overlap: the next state needs the command).
+
+    Parameters
+    ----------
+    loop, pp : dict
+        ``lockstep_sim_loop`` and ``events_ping_pong`` of the same run (``loops_per_s``,
+        ``peer_cpu_ms_per_loop``).
+
+    Returns
+    -------
+    dict
+        ``sim_work_ms_per_loop`` (ms), ``loops_per_s`` (the model's rate) and ``measured_vs_model``.
+    """
+    extra = max(0.0, loop["peer_cpu_ms_per_loop"] - pp["peer_cpu_ms_per_loop"])
+    rate = 1e3 / (1e3 / pp["loops_per_s"] + extra)
+    return {"sim_work_ms_per_loop": extra, "loops_per_s": rate, "measured_vs_model": loop["loops_per_s"] / rate}
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=8.0, help="s per measured figure (default 8)")
@@ -309,6 +332,7 @@ def main():
             loops = results["lockstep_sim_loop"]["loops_per_s"]
             results["lockstep_loop_vs_ping_pong"] = loops / results["bare_ping_pong"]["loops_per_s"]
             results["lockstep_loop_vs_events_ping_pong"] = loops / results["events_ping_pong"]["loops_per_s"]
+            results["lockstep_bound"] = lockstep_bound(results["lockstep_sim_loop"], results["events_ping_pong"])
 
     if "executor" not in skip:  # 4. executor node at 500 Hz and 1 kHz against a real-time sim node
         results["executor_realtime"] = {str(r): executor_realtime(r, a.seconds, ex, node,

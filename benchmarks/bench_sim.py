@@ -5,7 +5,10 @@ factor and the ratio to the raw rate, for control at 1 kHz and at 500 Hz (torque
 steps). Raw is the same motion without the control: the torques a controlled run applied, replayed step by
 step into a fresh world (it ends where the controlled run did), timed in turn with World.step;
 ``raw_step_constant_torque`` holds the first torques instead, and that arm leaves the plate. Then the
-in-process teacher demo rate and the peg_hole effective clearance. CPU time (``time.process_time``) is
+in-process teacher demo rate and the peg_hole effective clearance. ``query_floor_control_*`` is the replay
+plus the PyBullet queries World.step makes, with no Python work: the ceiling of World.step's ratio to raw
+in this interpreter; ``teacher_demo.real_time_factor_ceiling`` the demo's with its world built and its steps
+at that rate. CPU time (``time.process_time``) is
 reported next to wall time because the machine may be shared; ``--json`` writes the same figures (and
 ``os.getloadavg()`` at the start and the end) to a file.
 """
@@ -87,6 +90,45 @@ def bench_raw(taus, p_end, control_period=1):
     w.close()
     n = len(taus)
     return n / wall, n / cpu
+
+
+def bench_query_floor(taus, control_period=1):
+    """The replay of :func:`bench_raw` plus the PyBullet queries World.step makes per control step (joint
+    states with the F/T joint, the tool link's state, the Jacobian, gravity + Coriolis, the mass matrix every
+    ``null_refresh`` steps), their answers unused: the rate World.step would reach with no Python work at
+    all, the ceiling of its ratio to raw."""
+    w, r = _sliding_world(control_period)
+    set_torques, step = _bound_calls(w, r)
+    mass_matrix = functools.partial(pybullet.calculateMassMatrix, r.body, physicsClientId=w.client._client)
+    q, zeros, local, every = list(r._q), r._zeros7, r._tcp_local, w.null_refresh
+    t0, c0 = time.perf_counter(), time.process_time()
+    for k, tau in enumerate(taus):
+        set_torques(forces=tau)
+        step()
+        if k % control_period == 0:
+            r._getJointStates()
+            r._getLinkState()
+            r._calculateJacobian(local, q, zeros, zeros)
+            r._calculateInverseDynamics(q, zeros, zeros)
+            if k % (every * control_period) == 0:
+                mass_matrix(q)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    w.close()
+    n = len(taus)
+    return n / wall, n / cpu
+
+
+def world_setup_s(repeat=3):
+    """s to build the valley world and reset the arm to a start pose (the IK): what every in-process demo
+    pays before its first step (best of ``repeat``)."""
+    best = math.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        w = World("valley")
+        w.robots[0].reset(_on_plate(w), TOOL_DOWN)
+        best = min(best, time.perf_counter() - t0)
+        w.close()
+    return best
 
 
 def bench_raw_constant(steps):
@@ -171,10 +213,11 @@ def main():
     for cp in (1, 2):
         taus, p_end = controlled_torques(args.steps, cp)
         runs = []
-        for _ in range(args.repeat):  # raw and World.step in turn: a drift of the machine hits both alike
-            runs.append(bench_raw(taus, p_end, cp) + bench_world(args.steps, cp))
+        for _ in range(args.repeat):  # raw, World.step and the floor in turn: a drift hits all alike
+            runs.append(bench_raw(taus, p_end, cp) + bench_world(args.steps, cp) + bench_query_floor(taus, cp))
         raw_wall, raw_cpu, sw, sc = best([run[:4] for run in runs])
-        moved, F = runs[-1][4:]
+        moved, F = runs[-1][4:6]
+        fw, fc = best([run[6:] for run in runs])
         if cp == 1:
             out["raw_step"] = {"steps_per_s_wall": raw_wall, "steps_per_s_cpu": raw_cpu}
         print(f"control every {cp} ms: raw (the same torques replayed) {raw_wall:8.0f} steps/s wall; "
@@ -185,11 +228,21 @@ def main():
                                              "real_time_factor": sw / 1000, "ratio_to_raw": sw / raw_wall,
                                              "ratio_to_raw_cpu": sc / raw_cpu, "slid_m": moved, "force_n": F,
                                              "raw_steps_per_s_wall": raw_wall, "raw_steps_per_s_cpu": raw_cpu}
+        print(f"control every {cp} ms: raw + the queries alone (no Python work) {fw:8.0f} steps/s wall "
+              f"({100 * fw / raw_wall:4.0f} % of raw): the ceiling of World.step's ratio")
+        out[f"query_floor_control_{cp}ms"] = {"steps_per_s_wall": fw, "steps_per_s_cpu": fc,
+                                              "ratio_to_raw": fw / raw_wall, "ratio_to_raw_cpu": fc / raw_cpu}
     dur, wall, cpu = bench_demo()
     print(f"valley demo in-process (teacher at 500 Hz): {dur:.2f} s sim in {wall:.2f} s wall "
           f"({dur / wall:.1f}x), {cpu:.2f} s cpu ({dur / cpu:.1f}x)")
+    setup = world_setup_s()
+    floor = out["query_floor_control_1ms"]["steps_per_s_wall"]
+    ceiling = dur / (setup + dur * 1000 / floor)  # a fresh world, then the demo's steps at the floor's rate
+    print(f"  of which building the world and the start pose (IK) {setup:.3f} s; with the steps at the "
+          f"query floor the demo would run at most {ceiling:.1f}x")
     out["teacher_demo"] = {"sim_s": dur, "wall_s": wall, "cpu_s": cpu, "real_time_factor": dur / wall,
-                           "real_time_factor_cpu": dur / cpu}
+                           "real_time_factor_cpu": dur / cpu, "world_setup_s": setup,
+                           "real_time_factor_ceiling": ceiling}
     half, geo = measure_clearance()
     print(f"peg_hole effective clearance (radial, per direction): mean {1e3 * half.mean():.3f} mm, "
           f"min {1e3 * half.min():.3f}, max {1e3 * half.max():.3f} (geometric {1e3 * geo:.3f} mm)")

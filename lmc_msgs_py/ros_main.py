@@ -49,6 +49,27 @@ SPIN_TIMEOUT = 0.01
 """s one ``spin_once`` waits at most: the longest a signal waits for the node to act on it when idle."""
 
 
+def bytes_publish(publisher):
+    """The fastest ``publish(data: bytes)`` rclpy offers for ``publisher``, for a hot path of serialized
+    messages (:mod:`lmc_msgs_py.cdr`).
+
+    ``Publisher.publish`` wraps the C publisher's ``publish_raw`` in the handle's context manager and two type
+    checks: 4.9 against 2.3 µs a call here (docs/PERFORMANCE.md). The context manager keeps the publisher from
+    being destroyed during the call; a node using this function publishes from one thread and stops it
+    before ``destroy_node``. Where an rclpy has no such attribute, ``publisher.publish`` itself.
+
+    Parameters
+    ----------
+    publisher : rclpy.publisher.Publisher
+
+    Returns
+    -------
+    callable (bytes) -> None
+    """
+    raw = getattr(getattr(publisher, "_Publisher__publisher", None), "publish_raw", None)
+    return raw if callable(raw) else publisher.publish
+
+
 EXECUTORS = ("single", "multi", "events")
 """The executor kinds :func:`make_executor` builds."""
 

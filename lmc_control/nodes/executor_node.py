@@ -41,7 +41,7 @@ from lmc_msgs_py import cdr, names
 from lmc_msgs_py.diagnostics import DiagnosticsPublisher, executor_entry
 from lmc_msgs_py.frames import frame_of_pose_topic
 from lmc_msgs_py.params import declare_from_table, from_rows, help_rows
-from lmc_msgs_py.ros_main import run_node
+from lmc_msgs_py.ros_main import bytes_publish, run_node
 
 _QOS_CMD = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
 _QOS_FB = {False: QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),  # real time: newest wins
@@ -108,6 +108,7 @@ class ExecutorNode(LifecycleNode):
         cls, topic = ((TwistStamped, names.TWIST_COMMAND) if self._velocity
                       else (WrenchStamped, names.WRENCH_COMMAND))
         self._pub = self.create_publisher(cls, topic, _QOS_CMD)
+        self._publish = bytes_publish(self._pub)  # every callback runs in the one spin thread
         qos = _QOS_FB[self.lockstep]
         self._enc = cdr.stamped_encoder(names.WORLD_FRAME, 6)  # a WrenchStamped or a TwistStamped
         # feedback comes in serialized (raw) and is read with lmc_msgs_py.cdr: no message objects per sample
@@ -213,7 +214,7 @@ class ExecutorNode(LifecycleNode):
     def _send(self, command, stamp):  # a wrench, or in velocity mode a twist; stamp s (None: now)
         ns = round((self._clock_s() if stamp is None else stamp) * 1e9)
         sec, nsec = divmod(ns, 1_000_000_000)
-        self._pub.publish(self._enc.encode(sec, nsec, [float(v) for v in command]))
+        self._publish(self._enc.encode(sec, nsec, [float(v) for v in command]))
 
     def _diag_check(self):
         """A fault, a stop or a hold goes to /diagnostics at once, not at the next status tick."""

@@ -30,7 +30,7 @@ from lmc_msgs_py import cdr, names
 from lmc_msgs_py.diagnostics import DiagnosticsPublisher, rate_entry
 from lmc_msgs_py.frames import FT_SENSOR, robot_frame
 from lmc_msgs_py.params import declare_from_table, from_rows, help_rows
-from lmc_msgs_py.ros_main import run_node
+from lmc_msgs_py.ros_main import bytes_publish, run_node
 from lmc_sim_bridge.physics import RobotSpec, World
 from lmc_sim_bridge.sensor_noise import parse_noise
 from lmc_sim_bridge.sim_core import (DEFAULT_FT_FRAME, SimCore, ft_sensor_frame, lockstep_indices,
@@ -161,10 +161,12 @@ class SimNode(Node):
             p["ft_sensor_offset"], ch.robot.tcp_offset) if sensor_frame else None) for ch in self.core.channels]
         self.clock_pub = self.create_publisher(Clock, names.CLOCK, 10)
         self.clock_enc = cdr.clock_encoder()
+        self._publish_clock = bytes_publish(self.clock_pub)
         # a world with a moving task object: its pose, ground truth for benchmarks and bags
         self.object_pub = (self.create_publisher(PoseStamped, names.OBJECT_POSE, reliable)
                            if world.moving_ids else None)
         self.object_enc = cdr.stamped_encoder(names.WORLD_FRAME, 7)
+        self._publish_object = None if self.object_pub is None else bytes_publish(self.object_pub)
         self.status_pub = self.create_publisher(String, names.SIM_STATUS, 10)
         self.create_service(Trigger, names.SRV_RESET, self.on_reset)
         self.create_timer(0.1, self.publish_status)
@@ -183,12 +185,12 @@ class SimNode(Node):
                                f"{'lockstep' if p['lockstep'] else 'real time'}")
 
     def publish_all(self, sec, nsec):
-        self.clock_pub.publish(self.clock_enc.encode(sec, nsec))
+        self._publish_clock(self.clock_enc.encode(sec, nsec))
         for port in self.ports:
             port.publish(sec, nsec)
-        if self.object_pub is not None:
+        if self._publish_object is not None:
             position, quat = self.core.world.object_pose()
-            self.object_pub.publish(self.object_enc.encode(sec, nsec, (*position, *quat)))  # plain floats
+            self._publish_object(self.object_enc.encode(sec, nsec, (*position, *quat)))  # plain floats
 
     def publish_status(self):
         self.status_pub.publish(String(data=json.dumps(self.core.status())))
@@ -234,6 +236,9 @@ class _RobotPort:
         self.twist_pub = node.create_publisher(TwistStamped, pre + names.TCP_TWIST, qos)
         self.ft_pub = node.create_publisher(WrenchStamped, pre + names.FT_WRENCH, qos)
         self.js_pub = node.create_publisher(JointState, pre + names.JOINT_STATES, qos)
+        # the physics thread publishes alone and is joined before the node is destroyed (SimCore.close)
+        self._pose, self._twist, self._ft, self._js = map(bytes_publish, (self.pose_pub, self.twist_pub,
+                                                                          self.ft_pub, self.js_pub))
         if channel.robot.velocity_mode:  # a velocity robot takes twists, a torque robot wrenches
             node.create_subscription(TwistStamped, pre + names.TWIST_COMMAND,
                                      lambda m: self.on_command(m, node.core.twist, "twist"), qos, raw=True)
@@ -252,6 +257,7 @@ class _RobotPort:
         if sensor is not None:
             self.sensor_pose_enc = cdr.stamped_encoder(world, 7)
             self.sensor_pose_pub = node.create_publisher(PoseStamped, pre + names.FT_SENSOR_POSE, qos)
+            self._sensor_pose = bytes_publish(self.sensor_pose_pub)
 
     def on_command(self, data, deliver, kind="wrench"):
         """A serialized wrench_command or teacher_wrench (or a twist_command, ``kind="twist"``): to the core
@@ -279,13 +285,13 @@ class _RobotPort:
         p, quat, v, w, wrench, q, qd = self.ch.robot.feedback()
         if self.sensor is not None:  # the sensor's pose first: a reader of the wrench finds it
             position_s, quat_s, wrench = ft_sensor_frame(p, quat, wrench, *self.sensor)
-            self.sensor_pose_pub.publish(self.sensor_pose_enc.encode(sec, nsec, (*position_s, *quat_s)))
-        self.pose_pub.publish(self.pose_enc.encode(sec, nsec, (*p, *quat)))
-        self.twist_pub.publish(self.twist_enc.encode(sec, nsec, (*v, *w)))
-        self.ft_pub.publish(self.ft_enc.encode(sec, nsec, wrench))
+            self._sensor_pose(self.sensor_pose_enc.encode(sec, nsec, (*position_s, *quat_s)))
+        self._pose(self.pose_enc.encode(sec, nsec, (*p, *quat)))
+        self._twist(self.twist_enc.encode(sec, nsec, (*v, *w)))
+        self._ft(self.ft_enc.encode(sec, nsec, wrench))
         self._n_pub += 1
         if self._n_pub % self.js_every == 0:
-            self.js_pub.publish(self.js_enc.encode(sec, nsec, (*q, *qd)))
+            self._js(self.js_enc.encode(sec, nsec, (*q, *qd)))
 
 
 def main(args=None):
