@@ -163,3 +163,45 @@ def test_the_executor_node_answers_lifecycle_and_run_services(pair, tmp_path):
     assert transition(Transition.TRANSITION_DEACTIVATE)
     assert state() == "inactive"
     assert served.errors == [] and served.thread.is_alive()
+
+
+def test_bytes_publish_delivers_the_message_and_falls_back():
+    """``bytes_publish`` (the hot path's publish) sends serialized bytes another node reads as the message;
+    an object without rclpy's C publisher gets its own ``publish``."""
+    from geometry_msgs.msg import WrenchStamped
+
+    from lmc_msgs_py import cdr
+    from lmc_msgs_py.ros_main import bytes_publish
+
+    served = Served()
+    try:
+        node = served.add(rclpy.create_node("bytes_publish_sub", context=served.ctx))
+        got = []
+        node.create_subscription(WrenchStamped, "/bytes_publish_test", got.append, 10)
+        served.start()
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx)
+        pub_node = rclpy.create_node("bytes_publish_pub", context=ctx)
+        try:
+            pub = pub_node.create_publisher(WrenchStamped, "/bytes_publish_test", 10)
+            send = bytes_publish(pub)
+            assert send is not pub.publish
+            wait_until(lambda: pub.get_subscription_count() > 0, 10, "a matched subscription")
+            data = cdr.stamped_encoder("world", 6).encode(7, 250, (1.0, -2.0, 3.5, 0.25, 0.0, -0.5))
+            wait_until(lambda: send(data) or got, 10, "the message")
+            m = got[0]
+            assert (m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id) == (7, 250, "world")
+            assert (m.wrench.force.x, m.wrench.force.y, m.wrench.force.z) == (1.0, -2.0, 3.5)
+            assert (m.wrench.torque.x, m.wrench.torque.z) == (0.25, -0.5)
+        finally:
+            pub_node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+    finally:
+        served.close()
+    assert not served.errors
+
+    class Plain:
+        def publish(self, data):
+            return data
+    plain = Plain()
+    assert bytes_publish(plain) == plain.publish
