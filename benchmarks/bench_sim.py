@@ -5,9 +5,9 @@ factor and the ratio to the raw rate, for control at 1 kHz and at 500 Hz (torque
 steps). Raw is the same motion without the control: the torques a controlled run applied, replayed step by
 step into a fresh world (it ends where the controlled run did), timed in turn with World.step;
 ``raw_step_constant_torque`` holds the first torques instead, and that arm leaves the plate. Then the
-in-process teacher demo rate and the peg_hole effective clearance. ``query_floor_control_*`` is the replay
-plus the PyBullet queries World.step makes, with no Python work: the ceiling of World.step's ratio to raw
-in this interpreter; ``teacher_demo.real_time_factor_ceiling`` the demo's with its world built and its steps
+in-process teacher demo rate and the peg_hole effective clearance. ``query_floor_control_*`` times the replay
+and the PyBullet queries World.step makes in one loop: with no Python work, the ceiling of World.step's
+ratio to raw; ``teacher_demo.real_time_factor_ceiling`` the demo's with its world built and its steps
 at that rate. CPU time (``time.process_time``) is
 reported next to wall time because the machine may be shared; ``--json`` writes the same figures (and
 ``os.getloadavg()`` at the start and the end) to a file.
@@ -95,16 +95,27 @@ def bench_raw(taus, p_end, control_period=1):
 def bench_query_floor(taus, control_period=1):
     """The replay of :func:`bench_raw` plus the PyBullet queries World.step makes per control step (joint
     states with the F/T joint, the tool link's state, the Jacobian, gravity + Coriolis, the mass matrix every
-    ``null_refresh`` steps), their answers unused: the rate World.step would reach with no Python work at
-    all, the ceiling of its ratio to raw."""
+    ``null_refresh`` steps), their answers unused, each part timed inside the same loop: the time per step
+    of the physics and of the queries from the same iterations, so that a drift of the machine's speed
+    hits both alike. ``step / (step + queries)`` is the ratio to raw World.step would reach with no Python
+    work at all.
+
+    Returns
+    -------
+    (step_us, queries_us) : tuple of float
+        µs per step (wall) in ``stepSimulation`` + setting the torques, and in the queries.
+    """
     w, r = _sliding_world(control_period)
     set_torques, step = _bound_calls(w, r)
     mass_matrix = functools.partial(pybullet.calculateMassMatrix, r.body, physicsClientId=w.client._client)
     q, zeros, local, every = list(r._q), r._zeros7, r._tcp_local, w.null_refresh
-    t0, c0 = time.perf_counter(), time.process_time()
+    clock = time.perf_counter
+    t_step = t_query = 0.0
     for k, tau in enumerate(taus):
+        t0 = clock()
         set_torques(forces=tau)
         step()
+        t1 = clock()
         if k % control_period == 0:
             r._getJointStates()
             r._getLinkState()
@@ -112,10 +123,11 @@ def bench_query_floor(taus, control_period=1):
             r._calculateInverseDynamics(q, zeros, zeros)
             if k % (every * control_period) == 0:
                 mass_matrix(q)
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        t_step += t1 - t0
+        t_query += clock() - t1
     w.close()
     n = len(taus)
-    return n / wall, n / cpu
+    return 1e6 * t_step / n, 1e6 * t_query / n
 
 
 def world_setup_s(repeat=3):
@@ -217,7 +229,8 @@ def main():
             runs.append(bench_raw(taus, p_end, cp) + bench_world(args.steps, cp) + bench_query_floor(taus, cp))
         raw_wall, raw_cpu, sw, sc = best([run[:4] for run in runs])
         moved, F = runs[-1][4:6]
-        fw, fc = best([run[6:] for run in runs])
+        step_us, query_us = min(run[6] for run in runs), min(run[7] for run in runs)
+        ceiling = step_us / (step_us + query_us)
         if cp == 1:
             out["raw_step"] = {"steps_per_s_wall": raw_wall, "steps_per_s_cpu": raw_cpu}
         print(f"control every {cp} ms: raw (the same torques replayed) {raw_wall:8.0f} steps/s wall; "
@@ -228,16 +241,17 @@ def main():
                                              "real_time_factor": sw / 1000, "ratio_to_raw": sw / raw_wall,
                                              "ratio_to_raw_cpu": sc / raw_cpu, "slid_m": moved, "force_n": F,
                                              "raw_steps_per_s_wall": raw_wall, "raw_steps_per_s_cpu": raw_cpu}
-        print(f"control every {cp} ms: raw + the queries alone (no Python work) {fw:8.0f} steps/s wall "
-              f"({100 * fw / raw_wall:4.0f} % of raw): the ceiling of World.step's ratio")
-        out[f"query_floor_control_{cp}ms"] = {"steps_per_s_wall": fw, "steps_per_s_cpu": fc,
-                                              "ratio_to_raw": fw / raw_wall, "ratio_to_raw_cpu": fc / raw_cpu}
+        print(f"control every {cp} ms: the step {step_us:5.1f} us, the queries World.step needs {query_us:5.1f} us "
+              f"per step: with no Python work {100 * ceiling:4.0f} % of raw (the ceiling of its ratio)")
+        out[f"query_floor_control_{cp}ms"] = {"step_us": step_us, "queries_us": query_us,
+                                              "ratio_to_raw": ceiling}
     dur, wall, cpu = bench_demo()
     print(f"valley demo in-process (teacher at 500 Hz): {dur:.2f} s sim in {wall:.2f} s wall "
           f"({dur / wall:.1f}x), {cpu:.2f} s cpu ({dur / cpu:.1f}x)")
     setup = world_setup_s()
-    floor = out["query_floor_control_1ms"]["steps_per_s_wall"]
-    ceiling = dur / (setup + dur * 1000 / floor)  # a fresh world, then the demo's steps at the floor's rate
+    f = out["query_floor_control_1ms"]
+    # a fresh world, then the demo's steps with the physics and the queries only
+    ceiling = dur / (setup + dur * 1000 * 1e-6 * (f["step_us"] + f["queries_us"]))
     print(f"  of which building the world and the start pose (IK) {setup:.3f} s; with the steps at the "
           f"query floor the demo would run at most {ceiling:.1f}x")
     out["teacher_demo"] = {"sim_s": dur, "wall_s": wall, "cpu_s": cpu, "real_time_factor": dur / wall,
