@@ -18,13 +18,24 @@ The law written here, with damping so that it is defined in free space too::
     F* = W (K_p e + K_i ∫ e - D_W v) + (I - W) (K_f (x_d - x) - D_f v)       (force: eq. 2.2 along W,
                                                                               the phase's impedance across)
 
-and the phase's rotational impedance for the torque. ``F_m`` in the law is the component-wise median of the
-last ``force_median`` samples (:func:`median_force`; 1 = the sample itself): the approach's impact on a rigid
-contact reads as one sample many times the contact force, which through ``K_p`` would pull the tool back
-along ``W`` and through ``K_RI`` throw it sideways, off a free object the impact has just pushed away; a
-median of 3 does not pass one such sample and follows a lasting force one sample late. The integral grows
-only in contact (``|F_m|`` at least ``engage_force``) and while the command is not saturated
-(:class:`~lmc_control.force_control.PIForce`).
+and the phase's rotational impedance for the torque. In the feedback term ``F_m`` may leave out a fraction
+``reaction_excluded`` of the static reaction to the tool's own push, ``F_d`` along the measured contact
+normal (:func:`feedback_force`): with ``W`` at an angle ``θ`` to a surface's normal that reaction has the
+component ``|F_m| sin θ`` across ``W``, and fed back it drives the tool, and a free object it rests in,
+sideways at about ``F_d sin θ (1 + K_RI) / D_⊥`` -- on the floor of a hole too, where there is nothing left
+to align. What is left is what the object does to the tool beyond answering the push (an impact, the object
+pressing on it), the force the apparent-inertia reduction is for. On a surface whose normal is far from
+``-W`` (the funnel's 45° side) that reaction is what slides the tool toward the hole, so the part left out
+fades to none at ``reaction_angle`` (:func:`reaction_weight`). A change of the force along the normal
+passes in full, as without it; the bound below is that of the full feedback, not re-derived for the turn of
+the measured normal.
+
+``F_m`` in the law is the component-wise median of the last ``force_median`` samples (:func:`median_force`;
+1 = the sample itself): the approach's impact on a rigid contact reads as one sample many times the contact
+force, which through ``K_p`` would pull the tool back along ``W`` and through ``K_RI`` throw it sideways, off
+a free object the impact has just pushed away; a median of 3 does not pass one such sample and follows a
+lasting force one sample late. The integral grows only in contact (``|F_m|`` at least ``engage_force``)
+and while the command is not saturated (:class:`~lmc_control.force_control.PIForce`).
 
 **Stability.** The force measured responds to the command through the contact. Sampled at the loop period
 ``T`` with the command held, one orthogonal axis is a tool of mass ``Λ`` on a contact spring ``k_c`` (damping
@@ -53,7 +64,8 @@ from lmc_control.lmc_controller import goal_reached, stall_or_timeout
 from lmc_msgs_py.rotations import quat_normalize
 
 __all__ = ["CONTROLLER_TYPES", "DEFAULT_FORCE_GAINS", "ContactForceController", "apparent_inertia",
-           "closed_loop_radius", "force_gains", "k_ri_bound", "low_gravity_force", "rigid_k_ri_bound"]
+           "closed_loop_radius", "feedback_force", "force_gains", "k_ri_bound", "low_gravity_force",
+           "own_push_reaction", "reaction_weight", "rigid_k_ri_bound"]
 
 CONTROLLER_TYPES = ("impedance", "force", "low_gravity")
 """The values of a phase's ``controller:`` (``impedance``: the LMC, the default)."""
@@ -74,13 +86,84 @@ DEFAULT_FORCE_GAINS = {
     "contact_stiffness": None,  # N/m of the tool-object contact; None = rigid
     "contact_damping": 0.0,  # N s/m of the contact
     "force_median": 1,  # samples: the law acts on the running median of the last this many F_m (1 = raw)
+    # 0-1: the fraction of the reaction to the own push left out of the feedback (0 = eq. 2.6 as written) ...
+    "reaction_excluded": 0.0,
+    "reaction_angle": 180.0,  # deg: ... where the measured normal is within half this of -W, none beyond it
 }
 """Gains of a ``controller: force`` or ``low_gravity`` phase (its ``force_gains:`` mapping overrides them)."""
 
 
 # ------------------------------------------------------------------------------------------- the law
+def own_push_reaction(force_measured_world, force_desired_world):
+    """The part of the measured force that is the static reaction to the tool's own push: ``F_d`` along the
+    measured contact normal.
+
+    A frictionless surface of normal ``n`` answers a push ``F_d`` with ``-(F_d · n) n``; the measured
+    normal is ``n = F_m / |F_m|``. The reaction is at most ``|F_m|`` and none where the push does not point
+    into the surface (``F_d · n >= 0``).
+
+    Parameters
+    ----------
+    force_measured_world : array, shape (3,)
+        ``F_m``, the environment's force on the tool, world frame, N.
+    force_desired_world : array, shape (3,)
+        ``F_d``, the force the tool is to apply, world frame, N.
+
+    Returns
+    -------
+    reaction : array, shape (3,)
+        World frame, N; along ``F_m``, zero for ``F_m = 0``.
+    """
+    f = np.asarray(force_measured_world, float)
+    size = float(np.linalg.norm(f))
+    if size == 0.0:
+        return np.zeros(3)
+    n = f / size
+    return min(max(-float(np.dot(force_desired_world, n)), 0.0), size) * n
+
+
+def reaction_weight(force_measured_world, force_desired_world, reaction_angle_deg):
+    """How much of the reaction to the own push :func:`feedback_force` leaves out, by the angle ``φ`` between
+    the measured normal ``F_m / |F_m|`` and ``-F_d``: 1 for ``φ`` up to half of ``reaction_angle_deg``, then
+    linearly to 0 at ``reaction_angle_deg`` (degrees; 180 = wherever the push points into the surface).
+
+    Returns
+    -------
+    weight : float
+        In [0, 1]; 0 for ``F_m = 0`` or ``F_d = 0``.
+    """
+    f = np.asarray(force_measured_world, float)
+    d = -np.asarray(force_desired_world, float)
+    nf, nd = float(np.linalg.norm(f)), float(np.linalg.norm(d))
+    if nf == 0.0 or nd == 0.0:
+        return 0.0
+    phi = math.degrees(math.acos(float(np.clip(np.dot(f, d) / (nf * nd), -1.0, 1.0))))
+    half = 0.5 * float(reaction_angle_deg)
+    return float(np.clip((float(reaction_angle_deg) - phi) / half, 0.0, 1.0))
+
+
+def feedback_force(force_measured_world, force_desired_world, reaction_excluded, reaction_angle_deg=180.0):
+    """The force fed back across ``W``: ``F_m`` less the fraction ``reaction_excluded`` (0-1) of the reaction
+    to the tool's own push (:func:`own_push_reaction`), weighted by the measured normal's angle to the push
+    (:func:`reaction_weight`), world frame, N, shape (3,).
+
+    With ``W`` at an angle ``θ`` to a surface's normal, the steady reaction to the push has the component
+    ``|F_m| sin θ`` across ``W``; fed back with ``K_RI`` it drives the tool (and a free object it rests in)
+    sideways at about ``F_d sin θ (1 + K_RI) / D_⊥``, on a floor too, where nothing is to be aligned. Left
+    out, the feedback acts on what the object does to the tool beyond answering the push: an impact, the
+    object pressing on the tool. On a surface far from normal to the push (the funnel's 45° side) that
+    reaction is what slides the tool toward the hole; a ``reaction_angle_deg`` at most the side's angle
+    keeps eq. 2.6 there.
+    """
+    f = np.asarray(force_measured_world, float)
+    if reaction_excluded == 0.0:
+        return f
+    w = float(reaction_excluded) * reaction_weight(f, force_desired_world, reaction_angle_deg)
+    return f - w * own_push_reaction(f, force_desired_world) if w > 0.0 else f
+
+
 def low_gravity_force(force_measured_world, linear_velocity_world, selection, pi_term, k_ri, damping_w,
-                      damping_orthogonal):
+                      damping_orthogonal, force_feedback_world=None):
     """Eq. 2.6 in the sensor's convention, with damping (see the module doc).
 
     Parameters
@@ -97,6 +180,8 @@ def low_gravity_force(force_measured_world, linear_velocity_world, selection, pi
         Positive feedback gain across ``W``, dimensionless.
     damping_w, damping_orthogonal : float
         N s/m along and across ``W``.
+    force_feedback_world : array, shape (3,), optional
+        The force fed back across ``W`` (:func:`feedback_force`), N; None = ``F_m``.
 
     Returns
     -------
@@ -105,7 +190,7 @@ def low_gravity_force(force_measured_world, linear_velocity_world, selection, pi
     """
     W = np.asarray(selection, float)
     Q = np.eye(3) - W
-    f = np.asarray(force_measured_world, float)
+    f = np.asarray(force_measured_world if force_feedback_world is None else force_feedback_world, float)
     v = np.asarray(linear_velocity_world, float)
     return np.asarray(pi_term, float) - damping_w * (W @ v) + Q @ (k_ri * f - damping_orthogonal * v)
 
@@ -262,6 +347,12 @@ def force_gains(phase, loop_rate=None):
         raise ValueError(f"force_gains.force_median: expected an odd whole number of samples >= 1, got "
                          f"{g['force_median']!r}")
     g["force_median"] = int(g["force_median"])
+    if not 0 < g["reaction_angle"] <= 180:
+        raise ValueError(f"force_gains.reaction_angle: expected degrees in (0, 180], got "
+                         f"{g['reaction_angle']!r}")
+    if g["reaction_excluded"] > 1:
+        raise ValueError(f"force_gains.reaction_excluded: expected a fraction from 0 to 1, got "
+                         f"{g['reaction_excluded']!r}")
     direction = g["direction"]
     if direction is None:
         direction = (phase.get("translation") or {}).get("desired_direction")
@@ -403,7 +494,9 @@ class ContactForceController:
         pi_term = self.pi.update(force_error(g["force_desired"], f_law), dt, self.saturated or not touching)
         if self.kind == "low_gravity":
             f = low_gravity_force(f_law, linear_velocity, g["W"], pi_term, g["k_ri"], g["damping"],
-                                  g["damping_orthogonal"])
+                                  g["damping_orthogonal"],
+                                  feedback_force(f_law, g["force_desired"], g["reaction_excluded"],
+                                                 g["reaction_angle"]))
         else:
             Q = np.eye(3) - g["W"]
             x, v = np.asarray(position, float), np.asarray(linear_velocity, float)

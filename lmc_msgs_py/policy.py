@@ -96,10 +96,11 @@ FORCE_GAIN_BOUNDS = {
     "damping": (0.0, 1e4), "k_ri": (0.0, 1e3), "damping_orthogonal": (0.0, 1e4), "engage_force": (0.0, 200.0),
     "loop_rate": (1.0, 1e5), "apparent_mass": (1e-3, 1e3), "object_mass": (1e-3, 1e4),
     "contact_stiffness": (1.0, 1e9), "contact_damping": (0.0, 1e7), "force_median": (1.0, 99.0),
+    "reaction_excluded": (0.0, 1.0), "reaction_angle": (0.1, 180.0),
 }
 """The numeric keys of a ``force_gains:`` block (besides ``direction``) with their (low, high) bounds: N,
-N/N, 1/s, N s/m, Hz, kg, N/m (see lmc_control.low_gravity.DEFAULT_FORCE_GAINS for their meaning); the
-stability bound of ``k_ri`` at the loop rate is checked when the controller is built."""
+N/N, 1/s, N s/m, Hz, kg, N/m, a fraction, degrees (see lmc_control.low_gravity.DEFAULT_FORCE_GAINS for their
+meaning); the stability bound of ``k_ri`` at the loop rate is checked when the controller is built."""
 
 NULLABLE_GAINS = ("object_mass", "contact_stiffness")
 """``force_gains`` keys where null means "a fixed environment" / "a rigid contact"."""

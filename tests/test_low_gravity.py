@@ -1,5 +1,6 @@
 """The low-gravity controller (eq. 2.6): apparent inertia on the real PyBullet arm, the stability bound of
-K_RI (model and refusal at configure), the floating funnel and its pose."""
+K_RI (model and refusal at configure), the reaction to the tool's own push left out of the feedback (and
+the drift in a hole it removes), the floating funnel and its pose."""
 from __future__ import annotations
 
 import json
@@ -301,3 +302,95 @@ def test_contact_losses_count_the_tool_leaving_the_funnel_not_the_ball_rolling_i
     assert count(*drop, 0.0) == 1 and count(*drop, r) == 0
     # a drop that ends below the rim is none by either rule
     assert count(3.0 * LOSS_TIME, r / math.sqrt(2.0), -0.01, 0.0) == 0
+
+
+def test_the_feedback_leaves_out_the_reaction_to_the_own_push_and_keeps_what_exceeds_it():
+    from lmc_control.low_gravity import feedback_force, own_push_reaction
+
+    rng = np.random.default_rng(12)
+    for theta in np.radians([3.3, 10.0, 45.0, 70.0]):
+        d = np.array([0.0, 0.0, -1.0])  # W: the push direction
+        a = rng.uniform(0, 2 * math.pi)
+        n = np.array([math.sin(theta) * math.cos(a), math.sin(theta) * math.sin(a),
+                      math.cos(theta)])  # the surface's normal, theta from -d
+        f_d = 3.0 * d
+        f_m = (3.0 / math.cos(theta)) * n  # the steady contact: the PI holds W F_m = -F_d
+        Q = np.eye(3) - np.outer(d, d)
+        full = np.linalg.norm(Q @ feedback_force(f_m, f_d, 0.0))
+        left = np.linalg.norm(Q @ feedback_force(f_m, f_d, 1.0))
+        half = np.linalg.norm(Q @ feedback_force(f_m, f_d, 0.5))
+        # what is left across W is the part of the steady force the push does not explain: sin^2 of the angle
+        assert left / full == pytest.approx(math.sin(theta) ** 2, rel=1e-9)
+        assert left < half < full
+        # an impact beyond the steady force is fed back in full, along the normal
+        extra = own_push_reaction(f_m, f_d) + 5.0 * n
+        assert feedback_force(extra, f_d, 1.0) == pytest.approx(5.0 * n)
+    # no force, or a force from behind the push: nothing is left out
+    assert np.all(own_push_reaction(np.zeros(3), [0.0, 0.0, -3.0]) == 0.0)
+    assert feedback_force([0.0, 0.0, -2.0], [0.0, 0.0, -3.0], 1.0) == pytest.approx([0.0, 0.0, -2.0])
+    for bad, words in (({"reaction_excluded": 1.5}, "reaction_excluded: expected a fraction from 0 to 1"),
+                       ({"reaction_angle": 0.0}, "reaction_angle: expected degrees in (0, 180]")):
+        with pytest.raises(ValueError) as exc:
+            ContactForceController(_phase(k_ri=0.5, **bad))
+        assert str(exc.value).startswith("force_gains." + words) and "\n" not in str(exc.value)
+
+
+def test_the_reaction_angle_keeps_the_feedback_on_a_side_and_leaves_the_reaction_out_on_a_floor():
+    from lmc_control.low_gravity import feedback_force, reaction_weight
+
+    f_d = np.array([0.0, 0.0, -3.0])
+    Q = np.diag([1.0, 1.0, 0.0])
+
+    def steady(phi_deg):  # the steady force on a surface whose normal is phi from -F_d
+        p = math.radians(phi_deg)
+        return (3.0 / math.cos(p)) * np.array([math.sin(p), 0.0, math.cos(p)])
+    side, floor = steady(45.0), steady(3.3)
+    # within half the angle: all of it left out; beyond the angle: the feedback of eq. 2.6 unchanged
+    assert reaction_weight(floor, f_d, 30.0) == 1.0 and reaction_weight(side, f_d, 30.0) == 0.0
+    assert np.array_equal(feedback_force(side, f_d, 1.0, 30.0), side)
+    assert np.linalg.norm(Q @ feedback_force(floor, f_d, 1.0, 30.0)) == pytest.approx(
+        math.sin(math.radians(3.3)) ** 2 * np.linalg.norm(Q @ floor), rel=1e-9)
+    # in between it fades without a step, and 180 degrees leaves it out wherever the push meets the surface
+    w = [reaction_weight(steady(a), f_d, 30.0) for a in np.linspace(14.0, 31.0, 69)]
+    assert all(b <= a for a, b in zip(w, w[1:])) and max(abs(np.diff(w))) < 0.05
+    assert reaction_weight(side, f_d, 180.0) == 1.0 and reaction_weight(np.zeros(3), f_d, 30.0) == 0.0
+
+
+def _drift_in_the_hole(reaction_excluded, tilt_deg=5.0, mass=0.5, duration=1.0):
+    """The tool pressing 3 N on the floor of the hole of a light floating funnel (friction 0.005) along a
+    ``W`` tilted ``tilt_deg`` from -z; returns the funnel's speed over the last 0.2 s (m/s) and ``k_ri``."""
+    spec = get_world("floating_funnel", mass=mass, table_friction=0.005)
+    axis = np.array(spec.geometry["hole_center"])
+    th = math.radians(tilt_deg)
+    k_ri = 0.8 * (1.0 + 0.8 / mass)
+    phase = _phase(engage_force=0.0, force=3.0, kp=0.9, ki=5.0, damping=10.0, damping_orthogonal=100.0,
+                   k_ri=k_ri, apparent_mass=0.8, object_mass=mass, force_median=3,
+                   reaction_excluded=reaction_excluded)
+    phase["translation"]["desired_direction"] = [math.sin(th), 0.0, -math.cos(th)]
+    with World(spec) as sim:
+        robot = sim.robots[0]
+        # the ball's centre 1.5 mm above where it rests on the floor
+        robot.reset(axis + [0.0, 0.0, -0.027], np.asarray(spec.start.quat_xyzw, float))
+        ctrl = ContactForceController(phase, timeout=100.0)
+        s = robot.state()
+        ctrl.reset(s.position_world, s.quat_xyzw, sim.t)
+        t0, marks = sim.t, []
+        while sim.t - t0 < duration:
+            s = robot.state()
+            robot.set_wrench_command(ctrl.update(sim.t, s.position_world, s.quat_xyzw,
+                                                 s.linear_velocity_world, s.angular_velocity_world,
+                                                 s.force_world, s.torque_world))
+            sim.step(2)
+            if sim.t - t0 >= duration - 0.2:
+                marks.append((sim.t, np.array(sim.object_pose()[0][:2])))
+        assert np.linalg.norm(s.force_world) > 2.0  # it presses on the floor throughout
+    (ta, pa), (tb, pb) = marks[0], marks[-1]
+    return float(np.linalg.norm(pb - pa) / (tb - ta)), k_ri
+
+
+def test_leaving_the_own_reaction_out_of_the_feedback_removes_its_share_of_the_drift_in_the_hole():
+    full, k_ri = _drift_in_the_hole(0.0)
+    left, _ = _drift_in_the_hole(1.0)
+    # the floor's reaction to a push tilted from its normal drives tool and funnel sideways; fed back it
+    # drives them (1 + K_RI) times as fast as the reaction alone does
+    assert full > 0.002 and left / full == pytest.approx(1.0 / (1.0 + k_ri), rel=0.25)
