@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lmc.bench.options import parse_list
 from lmc.bench.stats import rate_with_ci
 
 # the physics, the executor and the learner are imported where they are used: ``lmc --help`` builds this
@@ -333,17 +334,6 @@ def write_json(result, path):
     return Path(path)
 
 
-def _parse_numbers(text, flag, positive):
-    """``"0.3,0.005"`` -> [0.3, 0.005]; ValueError naming ``flag`` for anything else."""
-    try:
-        values = [float(v) for v in str(text).split(",") if v.strip()]
-    except ValueError:
-        raise ValueError(f"{flag}: expected comma-separated numbers, got {text!r}") from None
-    if not values or not all(math.isfinite(v) and (v > 0 if positive else v >= 0) for v in values):
-        raise ValueError(f"{flag}: expected comma-separated numbers {'> 0' if positive else '>= 0'}, got {text!r}")
-    return values
-
-
 def add_parser(bench_subparsers):
     """Add ``low-gravity`` to the ``lmc bench`` subparsers."""
     from lmc_msgs_py.json_output import add_json_option
@@ -383,8 +373,8 @@ def _cmd(a):
     from lmc.bench.convergence import learn_for_bench
     from lmc_msgs_py.json_output import STDOUT, emit_json, human_stream
 
-    frictions = _parse_numbers(a.friction, "--friction", positive=False)
-    masses = _parse_numbers(a.mass, "--mass", positive=True)
+    frictions = parse_list(a.friction, "--friction", least=0.0)
+    masses = parse_list(a.mass, "--mass", above=0.0)
     if a.trials < 1:
         raise ValueError(f"--trials: expected at least 1, got {a.trials}")
     if a.workers < 1:

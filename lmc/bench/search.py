@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lmc.bench.options import parse_list
 from lmc.bench.stats import rate_with_ci
 from lmc_learning.search import DEFAULT_SPEED, METHODS, SearchLearner, check_in_workspace
 from lmc_msgs_py.json_output import STDOUT, add_json_option, emit_json, human_stream
@@ -378,14 +379,6 @@ def plot_paths(result, out_dir, trials=None):
 
 
 # ---------------------------------------------------------------------------------------------- the CLI
-def _parse_list(text, kind=int, option="--sweep-samples"):
-    try:
-        return [kind(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        what = "integers" if kind is int else "numbers"
-        raise ValueError(f"{option}: expected comma-separated {what}, got {text!r}") from None
-
-
 def add_parser(bench_subparsers):
     """Add ``search`` to the ``lmc bench`` subparsers."""
     c = bench_subparsers.add_parser(
@@ -421,8 +414,9 @@ def add_parser(bench_subparsers):
 def _cmd(a):
     res = bench_search(a.world, trials=a.trials, samples=a.samples,
                        methods=[m for m in a.methods.split(",") if m], seed=a.seed, workers=a.workers,
-                       bags=a.bags, n_demos=a.demos, budget=a.budget, sweep_samples=_parse_list(a.sweep_samples),
-                       staged=a.staged, prior=a.prior, budgets=_parse_list(a.budgets, float, "--budgets"),
+                       bags=a.bags, n_demos=a.demos, budget=a.budget,
+                       sweep_samples=parse_list(a.sweep_samples, "--sweep-samples", int, above=0, empty=True),
+                       staged=a.staged, prior=a.prior, budgets=parse_list(a.budgets, "--budgets", empty=True),
                        robot=a.robot)
     out = human_stream(a.json)
     print(format_table(res), file=out)
