@@ -157,6 +157,28 @@ def test_contact_joint_torques_are_the_jacobian_transpose_of_the_wrench():
                        [0, 0, 0, 0, 0.2, 0, 0])
 
 
+def test_pivot_damping_is_the_cheapest_friction_for_the_turn_and_holding_the_tcp_costs_more():
+    rng = np.random.default_rng(7)
+    b = rng.uniform(0.5, 2.0, 7)
+    J = rng.normal(size=(6, 7))
+    z = np.array([0.0, 0.0, 1.0])
+    held, free = da.pivot_damping(J, b, z)
+    # the cheapest joint velocity giving the twist (0, z): the B-weighted pseudo-inverse
+    twist = np.concatenate([np.zeros(3), z])
+    qd = np.diag(1 / b) @ J.T @ np.linalg.solve(J @ np.diag(1 / b) @ J.T, twist)
+    assert J @ qd == pytest.approx(twist, abs=1e-9)
+    assert held == pytest.approx(qd @ (b * qd), rel=1e-9)
+    # any other joint velocity with the same twist costs more
+    null = np.linalg.svd(J)[2][-1]
+    assert (qd + 0.1 * null) @ (b * (qd + 0.1 * null)) > held
+    # a moment alone (the TCP free to move) meets less friction than a turn about the held TCP
+    assert 0 < free < held
+    # friction three times as high: three times the damping
+    held2, free2 = da.pivot_damping(J[:, :6], 3.0 * b[:6], z)
+    held1, free1 = da.pivot_damping(J[:, :6], b[:6], z)
+    assert held2 == pytest.approx(3.0 * held1) and free2 == pytest.approx(3.0 * free1)
+
+
 def test_a_flat_peg_end_is_a_plain_cylinder_and_a_bad_end_is_refused():
     assert get_world("dual_arm").tool.kind == "peg"
     flat = get_world("dual_arm", peg_end="flat")
@@ -197,6 +219,41 @@ def test_a_sweep_stops_after_its_first_cell_below_nine_in_ten_and_says_so():
                             execution={"stall_time": 10.0})
     assert res["configs"]["B"]["stopped_after_deg"] is None and res["friction_model"] == "stick"
     assert [r["partial_up_to_deg"] for r in seen] == [0.0] and "partial_up_to_deg" not in res
+    assert res["jam_rule"] == {"progress": da.PROGRESS_JAM}
+    # one configuration after the other: the partial results hold the configurations begun, in that order
+    seen = []
+    res = da.bench_dual_arm(("D", "B"), (0, 4), trials=1, friction=False, workers=1, say=lambda s: None,
+                            max_time=0.5, on_angle=seen.append, by_config=True)
+    assert [list(r["configs"]) for r in seen] == [["D"], ["D", "B"]] and list(res["configs"]) == ["D", "B"]
+    with pytest.raises(ValueError, match="jam_rule: expected one of progress, stall, got 'speed'"):
+        da.bench_dual_arm(("B",), (0,), trials=1, jam_rule="speed", say=lambda s: None)
+
+
+def test_progress_is_depth_gained_or_tilt_lost_over_the_window():
+    t = np.arange(0.0, 3.0, 0.05)
+    flat = np.full_like(t, 0.02)
+    # the window not yet filled: no verdict against the trial
+    assert da.made_progress(t[:30], flat[:30], flat[:30], 2.0, 1e-4, 0.05)
+    assert not da.made_progress(t, flat, np.full_like(t, 8.0), 2.0, 1e-4, 0.05)
+    # slow but steady: 0.1 mm/s deeper, or 0.05 deg/s less tilt, is progress
+    assert da.made_progress(t, 0.02 + 1e-4 * t, np.full_like(t, 8.0), 2.0, 1e-4, 0.05)
+    assert da.made_progress(t, flat, 8.0 - 0.05 * t, 2.0, 1e-4, 0.05)
+    # a tilt that grows and falls back to where the window started gained nothing; nor does a shallower tip
+    bump = 8.0 + 0.5 * np.sin(np.pi * (t - t[-1]) / 2.0) ** 2
+    assert not da.made_progress(t, 0.02 - 1e-3 * t, bump, 2.0, 1e-4, 0.05)
+    # only the last window counts: fast progress before it does not carry over
+    early = np.where(t < 0.5, 0.01 * t, 0.005)
+    assert not da.made_progress(t, early, np.full_like(t, 8.0), 2.0, 1e-4, 0.05)
+
+
+def test_a_master_that_never_moves_is_a_jam_by_the_progress_rule_and_a_timeout_without_it():
+    pols = da.split_policy(da.config_policy("E", gains={**da.GAINS, "speed": 0.0}, max_time=3.0))
+    jam = da.run_dual_trial(pols, 4.0, (0.0, 0.0), max_time=3.0, jam_rule=da.PROGRESS_JAM)
+    assert jam["failure"] == "jam" and jam["reason"].startswith("no progress for 2 s at depth -10.0 mm")
+    assert da.PROGRESS_JAM["window"] <= jam["time"] < 3.0
+    # out of contact the executors' stall rule never fires: only the trial's time ends it
+    still = da.run_dual_trial(pols, 4.0, (0.0, 0.0), max_time=3.0)
+    assert still["failure"] == "timeout" and still["time"] >= 3.0
 
 
 # ------------------------------------------------------------------------------------------- policies
@@ -420,3 +477,5 @@ def test_bench_cli_refuses_a_policy_for_a_missing_robot_a_bad_centre_and_a_bad_c
     assert "unknown configuration 'F'" in line
     line = _one_line_exit_2(_lmc(capsys, "bench", "dual-arm", "--stall-time", "0"))
     assert "--stall-time: expected seconds in (0, 600], got 0.0" in line
+    line = _one_line_exit_2(_lmc(capsys, "bench", "dual-arm", "--stall-time", "10"))
+    assert "--stall-time: only with --jam-rule stall" in line

@@ -19,8 +19,9 @@ its normal (the axis of the start tilt). Every trial starts the master tilted by
 its tip offset laterally (seeded); it succeeds when the tip is ``goal_depth`` inside the bore, < 2 mm off
 its axis, both arms settled (< 5 mm/s for 0.3 s), with no contact between the arms other than peg on bore and
 a peak |F| below 50 N at both sensors. Failures: ``rotation`` (the relative tilt grew past theta + 5 deg),
-``jam`` (the master's run ended short of the goal, stopped on force, or the arms touched elsewhere),
-``timeout``.
+``jam`` (short of the goal, no progress in depth or tilt over 2 s, :data:`PROGRESS_JAM`; or, with
+``jam_rule="stall"``, the master's run ended short of the goal by the executors' stall rule; or an executor
+stopped on force, or the arms touched elsewhere), ``timeout`` (still progressing when the time ran out).
 """
 from __future__ import annotations
 
@@ -32,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lmc.bench.options import parse_list
 from lmc.bench.stats import rate_with_ci
 from lmc_control.executor_core import ExecutorCore
 from lmc_learning.lmc.steps import stiffness_damping
@@ -121,6 +123,16 @@ the 2 mm chamfer catches)."""
 
 MAX_TIME = 40.0
 """Sim seconds per trial (the thesis' slowest configuration took 26.5 s at 8 deg)."""
+
+PROGRESS_JAM = {"window": 2.0, "depth": 1e-4, "tilt_deg": 0.05}
+"""The bench's jam rule (``jam_rule="progress"``): short of the goal, the parts made no progress over the
+last ``window`` s: the tip got less than ``depth`` m deeper and the relative tilt fell by less than
+``tilt_deg`` deg. It asks whether the parts still move toward the goal, not how fast; the executors' own
+stall rule (a speed rule) is then held off for the trial (``stall_time`` = the trial's time)."""
+
+JAM_RULES = ("progress", "stall")
+"""``progress``: :data:`PROGRESS_JAM` (the default); ``stall``: the executors' stall rule ends the master's
+phase (slower than 3 mm/s and 0.03 rad/s for ``stall_time``, 0.5 s by default)."""
 
 
 # ------------------------------------------------------------------------------------------- metrics
@@ -280,8 +292,39 @@ def arms_touch(world, master, slave):
     return False
 
 
+def made_progress(times, depths, tilts, window, depth_step, tilt_step):
+    """Whether the parts progressed toward the goal during the last ``window`` s of a trial.
+
+    Parameters
+    ----------
+    times : array, shape (n,)
+        Sample times, s, ascending.
+    depths : array, shape (n,)
+        The tip's depth inside the bore, m (negative in front of the mouth).
+    tilts : array, shape (n,)
+        The relative tilt of the peg and bore axes, deg.
+    window : float
+        s looked back from the last sample.
+    depth_step, tilt_step : float
+        The least gain in depth (m) or fall of the tilt (deg) that counts as progress.
+
+    Returns
+    -------
+    bool
+        True while the samples span less than ``window`` s, or the deepest depth in the window exceeds the
+        depth at its start by ``depth_step``, or the smallest tilt in it is ``tilt_step`` below the tilt at its
+        start (a tilt that first grows and then falls back counts only below where it started).
+    """
+    t = np.asarray(times, float)
+    if t.size == 0 or t[-1] - t[0] < window:
+        return True
+    i0 = int(np.searchsorted(t, t[-1] - window, side="right")) - 1
+    d, a = np.asarray(depths, float)[i0:], np.asarray(tilts, float)[i0:]
+    return bool(d.max() - d[0] >= depth_step or a[0] - a.min() >= tilt_step)
+
+
 def run_dual_trial(policies, theta_deg, offset, *, friction=False, max_time=MAX_TIME, steps_per_command=2,
-                   path_every=25, contact_every=10, probe=None, world_params=None):
+                   path_every=25, contact_every=10, probe=None, world_params=None, jam_rule=None):
     """One dual-arm trial in lockstep, in process.
 
     Parameters
@@ -303,6 +346,10 @@ def run_dual_trial(policies, theta_deg, offset, *, friction=False, max_time=MAX_
     world_params : dict, optional
         Parameters of the ``dual_arm`` world (:func:`lmc_sim_bridge.worlds.dual_arm.make_dual_arm`), e.g.
         ``{"peg_end": "flat"}``.
+    jam_rule : dict, optional
+        :data:`PROGRESS_JAM`-like ``{"window", "depth", "tilt_deg"}``: a trial short of the goal that made no
+        progress over the window (:func:`made_progress`, on samples every ``path_every`` cycles) is a
+        ``jam``. None: only the executors' stall rule (the master's phase ending) finds a jam.
 
     Returns
     -------
@@ -344,6 +391,7 @@ def run_dual_trial(policies, theta_deg, offset, *, friction=False, max_time=MAX_
         ok_since, failure, reason, end_t, max_tilt = None, None, None, None, 0.0
         limit_tilt = theta_deg + SUCCESS["tilt_margin_deg"]
         done_since, inserted_t = None, None
+        prog = ([], [], [])  # t, depth, tilt every path_every cycles, for the progress rule
         while True:
             sm, ss = master.state(), slave.state()
             t = world.t
@@ -353,6 +401,8 @@ def run_dual_trial(policies, theta_deg, offset, *, friction=False, max_time=MAX_
             tilt = math.degrees(relative_tilt(sm.quat_xyzw, ss.quat_xyzw))
             max_tilt = max(max_tilt, tilt)
             if k % path_every == 0:
+                for lst, v in zip(prog, (t, depth, tilt)):
+                    lst.append(v)
                 path.append([round(t - t0, 3), *[round(float(v), 5) for v in sm.position_world],
                              *[round(float(v), 5) for v in ss.position_world], round(tilt, 3)])
             settled = (np.linalg.norm(sm.linear_velocity_world) < SUCCESS["speed"]
@@ -374,6 +424,10 @@ def run_dual_trial(policies, theta_deg, offset, *, friction=False, max_time=MAX_
             elif any(c.state in ("stopped", "fault") for c in cores.values()):
                 arm = next(a for a, c in cores.items() if c.state in ("stopped", "fault"))
                 failure, reason = "jam", f"{arm} executor {cores[arm].state}: {cores[arm].last_fault}"
+            elif (jam_rule is not None and k % path_every == 0 and not inside
+                  and not made_progress(*prog, jam_rule["window"], jam_rule["depth"], jam_rule["tilt_deg"])):
+                failure, reason = "jam", (f"no progress for {jam_rule['window']:g} s at depth {1e3 * depth:.1f} mm, "
+                                          f"tilt {tilt:.2f} deg")
             elif mc.state == "done":
                 done_since = t if done_since is None else done_since
                 if t - done_since >= SUCCESS["settle"] + 0.2 and ok_since is None:
@@ -428,6 +482,37 @@ def contact_joint_torques(jac_linear, jac_angular, force, torque):
     """
     return np.asarray(jac_linear, float).T @ np.asarray(force, float) + \
         np.asarray(jac_angular, float).T @ np.asarray(torque, float)
+
+
+def pivot_damping(jacobian, viscous, axis):
+    """The rotational damping that viscous joint friction puts on a turn of the TCP about ``axis``.
+
+    Quasi-static, friction only: a joint velocity ``qdot`` costs ``qdot^T B qdot`` (W) with ``B = diag(viscous)``;
+    the cheapest ``qdot`` giving the twist ``xi`` costs ``xi^T (J B^-1 J^T)^-1 xi``.
+
+    Parameters
+    ----------
+    jacobian : array, shape (6, n)
+        TCP Jacobian (linear rows first, then angular), world frame.
+    viscous : array, shape (n,)
+        Viscous friction per joint, N m s/rad (all > 0).
+    axis : array, shape (3,)
+        Unit axis of the turn, world frame.
+
+    Returns
+    -------
+    held : float
+        N m s/rad for a turn about ``axis`` with the TCP held in place (a centre of compliance at the tooltip
+        pivoting about the contact): ``z^T [(J B^-1 J^T)^-1]_rot z``.
+    free : float
+        N m s/rad for a pure moment about ``axis`` with the TCP free to move: ``1 / (z^T [J B^-1 J^T]_rot z)``.
+    """
+    J = np.asarray(jacobian, float)
+    z = np.asarray(axis, float)
+    mobility = J @ np.diag(1.0 / np.asarray(viscous, float)) @ J.T
+    held = float(z @ np.linalg.inv(mobility)[3:, 3:] @ z)
+    free = float(1.0 / (z @ mobility[3:, 3:] @ z))
+    return held, free
 
 
 class FrictionProbe:
@@ -556,14 +641,15 @@ def learn_transfer(seed=0, n_demos=2, say=print):
 
 # ------------------------------------------------------------------------------------------- the bench
 def _job(args):
-    (label, theta, i), policies, offset, friction, max_time = args
-    r = run_dual_trial(policies, theta, offset, friction=friction, max_time=max_time)
+    (label, theta, i), policies, offset, friction, max_time, jam_rule = args
+    r = run_dual_trial(policies, theta, offset, friction=friction, max_time=max_time, jam_rule=jam_rule)
     return (label, theta), {**r, "index": i}
 
 
 def bench_dual_arm(configs=CONFIG_NAMES, angles=(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20), trials=10,
                    friction=True, seed=0, workers=1, say=print, policies=None, max_time=MAX_TIME,
-                   all_angles=False, extra_friction_off=(), on_angle=None, execution=None):
+                   all_angles=False, extra_friction_off=(), on_angle=None, execution=None, jam_rule="progress",
+                   by_config=False):
     """Every configuration at every start tilt, ``trials`` seeded lateral offsets each (the same for all).
 
     Parameters
@@ -583,6 +669,13 @@ def bench_dual_arm(configs=CONFIG_NAMES, angles=(0, 2, 4, 6, 8, 10, 12, 14, 16, 
         Configurations also run without joint friction (reported as ``<name>_friction_off``).
     execution : dict, optional
         Execution settings given to every phase of every policy (e.g. ``{"stall_time": 10.0}``).
+    jam_rule : str
+        A name of :data:`JAM_RULES`: ``progress`` (:data:`PROGRESS_JAM`; every phase's ``stall_time`` is then
+        ``max_time``, so the executors' speed rule does not end a trial) or ``stall``.
+    by_config : bool
+        Sweep one configuration's angles after the other, in the order of ``configs`` (default: every
+        configuration at one angle, then the next angle); a partial result then holds only the
+        configurations begun.
     on_angle : callable, optional
         ``on_angle(result)`` after every angle with the result so far (``partial_up_to_deg`` = that angle),
         e.g. to write it (a long sweep cut short keeps its finished angles).
@@ -596,14 +689,16 @@ def bench_dual_arm(configs=CONFIG_NAMES, angles=(0, 2, 4, 6, 8, 10, 12, 14, 16, 
         JSON), the paths of the first trial at 8 deg per configuration (``_paths``) and each result's reason
         (``_reasons``).
     """
-    from lmc.bench.trials import run_jobs
-
+    if jam_rule not in JAM_RULES:
+        raise ValueError(f"jam_rule: expected one of {', '.join(JAM_RULES)}, got {jam_rule!r}")
     policies = dict(policies or {})
+    rule = PROGRESS_JAM if jam_rule == "progress" else None
+    held_off = {"stall_time": max_time} if rule is not None else {}
 
     def policy(name):
         pol = copy.deepcopy(policies[name]) if name in policies else config_policy(name, max_time=max_time)
         for ph in pol["phases"]:
-            ph["execution"] = {**(ph.get("execution") or {}), **(execution or {})}
+            ph["execution"] = {**(ph.get("execution") or {}), **(execution or {}), **held_off}
         return split_policy(validate_policy(pol))
 
     runs = []  # (label, split policies, friction)
@@ -617,8 +712,24 @@ def bench_dual_arm(configs=CONFIG_NAMES, angles=(0, 2, 4, 6, 8, 10, 12, 14, 16, 
     paths, reasons = {}, {}
     stopped = {}  # label -> the angle of its first cell below 9/10, after which it ran no larger angle
     t0 = time.perf_counter()
+    # one configuration's whole sweep after the other: a run cut short has its first configurations complete
+    groups = [[r] for r in runs] if by_config else [runs]
+    for group in groups:
+        _sweep_group(group, angles, offsets, max_time, rule, workers, say, all_angles, active, cells, stopped,
+                     paths, reasons, lambda up_to: None if on_angle is None else on_angle(
+                         _sweep_result(cells, stopped, friction, paths, reasons, t0, up_to=up_to,
+                                       jam_rule=jam_rule, skip_empty=by_config)))
+    return _sweep_result(cells, stopped, friction, paths, reasons, t0, jam_rule=jam_rule)
+
+
+def _sweep_group(runs, angles, offsets, max_time, rule, workers, say, all_angles, active, cells, stopped, paths,
+                 reasons, after_angle):
+    """The angle loop of :func:`bench_dual_arm` over ``runs`` (filling ``cells``, ``stopped``, ``paths`` and
+    ``reasons`` in place; ``after_angle(theta)`` after each angle)."""
+    from lmc.bench.trials import run_jobs
+
     for theta in sorted(float(a) for a in angles):
-        jobs = [((label, theta, i), pols, off, fr, max_time) for label, pols, fr in runs if label in active
+        jobs = [((label, theta, i), pols, off, fr, max_time, rule) for label, pols, fr in runs if label in active
                 for i, off in enumerate(offsets)]
         if not jobs:
             break
@@ -639,17 +750,17 @@ def bench_dual_arm(configs=CONFIG_NAMES, angles=(0, 2, 4, 6, 8, 10, 12, 14, 16, 
             if not all_angles and cell["successes"] < 0.9 * cell["trials"] - 1e-9:
                 active.discard(label)
                 stopped[label] = theta
-        if on_angle is not None:
-            on_angle(_sweep_result(cells, stopped, friction, paths, reasons, t0, up_to=theta))
-    return _sweep_result(cells, stopped, friction, paths, reasons, t0)
+        after_angle(theta)
 
 
-def _sweep_result(cells, stopped, friction, paths, reasons, t0, up_to=None):
-    """The result dict of :func:`bench_dual_arm` (``up_to``: the last angle done, for a partial result)."""
+def _sweep_result(cells, stopped, friction, paths, reasons, t0, up_to=None, jam_rule="progress", skip_empty=False):
+    """The result dict of :func:`bench_dual_arm` (``up_to``: the last angle done, for a partial result;
+    ``skip_empty``: leave out the configurations not yet begun)."""
     result = {"configs": {label: {"theta_max_deg": theta_max(c), "stopped_after_deg": stopped.get(label),
-                                  "cells": list(c)} for label, c in cells.items()},
+                                  "cells": list(c)} for label, c in cells.items() if c or not skip_empty},
               "friction": "on" if friction else "off",
-              "friction_model": (friction if isinstance(friction, str) else "stick") if friction else None}
+              "friction_model": (friction if isinstance(friction, str) else "stick") if friction else None,
+              "jam_rule": {"progress": dict(PROGRESS_JAM)} if jam_rule == "progress" else "stall"}
     if up_to is not None:
         result["partial_up_to_deg"] = up_to
     result["_paths"], result["_reasons"] = dict(paths), dict(reasons)
@@ -736,7 +847,7 @@ def plot_result(result, path):
 
     fig, axes = plt.subplots(1, 3, figsize=(16, 4.8))
     ax = axes[0]
-    names = list(result["configs"])
+    names = sorted(result["configs"])  # the same colour per configuration whatever order the sweep ran in
     for k, name in enumerate(names):
         cells = result["configs"][name]["cells"]
         x = np.array([c["theta_deg"] for c in cells]) + 0.15 * (k - len(names) / 2)
@@ -751,7 +862,7 @@ def plot_result(result, path):
     ax.set_title(f"success per start tilt (joint friction {result['friction']}" + (f", {model})" if model else ")"))
     ax.legend(fontsize=8, ncol=2)
     lat, ins = np.asarray(LATERAL_AXIS), np.asarray(INSERTION_AXIS)
-    for name, trace in result.get("_paths", {}).items():
+    for name, trace in sorted(result.get("_paths", {}).items()):
         P = np.asarray(trace, float)
         if not len(P):
             continue
@@ -782,17 +893,6 @@ def write_json(result, path):
 
 
 # ------------------------------------------------------------------------------------------- CLI
-def _parse_list(text, flag, kind=float):
-    try:
-        vals = [kind(v) for v in str(text).split(",") if v.strip()]
-    except ValueError:
-        raise ValueError(f"{flag}: expected comma-separated {'numbers' if kind is float else 'names'}, got "
-                         f"{text!r}") from None
-    if not vals:
-        raise ValueError(f"{flag}: expected at least one value, got {text!r}")
-    return vals
-
-
 def add_parser(bench_subparsers):
     """Add ``dual-arm`` to the ``lmc bench`` subparsers."""
     from lmc_msgs_py.json_output import add_json_option
@@ -820,11 +920,17 @@ def add_parser(bench_subparsers):
                         "'L1' too when the learner finds rotation 3-DoF compliant)")
     c.add_argument("--all-angles", action="store_true",
                    help="run every angle (default: a configuration stops after its first angle below 9/10)")
+    c.add_argument("--by-config", action="store_true",
+                   help="sweep one configuration after the other, in the order of --configs (a run cut short "
+                        "then has its first configurations complete)")
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--workers", type=int, default=1, help="parallel trials (default 1)")
     c.add_argument("--max-time", type=float, default=MAX_TIME, help=f"sim seconds per trial (default {MAX_TIME:g})")
+    c.add_argument("--jam-rule", choices=JAM_RULES, default="progress",
+                   help="what ends a trial short of the goal as a jam: 'progress' (default: no progress in depth "
+                        f"or tilt over {PROGRESS_JAM['window']:g} s) or 'stall' (the executors' stall rule)")
     c.add_argument("--stall-time", type=float, default=None, metavar="S",
-                   help="the executors' stall rule lasts S s (default: the executor's, 0.5 s)")
+                   help="with --jam-rule stall: the executors' stall rule lasts S s (default: the executor's, 0.5 s)")
     add_json_option(c, "the results")
     c.add_argument("--plot", default=None, metavar="FILE.png", help="success per angle and the 8 deg paths")
     c.set_defaults(func=_cmd)
@@ -835,16 +941,16 @@ def _cmd(a):
     from lmc_msgs_py.json_output import STDOUT, emit_json, human_stream
     from lmc_msgs_py.policy import load_policy
 
-    configs = _parse_list(a.configs, "--configs", str)
+    configs = parse_list(a.configs, "--configs", str)
     bad = [c for c in configs if c not in CONFIGS]
     if bad:
         raise ValueError(f"--configs: unknown configuration {bad[0]!r}; expected some of {', '.join(CONFIGS)}")
-    off = [c for c in _parse_list(a.friction_off_too, "--friction-off-too", str)] if a.friction_off_too else []
+    off = parse_list(a.friction_off_too, "--friction-off-too", str) if a.friction_off_too else []
     bad = [c for c in off if c not in CONFIGS]
     if bad:
         raise ValueError(f"--friction-off-too: unknown configuration {bad[0]!r}; expected some of "
                          f"{', '.join(CONFIGS)}")
-    angles = _parse_list(a.angles, "--angles")
+    angles = parse_list(a.angles, "--angles")
     if any(not (0.0 <= v <= 30.0) for v in angles):
         raise ValueError(f"--angles: expected tilts in [0, 30] deg, got {a.angles!r}")
     for flag, v, lo in (("--trials", a.trials, 1), ("--workers", a.workers, 1)):
@@ -854,6 +960,8 @@ def _cmd(a):
         raise ValueError(f"--max-time: expected sim seconds in (0, 600], got {a.max_time}")
     if a.stall_time is not None and not (0 < a.stall_time <= 600):
         raise ValueError(f"--stall-time: expected seconds in (0, 600], got {a.stall_time}")
+    if a.stall_time is not None and a.jam_rule != "stall":
+        raise ValueError("--stall-time: only with --jam-rule stall (the progress rule holds the stall rule off)")
     out = human_stream(a.json)
     say = (lambda s: print(s, file=out, flush=True))
     policies = {}
@@ -874,7 +982,7 @@ def _cmd(a):
             write_json({**res_so_far, **({"learning": report} if report is not None else {})}, a.json)
     res = bench_dual_arm(configs, angles, a.trials, friction=friction, seed=a.seed, workers=a.workers,
                          say=say, policies=policies, max_time=a.max_time, all_angles=a.all_angles,
-                         extra_friction_off=off, on_angle=partial,
+                         extra_friction_off=off, on_angle=partial, jam_rule=a.jam_rule, by_config=a.by_config,
                          execution=None if a.stall_time is None else {"stall_time": a.stall_time})
     if a.stall_time is not None:
         res["stall_time"] = a.stall_time
