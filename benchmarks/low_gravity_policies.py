@@ -53,22 +53,11 @@ def trace_impedance(policy, seed, start, mass, friction, trials=10, max_time=15.
     world) of one impedance trial, every control step (500 Hz), and the trial's end reason."""
     from lmc.bench import low_gravity as lg
     from lmc.bench.trials import run_lockstep
-    from lmc_control.executor_core import ExecutorCore
-    from lmc_sim_bridge.physics import World
-    from lmc_sim_bridge.sim_core import SimCore
-    from lmc_sim_bridge.worlds import get_world
 
     off = lg.start_offsets(trials, seed)[start]
-    spec = get_world("floating_funnel", mass=mass, table_friction=friction)
-    axis = np.array(spec.geometry["hole_center"])
     rows = []
-    with World(spec) as sim:
-        robot = sim.robots[0]
-        robot.reset(np.array([axis[0] + off[0], axis[1] + off[1], spec.start.center[2]]),
-                    np.asarray(spec.start.quat_xyzw, float))
+    with lg.floating_trial(policy, friction, mass, off) as (_, sim, robot, core, lock):
         p0 = np.array(sim.object_pose()[0])
-        core = ExecutorCore(policy, lockstep=True, max_force=80.0)
-        lock = SimCore(sim, lockstep=True, steps_per_command=2)
 
         def observe(k, s):
             cur = core.runner.current if core.runner is not None else None

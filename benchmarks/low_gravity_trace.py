@@ -23,24 +23,14 @@ def trace(seed, start, mass, friction, method, gains, trials=4, max_time=6.0):
     from lmc.bench import low_gravity as lg
     from lmc.bench.convergence import learn_for_bench
     from lmc.bench.trials import run_lockstep
-    from lmc_control.executor_core import ExecutorCore
-    from lmc_sim_bridge.physics import World
-    from lmc_sim_bridge.sim_core import SimCore
-    from lmc_sim_bridge.worlds import get_world
 
     policy, _ = learn_for_bench("floating_funnel", seed=seed, n_demos=lg.N_DEMOS, say=lambda s: None)
     if method == "low_gravity":
         policy = lg.low_gravity_policy(policy, mass, None, gains)
     off = lg.start_offsets(trials, seed)[start]
-    spec = get_world("floating_funnel", mass=mass, table_friction=friction)
-    axis = np.array(spec.geometry["hole_center"])
     rows = []
-    with World(spec) as sim:
-        robot = sim.robots[0]
-        robot.reset(np.array([axis[0] + off[0], axis[1] + off[1], spec.start.center[2]]),
-                    np.asarray(spec.start.quat_xyzw, float))
-        core = ExecutorCore(policy, lockstep=True, max_force=80.0)
-        lock = SimCore(sim, lockstep=True, steps_per_command=2)
+    with lg.floating_trial(policy, friction, mass, off) as (spec, sim, robot, core, lock):
+        axis = np.array(spec.geometry["hole_center"])
 
         def observe(k, s):
             rows.append([sim.t, *s.position_world, *s.linear_velocity_world, *s.force_world,

@@ -23,6 +23,7 @@ Everything runs in one process per trial (the sim node's core and the executor's
 """
 from __future__ import annotations
 
+import contextlib
 import copy
 import json
 import math
@@ -172,17 +173,16 @@ class ContactLossCounter:
             self._since = None
 
 
-def run_floating_trial(policy, friction, mass, offset, max_time=15.0, settle_time=0.3, steps_per_command=2):
-    """One trial on ``floating_funnel`` (table friction ``friction``, funnel ``mass`` kg), the TCP starting
-    ``offset`` (dx, dy, m) off the funnel axis at the world's start height; the controller runs once every
-    ``steps_per_command`` physics steps of 1 ms (2: 500 Hz). Returns the result dict of the module doc."""
-    from lmc.bench.trials import run_lockstep
+@contextlib.contextmanager
+def floating_trial(policy, friction, mass, offset, steps_per_command=2):
+    """The setting of one trial on ``floating_funnel``: the world (table friction ``friction``, funnel
+    ``mass`` kg) with the TCP ``offset`` (dx, dy, m) off the funnel axis at the world's start height, an
+    executor core for ``policy`` and the lockstep sim core (the controller once every ``steps_per_command``
+    physics steps of 1 ms). Yields ``(spec, sim, robot, core, lock)``; the world is closed on exit."""
     from lmc_control.executor_core import ExecutorCore
-    from lmc_msgs_py.rotations import yaw_of
     from lmc_sim_bridge.physics import World
     from lmc_sim_bridge.sim_core import SimCore
     from lmc_sim_bridge.worlds import get_world
-    from lmc_sim_bridge.worlds.floating import goal_in_object
 
     spec = get_world("floating_funnel", mass=float(mass), table_friction=float(friction))
     axis = spec.geometry["hole_center"]
@@ -190,9 +190,21 @@ def run_floating_trial(policy, friction, mass, offset, max_time=15.0, settle_tim
     with World(spec) as sim:
         robot = sim.robots[0]
         robot.reset(start, np.asarray(spec.start.quat_xyzw, float))
-        p0, q0 = sim.object_pose()
         core = ExecutorCore(policy, lockstep=True, max_force=80.0)
         lock = SimCore(sim, lockstep=True, steps_per_command=int(steps_per_command))
+        yield spec, sim, robot, core, lock
+
+
+def run_floating_trial(policy, friction, mass, offset, max_time=15.0, settle_time=0.3, steps_per_command=2):
+    """One trial on ``floating_funnel`` (table friction ``friction``, funnel ``mass`` kg), the TCP starting
+    ``offset`` (dx, dy, m) off the funnel axis at the world's start height; the controller runs once every
+    ``steps_per_command`` physics steps of 1 ms (2: 500 Hz). Returns the result dict of the module doc."""
+    from lmc.bench.trials import run_lockstep
+    from lmc_msgs_py.rotations import yaw_of
+    from lmc_sim_bridge.worlds.floating import goal_in_object
+
+    with floating_trial(policy, friction, mass, offset, steps_per_command) as (spec, sim, robot, core, lock):
+        p0, q0 = sim.object_pose()
         losses = ContactLossCounter(spec.tool.tip_to_surface)
         losses_centre = ContactLossCounter(0.0)
 
