@@ -12,6 +12,8 @@ from lmc_sim_bridge.teaching import demo_rng
 from lmc_sim_bridge.worlds import get_world
 
 
+MATCH_TIMEOUT = 20.0
+"""s to wait before the first bag for the recorder to have a publisher for every topic it records."""
 COMPRESSED_FLUSH_INTERVAL = 1.0
 """s; MCAP chunk length of a ``compress`` recording (zstd on 10 ms chunks saves much less)."""
 
@@ -98,6 +100,12 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
         try:
             client.subscribe_latest(Bool, "/" + names.TEACHER_DONE, latched=True)
             say(f"[record-demos] starting nodes (logs in {log_dir})")
+            # a bag started before the recorder has every publisher would miss their first messages
+            unmatched = client.wait_recorder_matched("/lmc_recorder", MATCH_TIMEOUT, check=group.check_alive)
+            if unmatched != "":
+                print(f"[record-demos] warning: after {MATCH_TIMEOUT:g} s the recorder "
+                      + (f"has no publisher for {unmatched}" if unmatched else "has sent no status")
+                      + ": recording all the same", file=sys.stderr, flush=True)
             pb = bar(count if progress else 0, "record-demos", "demo")
             tell = pb.write if pb.drawn else say
             for i, target in enumerate(targets, first):

@@ -92,6 +92,29 @@ class RosClient:
             self._latest[topic] = msg
         self.node.create_subscription(msg_type, topic, cb, qos)
 
+    def wait_recorder_matched(self, recorder, timeout, check=None):
+        """Wait up to ``timeout`` s until the recorder node ``recorder`` (its full name, e.g.
+        ``/lmc_recorder``) says on ``/diagnostics`` that every topic it records has a publisher (a bag started
+        before that misses the first messages of the topics still unmatched). The recorder sends its entry
+        every ``diagnostics_period`` s (1 s by default). Returns the topics still unmatched at the end, comma-
+        separated ("" once all are; None when no entry came from it)."""
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        state = {}
+
+        def cb(msg):
+            for st in msg.status:
+                if st.name.startswith(recorder + ":"):
+                    state["unmatched"] = next((kv.value for kv in st.values if kv.key == "unmatched"), "")
+        sub = self.node.create_subscription(DiagnosticArray, "/diagnostics", cb, 50)
+        try:
+            self.wait_for(lambda: state.get("unmatched") == "", timeout, "", check=check)
+        except TimeoutError:
+            pass
+        finally:
+            self.node.destroy_subscription(sub)
+        return state.get("unmatched")
+
     def clear(self, topic):
         self._latest[topic] = None
 
@@ -99,7 +122,8 @@ class RosClient:
         return self._latest.get(topic)
 
     def wait_for(self, predicate, timeout, what, check=None):
-        """Poll ``predicate()`` until true; ``check()`` may raise (e.g. a node died)."""
+        """Poll ``predicate()`` until true; ``check()`` may raise (e.g. a node died); ``what``: a text, or a
+        callable giving one (the state at the time) for the timeout's message."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if predicate():
@@ -107,7 +131,7 @@ class RosClient:
             if check is not None:
                 check()
             time.sleep(0.02)
-        raise TimeoutError(f"timed out after {timeout:.0f} s waiting for {what}")
+        raise TimeoutError(f"timed out after {timeout:.0f} s waiting for {what() if callable(what) else what}")
 
     @staticmethod
     def _wait(fut, timeout, what):

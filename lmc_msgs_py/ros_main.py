@@ -70,6 +70,27 @@ def bytes_publish(publisher):
     return raw if callable(raw) else publisher.publish
 
 
+STREAM_DEPTH = 1000
+"""Samples the publisher of a recorded data stream (states, teacher wrench and ground truth) keeps for a
+reliable reader that falls behind: 2 s at 500 Hz. What a stalled reader (a loaded machine, a paused process)
+missed is resent from them at the writer's next heartbeat (Fast DDS: 3 s); older ones are gone, and DDS
+reports no loss for them. With 50, a recorder stopped for 0.5 s lost 122 of every 1 000 samples of each
+topic; none with 1 000 (tests/test_recorder_stall.py)."""
+
+
+def stream_qos():
+    """The QoS of a recorded data stream's publisher: reliable, keep the last :data:`STREAM_DEPTH` samples.
+
+    Returns
+    -------
+    rclpy.qos.QoSProfile
+    """
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STREAM_DEPTH,
+                      reliability=ReliabilityPolicy.RELIABLE)
+
+
 EXECUTORS = ("single", "multi", "events")
 """The executor kinds :func:`make_executor` builds."""
 

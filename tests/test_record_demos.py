@@ -88,19 +88,25 @@ def test_demonstrations_are_repeatable(recorded, tmp_path):
            "--out", str(tmp_path), "--seed", "3"]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
-    a, b = read_demo(out / "valley_0"), read_demo(tmp_path / "valley_0")
-    # the robot rests (in lockstep) for as long as the services take before the teacher's first push, so
-    # align on that push and compare the demonstration itself
-    ia = int(np.argmax(np.linalg.norm(a.position_world - a.position_world[0], axis=1) > 1e-4))
-    ib = int(np.argmax(np.linalg.norm(b.position_world - b.position_world[0], axis=1) > 1e-4))
-    m = min(len(a) - ia, len(b) - ib)
-    assert m > 0.8 * (len(a) - ia)
-    np.testing.assert_allclose(a.position_world[ia:ia + m], b.position_world[ib:ib + m], atol=1e-4)
+    assert_same_demonstration(read_demo(out / "valley_0"), read_demo(tmp_path / "valley_0"))
 
 
 def _first_push(d):
     """Index of the teacher's first push: the robot rests (in lockstep) for as long as the services take."""
     return int(np.argmax(np.linalg.norm(d.position_world - d.position_world[0], axis=1) > 1e-4))
+
+
+def assert_same_demonstration(a, b, atol=1e-4):
+    """``a`` and ``b`` are one demonstration recorded twice: aligned on the teacher's first push (the robot
+    rests for as long as the services take before it), the positions at the same sim time since that push
+    agree, over at least 80 % of ``a``'s samples after it. Compared by stamp, not by index, so a sample one
+    bag lacks (a recorder stalled just before its ``~/stop``, docs/BAGS.md) shifts nothing."""
+    ia, ib = _first_push(a), _first_push(b)
+    ta = np.round((a.t[ia:] - a.t[ia]) * 1e6).astype(np.int64)  # µs since the push: the stamps are 2 ms apart
+    tb = np.round((b.t[ib:] - b.t[ib]) * 1e6).astype(np.int64)
+    common, ka, kb = np.intersect1d(ta, tb, return_indices=True)
+    assert len(common) > 0.8 * len(ta), (len(common), len(ta), len(tb))
+    np.testing.assert_allclose(a.position_world[ia + ka], b.position_world[ib + kb], atol=atol)
 
 
 def test_moved_sensor_frame_through_the_nodes_learns_the_same_policy(recorded, tmp_path):
@@ -135,10 +141,7 @@ def test_moved_sensor_frame_through_the_nodes_learns_the_same_policy(recorded, t
         assert "/ft_sensor_pose" in {t["name"] for t in bag_info(sb)["topics"]}
         a, b = read_demo(wb), read_demo(sb)
         assert b.meta["wrench_frames"] == ["ft_sensor"] and b.meta["dropped_unknown_frame"] == 0
-        ia, ib = _first_push(a), _first_push(b)
-        m = min(len(a) - ia, len(b) - ib)
-        assert m > 0.8 * (len(a) - ia)  # the same demonstration, as a re-recording in world repeats it
-        np.testing.assert_allclose(a.position_world[ia:ia + m], b.position_world[ib:ib + m], atol=1e-4)
+        assert_same_demonstration(a, b)  # the same demonstration, as a re-recording in world repeats it
         # what the sensor sent, and the same numbers taken as world: the test has something to undo
         ps, qs = frames.sensor_pose(b.position_world, b.quat_xyzw, *sensor_offset)
         sent = frames.tcp_world_to_frame(b.wrench_world, b.position_world, ps, qs)

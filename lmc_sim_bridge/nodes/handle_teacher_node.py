@@ -23,7 +23,7 @@ from std_srvs.srv import Trigger
 
 from lmc_msgs_py import convert, names
 from lmc_msgs_py.params import Param, declare_from_table, help_rows
-from lmc_msgs_py.ros_main import run_node
+from lmc_msgs_py.ros_main import run_node, stream_qos
 from lmc_sim_bridge.handle_teacher import HandGains, HandleTeacher
 from lmc_sim_bridge.teaching import unusable_sample
 from lmc_sim_bridge.worlds import get_world
@@ -51,7 +51,7 @@ class HandleTeacherNode(Node):
                              for k in ("k_p", "d_p", "f_spring_max", "f_max", "k_o", "d_o", "t_max")})
         self.hand = HandleTeacher(spec.tool.tcp_offset, gains)
         qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
-        self.wrench_pub = self.create_publisher(WrenchStamped, names.TEACHER_WRENCH, qos)
+        self.wrench_pub = self.create_publisher(WrenchStamped, names.TEACHER_WRENCH, stream_qos())  # recorded
         self.create_subscription(PoseStamped, names.TCP_POSE, self.on_pose, qos)
         self.create_subscription(TwistStamped, names.TCP_TWIST, self.on_twist, qos)
         self.create_subscription(PoseStamped, names.TEACHER_HANDLE, self.on_handle, 10)

@@ -30,7 +30,7 @@ from lmc_msgs_py import cdr, names
 from lmc_msgs_py.diagnostics import DiagnosticsPublisher, rate_entry
 from lmc_msgs_py.frames import FT_SENSOR, robot_frame
 from lmc_msgs_py.params import declare_from_table, from_rows, help_rows
-from lmc_msgs_py.ros_main import bytes_publish, run_node
+from lmc_msgs_py.ros_main import bytes_publish, run_node, stream_qos
 from lmc_sim_bridge.physics import RobotSpec, World
 from lmc_sim_bridge.sensor_noise import parse_noise
 from lmc_sim_bridge.sim_core import (DEFAULT_FT_FRAME, SimCore, ft_sensor_frame, lockstep_indices,
@@ -157,13 +157,14 @@ class SimNode(Node):
                             lockstep_wait=lockstep_indices(p["lockstep_wait"], namespaces))
         reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         js_every = int(p["joint_states_every"])
-        self.ports = [_RobotPort(self, ch, reliable, js_every, parse_ft_sensor_offset(
+        streams = stream_qos()  # what a recorder records: kept for one that falls behind
+        self.ports = [_RobotPort(self, ch, streams, reliable, js_every, parse_ft_sensor_offset(
             p["ft_sensor_offset"], ch.robot.tcp_offset) if sensor_frame else None) for ch in self.core.channels]
         self.clock_pub = self.create_publisher(Clock, names.CLOCK, 10)
         self.clock_enc = cdr.clock_encoder()
         self._publish_clock = bytes_publish(self.clock_pub)
         # a world with a moving task object: its pose, ground truth for benchmarks and bags
-        self.object_pub = (self.create_publisher(PoseStamped, names.OBJECT_POSE, reliable)
+        self.object_pub = (self.create_publisher(PoseStamped, names.OBJECT_POSE, streams)
                            if world.moving_ids else None)
         self.object_enc = cdr.stamped_encoder(names.WORLD_FRAME, 7)
         self._publish_object = None if self.object_pub is None else bytes_publish(self.object_pub)
@@ -227,7 +228,7 @@ class _RobotPort:
     (``lmc_msgs_py.cdr``) and commands come in raw (``raw=True``) and are read with ``cdr.decode_stamped``;
     any other node reads and writes the topics as usual."""
 
-    def __init__(self, node, channel, qos, js_every, sensor=None):
+    def __init__(self, node, channel, qos, command_qos, js_every, sensor=None):
         self.node, self.ch, self.pre = node, channel, channel.prefix
         self.sensor = sensor  # (position, quat) of the F/T sensor frame in the TCP frame; None: world-frame F/T
         self._last_drop_log = 0.0
@@ -241,12 +242,12 @@ class _RobotPort:
                                                                           self.ft_pub, self.js_pub))
         if channel.robot.velocity_mode:  # a velocity robot takes twists, a torque robot wrenches
             node.create_subscription(TwistStamped, pre + names.TWIST_COMMAND,
-                                     lambda m: self.on_command(m, node.core.twist, "twist"), qos, raw=True)
+                                     lambda m: self.on_command(m, node.core.twist, "twist"), command_qos, raw=True)
         else:
             node.create_subscription(WrenchStamped, pre + names.WRENCH_COMMAND,
-                                     lambda m: self.on_command(m, node.core.command), qos, raw=True)
+                                     lambda m: self.on_command(m, node.core.command), command_qos, raw=True)
         node.create_subscription(WrenchStamped, pre + names.TEACHER_WRENCH,
-                                 lambda m: self.on_command(m, node.core.teacher), qos, raw=True)
+                                 lambda m: self.on_command(m, node.core.teacher), command_qos, raw=True)
         world = names.WORLD_FRAME
         self.pose_enc = cdr.stamped_encoder(world, 7)
         self.twist_enc = cdr.stamped_encoder(world, 6)

@@ -36,7 +36,7 @@ from std_srvs.srv import Trigger
 from lmc_msgs_py import convert, names
 from lmc_msgs_py.frames import FramePoses, frame_of_pose_topic
 from lmc_msgs_py.params import Param, declare_from_table, help_rows
-from lmc_msgs_py.ros_main import run_node
+from lmc_msgs_py.ros_main import run_node, stream_qos
 from lmc_sim_bridge.teacher import make_teacher
 from lmc_sim_bridge.teaching import demo_rng, unusable_sample, wrench_at_tcp
 from lmc_sim_bridge.worlds import get_world
@@ -63,9 +63,10 @@ class TeacherNode(Node):
         qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.wrench_pub = self.create_publisher(WrenchStamped, names.TEACHER_WRENCH, qos)
-        self.intent_pub = self.create_publisher(Vector3Stamped, names.TEACHER_INTENT, qos)
-        self.phase_pub = self.create_publisher(Int32, names.TEACHER_PHASE, qos)
+        streams = stream_qos()  # recorded: kept for a recorder that falls behind
+        self.wrench_pub = self.create_publisher(WrenchStamped, names.TEACHER_WRENCH, streams)
+        self.intent_pub = self.create_publisher(Vector3Stamped, names.TEACHER_INTENT, streams)
+        self.phase_pub = self.create_publisher(Int32, names.TEACHER_PHASE, streams)
         self.done_pub = self.create_publisher(Bool, names.TEACHER_DONE, latched)
         self.create_subscription(PoseStamped, names.TCP_POSE, self.on_pose, qos)
         self.create_subscription(TwistStamped, names.TCP_TWIST, self.on_twist, qos)
