@@ -197,6 +197,7 @@ def test_sim_node_sets_mass_friction_and_offset_and_the_recorder_keeps_the_objec
             client.wait_for(lambda: client.latest("/sim_status") is not None, 60, "sim_status",
                             check=group.check_alive)
             status = json.loads(client.latest("/sim_status").data)
+            assert client.wait_recorder_matched("/lmc_recorder", 60, check=group.check_alive) == ""
             ok, msg = client.trigger("/lmc_recorder/start", 30.0)
             assert ok, msg
             t0 = json.loads(client.latest("/sim_status").data)["t"]
@@ -272,6 +273,33 @@ def test_bench_gain_overrides_are_checked_by_the_controller_in_one_line():
     policy = {"phases": [{"translation": {"desired_direction": [0.0, 0.0, -1.0]}}]}
     g = low_gravity_policy(policy, 2.0, None, {"damping_orthogonal": 40.0})["phases"][0]["force_gains"]
     assert g["damping_orthogonal"] == 40.0 and g["object_mass"] == 2.0 and 0 < g["k_ri"] < 1 + 0.8 / 2.0
+
+
+def test_the_bench_leaves_the_own_reaction_out_while_the_law_defaults_to_eq_2_6():
+    import importlib.util
+    import pathlib
+
+    from lmc.bench.low_gravity import low_gravity_policy
+    from lmc_control.low_gravity import DEFAULT_FORCE_GAINS
+
+    policy = {"phases": [{"translation": {"desired_direction": [0.0, 0.0, -1.0]}}]}
+    g = low_gravity_policy(policy, 0.5)["phases"][0]["force_gains"]
+    assert (g["reaction_excluded"], g["reaction_angle"]) == (1.0, 30.0)
+    assert DEFAULT_FORCE_GAINS["reaction_excluded"] == 0.0  # a policy without the key runs eq. 2.6 as written
+    g = low_gravity_policy(policy, 0.5, None, {"reaction_excluded": 0.0})["phases"][0]["force_gains"]
+    assert g["reaction_excluded"] == 0.0  # the sweep's and the traces' way back to eq. 2.6
+    # the sweep's summary counts the trials that ended by the timeout, per setting
+    path = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "low_gravity_sweep.py"
+    spec = importlib.util.spec_from_file_location("low_gravity_sweep", path)
+    sweep = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(sweep)
+    trial = {"contact_losses": 0, "contact_losses_centre_rule": 0, "success": True, "loss_starts": [],
+             "displacement_mm": 10.0, "yaw_change_deg": 0.1, "peak_force": 3.0, "time": 2.5, "reason": "stalled",
+             "mass": 0.5}
+    results = [trial, {**trial, "reason": "timeout", "time": 15.0, "displacement_mm": 70.0}, {**trial, "mass": 2.0}]
+    o = sweep.summarize_setting({}, results, [0.5, 2.0])
+    assert (o["trials"], o["successes"], o["timeouts"], o["max_displacement_mm"]) == (3, 3, 1, 70.0)
+    assert o["no_loss_by_mass"] == {"0.5": 2, "2.0": 1}
 
 
 def test_contact_losses_count_the_tool_leaving_the_funnel_not_the_ball_rolling_into_the_hole():

@@ -49,14 +49,20 @@ smallest eigenvalue of (J_v M^-1 J_v^T)^-1 of the iiwa there, measured 0.78-0.95
 
 LOW_GRAVITY_GAINS = {"force": 3.0, "kp": 0.9, "ki": 5.0, "integral_limit": 5.0, "damping": 10.0,
                      "damping_orthogonal": 100.0, "engage_force": ENGAGE_FORCE, "loop_rate": 500.0,
-                     "apparent_mass": APPARENT_MASS, "force_median": 3}
+                     "apparent_mass": APPARENT_MASS, "force_median": 3, "reaction_excluded": 1.0,
+                     "reaction_angle": 30.0}
 """The low-gravity phase's gains besides ``k_ri`` and ``object_mass`` (:func:`low_gravity_policy`): 3 N of
 contact force; ``kp`` below 1 (against a rigid contact the sampled force loop has the gain ``kp`` per
 sample); little damping along W, so the tool can follow a surface that gives way; high damping across W
 (the 2-D study's favourable side), so the tool the contact pushes sideways does not run off the side faster
 than the 3 N along W can bring it after; the law acting on the median of the last 3 force samples, so the
 one-sample impact of the approach on the rigid contact neither pulls the tool back along W nor throws it
-sideways through ``k_ri``: chosen on seeds 101-106, disjoint from the benchmark's (docs/LOW_GRAVITY.md)."""
+sideways through ``k_ri``: chosen on seeds 101-106, disjoint from the benchmark's; and the floor's static
+reaction to the tool's own push left out of the positive feedback, in full where the measured normal is
+within 15° of ``-W``, fading to none at 30° (``reaction_excluded``, ``reaction_angle``; the controller's own
+default is eq. 2.6 as written), so
+a light funnel does not drift with the tool on the hole's floor: chosen by a rule fixed beforehand and
+confirmed on seeds 113-124 (docs/LOW_GRAVITY.md)."""
 
 LEARN_WORLDS = ("floating_funnel", "funnel")
 """Worlds the bench's policy can be learned on (``--learn-on``): the floating funnel with its defaults (2 kg,
@@ -333,9 +339,10 @@ def plot_result(result, path):
         ax.set_xticks(x)
         ax.set_xticklabels(labels, fontsize=7)
         ax.set_title(title, fontsize=9)
-    axes[0].legend(fontsize=8)
+    # above the panels: inside one it covers the bars that reach the top
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="upper left", ncol=2, fontsize=8, frameon=False)
     fig.suptitle(f"floating funnel, {result['trials']} trials per bar (lmc bench low-gravity)", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.94))
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
