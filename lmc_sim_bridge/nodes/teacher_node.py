@@ -1,7 +1,10 @@
 """``lmc-teacher``: a scripted person doing kinesthetic teaching on the simulated robot.
 
 It answers every ``ft_wrench`` sample with one ``teacher_wrench`` (zero when idle), so a simulator in
-lockstep on ``teacher_wrench`` runs the demonstration deterministically, free of DDS delays.
+lockstep on ``teacher_wrench`` runs the demonstration deterministically, free of DDS delays: a step waits
+for the ``tcp_pose`` and ``tcp_twist`` of the sample's stamp (the topics arrive independently; until the next
+sample at most), and the same state sent again (the simulator's idle re-publish on a slow machine) gets the
+same answer again, the scenario not stepped twice.
 On ``~/start`` it builds the scenario of ``world`` for demonstration ``demo_index`` (seeded by ``seed``)
 and, at every ``ft_wrench`` sample, pushes the handle (``teacher_wrench``) toward its intention. It
 publishes its ground truth, ``teacher/intent`` and ``teacher/phase``, and latches ``teacher/done`` when the
@@ -75,7 +78,9 @@ class TeacherNode(Node):
         # order, so a pose and the wrench of its stamp that arrive together are read pose first
         self.sensor_frame = frame_of_pose_topic(self.resolve_topic_name(names.FT_SENSOR_POSE))
         self.frames = FramePoses()
-        self.pending = None  # an ft_wrench waiting for its frame's pose of the same stamp
+        self.pending = None  # an ft_wrench waiting for the pose, twist (and sensor pose) of its stamp
+        self.pose_t = self.twist_t = -math.inf  # stamps (s) of the newest tcp_pose and tcp_twist
+        self.synced = False  # the last sample answered had its pose of the same stamp: a simulator's states
         self.create_subscription(PoseStamped, names.FT_SENSOR_POSE, self.on_sensor_pose, qos)
         self.create_subscription(WrenchStamped, names.FT_WRENCH, self.on_wrench, qos)
         self.create_service(Trigger, names.SRV_START, self.on_start)
@@ -132,32 +137,49 @@ class TeacherNode(Node):
 
     def on_pose(self, msg):
         position, quat = convert.pose_to_numpy(msg)
+        self.pose_t = convert.stamp_to_sec(msg.header.stamp)  # arrived; an unusable one keeps the last pose
         if self.usable(msg, np.concatenate([position, quat]), "tcp_pose"):
             self.state.position_world, self.state.quat_xyzw = position, quat
+        self._answer_held()
 
     def on_sensor_pose(self, msg):
         position, quat = convert.pose_to_numpy(msg)
         if self.usable(msg, np.concatenate([position, quat]), "ft_sensor_pose"):
             self.frames.update(self.sensor_frame, convert.stamp_to_sec(msg.header.stamp), position, quat)
-            held = self.pending
-            if held is not None and self.frames.has_stamp(held.header.frame_id,
-                                                          convert.stamp_to_sec(held.header.stamp)):
-                self.pending = None
-                self.answer(held)
+            self._answer_held()
 
     def on_twist(self, msg):
         tw = convert.twist_to_numpy(msg)
+        self.twist_t = convert.stamp_to_sec(msg.header.stamp)
         if self.usable(msg, tw, "tcp_twist"):
             self.state.linear_velocity_world, self.state.angular_velocity_world = tw[:3], tw[3:]
+        self._answer_held()
+
+    def _inputs_in(self, msg):
+        """True when the pose and the twist (if one ever came) of the wrench sample's stamp, or later ones,
+        have arrived, and the pose of its sensor frame when it is in one: DDS delivers the topics
+        independently, and a step on the previous sample's pose would make the demonstration depend on the
+        delivery order. Pose and twist are waited for only while their stamps keep up with the wrench's (a
+        simulator's states); a source whose stamps differ is answered at once."""
+        t = convert.stamp_to_sec(msg.header.stamp)
+        if self.synced and (self.pose_t < t or -math.inf < self.twist_t < t):  # a twist only if one came
+            return False
+        frame = msg.header.frame_id.strip("/")
+        return frame != self.sensor_frame or self.frames.has_stamp(self.sensor_frame, t)
+
+    def _answer_held(self):
+        held = self.pending
+        if held is not None and self._inputs_in(held):
+            self.pending = None
+            self.answer(held)
 
     def on_wrench(self, msg):
-        """Answer the sample; one in the sensor frame whose pose of its stamp has not arrived yet (the two
-        topics are delivered independently) waits for it, until the next sample comes."""
-        if self.pending is not None:  # its pose never came: answered as it is (skipped), not left waiting
+        """Answer the sample; while demonstrating, one whose pose, twist or sensor pose of the same stamp has
+        not arrived yet (the topics are delivered independently) waits for them, until the next sample comes."""
+        if self.pending is not None:  # its inputs never came: answered with what there is, not left waiting
             held, self.pending = self.pending, None
             self.answer(held)
-        if (self.teacher is not None and msg.header.frame_id.strip("/") == self.sensor_frame
-                and not self.frames.has_stamp(self.sensor_frame, convert.stamp_to_sec(msg.header.stamp))):
+        if self.teacher is not None and not self._inputs_in(msg):
             self.pending = msg
             return
         self.answer(msg)
@@ -169,6 +191,10 @@ class TeacherNode(Node):
             self.wrench_pub.publish(self.wmsg)
             return
         t = convert.stamp_to_sec(msg.header.stamp)
+        self.synced = self.pose_t >= t
+        if t == self.t_last:  # the same state again (the simulator's idle re-publish): the same answer
+            self.wrench_pub.publish(self.wmsg)
+            return
         w, why = wrench_at_tcp(convert.wrench_to_numpy(msg), msg.header.frame_id, t, self.frames,
                                self.state.position_world)
         if why is not None:
