@@ -1,6 +1,7 @@
 """``lmc record-demos``: sim, teacher and recorder as separate processes over loopback DDS."""
 from __future__ import annotations
 
+import json
 import sys
 import time
 from pathlib import Path
@@ -12,10 +13,47 @@ from lmc_sim_bridge.teaching import demo_rng
 from lmc_sim_bridge.worlds import get_world
 
 
+CATCH_UP_TIMEOUT = 5.0
+"""s to wait at the end of a demonstration for the recorder to have every still-flowing topic up to the
+sim time the demonstration ended at: longer than Fast DDS's heartbeat period (3 s), after which a writer
+resends what a stalled recorder missed (docs/BAGS.md)."""
+STOPS_WITH_DEMO = (names.TEACHER_INTENT, names.TEACHER_PHASE)
+"""Recorded topics the teacher publishes only while it demonstrates: not waited for at the end."""
 MATCH_TIMEOUT = 20.0
 """s to wait before the first bag for the recorder to have a publisher for every topic it records."""
 COMPRESSED_FLUSH_INTERVAL = 1.0
 """s; MCAP chunk length of a ``compress`` recording (zstd on 10 ms chunks saves much less)."""
+
+
+def _sim_time_ns(client):
+    """The newest sim time (ns) the simulator has told (``sim_status``), or None."""
+    msg = client.latest("/" + names.SIM_STATUS)
+    try:
+        return int(round(float(json.loads(msg.data)["t"]) * 1e9))
+    except (AttributeError, KeyError, TypeError, ValueError):
+        return None
+
+
+def recorder_catch_up(client, recorder, t_ns, timeout, skip=()):
+    """Wait up to ``timeout`` s until every topic of the recorder's open bag (those that brought it anything,
+    less ``skip``) has a message at log time ``t_ns`` or later (its ``~/status``); returns the topics still
+    behind. The samples a stalled recorder missed come again only once their writer hears from it (a
+    heartbeat), so a bag closed at once would lack them. ``t_ns`` None: nothing to wait for."""
+    if t_ns is None:
+        return []
+    behind = []
+
+    def caught_up():
+        nonlocal behind
+        ok, msg = client.trigger(recorder + "/status", 5.0)
+        newest = json.loads(msg).get("newest_ns", {}) if ok else {}
+        behind = sorted(t for t, ns in newest.items() if t not in skip and ns < t_ns)
+        return ok and not behind
+    try:
+        client.wait_for(caught_up, timeout, "the recorder to catch up")
+    except TimeoutError:
+        pass
+    return behind
 
 
 def new_bag_dirs(out, names):
@@ -49,7 +87,7 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
     are the sim's settings of the same names (docs/FRAMES.md); with the sensor frame ``ft_sensor_pose`` is
     recorded too, so the bags carry what reads their wrench in the world.
     """
-    from std_msgs.msg import Bool
+    from std_msgs.msg import Bool, String
 
     from lmc_msgs_py.bag_writer import check_max_rate
     from lmc_msgs_py.bags import bag_info, summary_line
@@ -99,6 +137,7 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
         pb = None
         try:
             client.subscribe_latest(Bool, "/" + names.TEACHER_DONE, latched=True)
+            client.subscribe_latest(String, "/" + names.SIM_STATUS)
             say(f"[record-demos] starting nodes (logs in {log_dir})")
             # a bag started before the recorder has every publisher would miss their first messages
             unmatched = client.wait_recorder_matched("/lmc_recorder", MATCH_TIMEOUT, check=group.check_alive)
@@ -130,6 +169,12 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
                 client.wait_for(lambda: (m := client.latest("/" + names.TEACHER_DONE)) is not None and m.data,
                                 timeout, f"the teacher to finish demonstration {i}", check=group.check_alive)
                 time.sleep(0.2)
+                behind = recorder_catch_up(client, "/lmc_recorder", _sim_time_ns(client), CATCH_UP_TIMEOUT,
+                                           skip=["/" + t for t in STOPS_WITH_DEMO])
+                if behind:
+                    print(f"[record-demos] warning: {target.name} may lack the last samples of "
+                          f"{', '.join(behind)} (still behind after {CATCH_UP_TIMEOUT:g} s)", file=sys.stderr,
+                          flush=True)
                 ok, msg = client.trigger("/lmc_recorder/stop", 20.0)
                 if not ok:
                     raise RuntimeError(f"recorder failed to close the bag: {msg}")

@@ -35,6 +35,7 @@ EXECUTOR_STATUS = "executor/status"  # std_msgs/String (JSON): state, phase, tim
 SRV_RESET = "~/reset"
 SRV_START = "~/start"
 SRV_STOP = "~/stop"
+SRV_STATUS = "~/status"
 SRV_LEARN = "~/learn"
 
 DEFAULT_RECORD_TOPICS = [TCP_POSE, TCP_TWIST, FT_WRENCH, JOINT_STATES, TEACHER_INTENT, TEACHER_PHASE,

@@ -1,6 +1,7 @@
 """A recorder that falls behind loses nothing: the sim node as a real process publishing in real time, the
 recorder stopped (SIGSTOP) for 0.6 s of sim time in the middle of a bag, as a loaded machine or a paused
-process would stall it. Every state the sim sent while the bag was open is in the bag, 2 ms apart.
+process would stall it. Every state the sim sent while the bag was open is in the bag, 2 ms apart, once the
+recorder's ``~/status`` shows each topic up to the sim's time (what ``lmc record-demos`` waits for).
 
 DDS reports no loss when a reliable writer drops samples a slow reader has not acknowledged, so the publisher
 has to keep them (``lmc_msgs_py.ros_main.STREAM_DEPTH``) until it resends them."""
@@ -14,9 +15,6 @@ import pytest
 pytestmark = [pytest.mark.ros]
 
 TOPICS = ["/tcp_pose", "/tcp_twist"]
-RESEND_WAIT = 3.5
-"""s of sim time (real time here) after the stall before the bag is closed: longer than Fast DDS's default
-heartbeat period of a reliable writer, 3 s, after which it resends what the reader reports missing."""
 
 
 def _stamps(bag, topic):
@@ -31,6 +29,7 @@ def test_a_stalled_recorder_loses_no_state(tmp_path):
     from std_msgs.msg import String
 
     from lmc.procs import NodeGroup
+    from lmc.record import recorder_catch_up
     from lmc.ros_client import RosClient
     from lmc_msgs_py.ros_main import STREAM_DEPTH
 
@@ -57,11 +56,12 @@ def test_a_stalled_recorder_loses_no_state(tmp_path):
                 client.wait_for(lambda: sim_t() > t1 + stall, 60, "the stall's sim time")
             finally:
                 os.kill(rec.pid, signal.SIGCONT)
-            # DDS resends what the stalled reader missed after the writer's next heartbeat (Fast DDS: every
-            # 3 s); a bag closed before that lacks them (docs/BAGS.md)
             t2 = sim_t()
-            client.wait_for(lambda: sim_t() > t2 + RESEND_WAIT, 60, "the writers' next heartbeat",
+            client.wait_for(lambda: sim_t() > t2 + 0.3, 60, "0.3 s of sim time after the stall",
                             check=group.check_alive)
+            # DDS resends what the stalled reader missed only once the writer hears from it again: the bag is
+            # closed once the recorder says every topic has reached the sim's time
+            assert recorder_catch_up(client, "/lmc_recorder", int(sim_t() * 1e9), 30.0) == []
             ok, msg = client.trigger("/lmc_recorder/stop", 30.0)
             assert ok, msg
             counts = json.loads(msg)["counts"]

@@ -1,5 +1,6 @@
 """Recorder node ``lmc-recorder``: records topics into rosbag2 (v9, MCAP) bags between ``~/start`` and
-``~/stop``.
+``~/stop``; ``~/status`` answers (JSON) whether a bag is open and the newest log time each topic has
+brought it, so a driver can wait for a topic to reach the time it stops at before it calls ``~/stop``.
 
 Subscriptions take the serialized CDR bytes (``raw=True``: no deserialization in Python) with reliable QoS
 and deep queues, on the EventsExecutor; the callbacks only read the header stamp and hand the bytes to
@@ -96,6 +97,7 @@ class RecorderNode(Node):
         self._graph_timer = self.create_timer(0.5, self._discover) if self._pending else None
         self.create_service(Trigger, names.SRV_START, self._on_start)
         self.create_service(Trigger, names.SRV_STOP, self._on_stop)
+        self.create_service(Trigger, names.SRV_STATUS, self._on_status)
         self.get_logger().info(f"recording {sorted(self._subs)} (compression {self.core.compression}, "
                                f"flush every {self.core.flush_interval:g} s, {self.core.rate_text()})"
                                + (f"; waiting for types of {self._pending}" if self._pending else ""))
@@ -190,6 +192,10 @@ class RecorderNode(Node):
         self.get_logger().info(describe_result(result))
         self._health()
         response.success, response.message = True, json.dumps(result)
+        return response
+
+    def _on_status(self, request, response):
+        response.success, response.message = True, json.dumps(self.core.status())
         return response
 
     def close(self):
