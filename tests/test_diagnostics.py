@@ -50,14 +50,17 @@ def test_recorder_health_follows_the_open_bag(tmp_path):
     convert.fill_pose(m, [0.5, 0.0, 0.1], [0.0, 0.0, 0.0, 1.0], stamp_ns=10**9)
     core.write("/tcp_pose", "geometry_msgs/msg/PoseStamped", serialize_message(m))
     assert core.health().level == OK
+    assert core.status() == {"recording": True, "bag": str(tmp_path / "b"), "newest_ns": {"/tcp_pose": 10**9}}
     m.header.stamp.sec = -3
     core.write("/tcp_pose", "geometry_msgs/msg/PoseStamped", serialize_message(m))
     h = core.health()
     assert h.level == WARN and "/tcp_pose" in h.message and h.values["skipped_negative_stamp"] == 1
     core.note_lost("/tcp_pose", 4)
     assert core.health().values["lost_in_transport"] == 4 and "4 lost in transport" in core.health().message
+    assert core.status()["newest_ns"] == {"/tcp_pose": 10**9}  # the skipped one does not count
     result = core.stop()
     assert result["lost"] == {"/tcp_pose": 4} and result["total"] == 1
+    assert core.status() == {"recording": False, "bag": None, "newest_ns": {}}
     after = core.health()
     assert after.level == OK and "last bag" in after.message
     core.start(tmp_path / "c", 0.0)  # a new bag starts clean
