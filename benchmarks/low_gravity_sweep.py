@@ -68,8 +68,9 @@ def sweep(seeds, masses, trials, settings, friction=0.005, say=print, on_seed=No
                                   for x in c["methods"]["low_gravity"]["results"]]
         done.append(s)
         out = {name: summarize_setting(gains, results[name], masses) for name, gains in settings}
-        say(f"seed {s} done: " + ", ".join(f"{n} success {o['successes']}/{o['trials']} no loss {o['no_loss']} "
-                                           f"timeouts {o['timeouts']}" for n, o in out.items()))
+        say(f"seed {s} done: " + ", ".join(f"{n} success {o['successes']}/{o['trials']} "
+                                           f"no loss {o['no_loss']} timeouts {o['timeouts']}"
+                                           for n, o in out.items()))
         if on_seed is not None:
             on_seed(list(done), out)
     for name, o in out.items():

@@ -122,8 +122,7 @@ class RosClient:
         return self._latest.get(topic)
 
     def wait_for(self, predicate, timeout, what, check=None):
-        """Poll ``predicate()`` until true; ``check()`` may raise (e.g. a node died); ``what``: a text, or a
-        callable giving one (the state at the time) for the timeout's message."""
+        """Poll ``predicate()`` until true; ``check()`` may raise (e.g. a node died)."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if predicate():
@@ -131,7 +130,7 @@ class RosClient:
             if check is not None:
                 check()
             time.sleep(0.02)
-        raise TimeoutError(f"timed out after {timeout:.0f} s waiting for {what() if callable(what) else what}")
+        raise TimeoutError(f"timed out after {timeout:.0f} s waiting for {what}")
 
     @staticmethod
     def _wait(fut, timeout, what):

@@ -74,8 +74,8 @@ STREAM_DEPTH = 1000
 """Samples the publisher of a recorded data stream (states, teacher wrench and ground truth) keeps for a
 reliable reader that falls behind: 2 s at 500 Hz. What a stalled reader (a loaded machine, a paused process)
 missed is resent from them once the writer hears from it again (a heartbeat; 0.6–0.8 s after a 0.6 s stall
-here); older ones are gone, and DDS reports no loss for them. With 50, a recorder stopped for 0.5 s lost 122 of every 1 000 samples of each
-topic; none with 1 000 (tests/test_recorder_stall.py)."""
+here); older ones are gone, and DDS reports no loss for them. With 50, a recorder stopped for 0.5 s lost 122
+of every 1 000 samples of each topic; none with 1 000 (tests/test_recorder_stall.py)."""
 
 
 def stream_qos():

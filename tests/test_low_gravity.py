@@ -294,9 +294,10 @@ def test_the_bench_leaves_the_own_reaction_out_while_the_law_defaults_to_eq_2_6(
     sweep = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(sweep)
     trial = {"contact_losses": 0, "contact_losses_centre_rule": 0, "success": True, "loss_starts": [],
-             "displacement_mm": 10.0, "yaw_change_deg": 0.1, "peak_force": 3.0, "time": 2.5, "reason": "stalled",
-             "mass": 0.5}
-    results = [trial, {**trial, "reason": "timeout", "time": 15.0, "displacement_mm": 70.0}, {**trial, "mass": 2.0}]
+             "displacement_mm": 10.0, "yaw_change_deg": 0.1, "peak_force": 3.0, "time": 2.5,
+             "reason": "stalled", "mass": 0.5}
+    results = [trial, {**trial, "reason": "timeout", "time": 15.0, "displacement_mm": 70.0},
+               {**trial, "mass": 2.0}]
     o = sweep.summarize_setting({}, results, [0.5, 2.0])
     assert (o["trials"], o["successes"], o["timeouts"], o["max_displacement_mm"]) == (3, 3, 1, 70.0)
     assert o["no_loss_by_mass"] == {"0.5": 2, "2.0": 1}

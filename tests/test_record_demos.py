@@ -102,7 +102,7 @@ def assert_same_demonstration(a, b, atol=1e-4):
     agree, over at least 80 % of ``a``'s samples after it. Compared by stamp, not by index, so a sample one
     bag lacks (a recorder stalled just before its ``~/stop``, docs/BAGS.md) shifts nothing."""
     ia, ib = _first_push(a), _first_push(b)
-    ta = np.round((a.t[ia:] - a.t[ia]) * 1e6).astype(np.int64)  # µs since the push: the stamps are 2 ms apart
+    ta = np.round((a.t[ia:] - a.t[ia]) * 1e6).astype(np.int64)  # µs since the push (stamps 2 ms apart)
     tb = np.round((b.t[ib:] - b.t[ib]) * 1e6).astype(np.int64)
     common, ka, kb = np.intersect1d(ta, tb, return_indices=True)
     assert len(common) > 0.8 * len(ta), (len(common), len(ta), len(tb))

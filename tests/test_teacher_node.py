@@ -13,7 +13,8 @@ pytestmark = [pytest.mark.ros]
 
 
 def _states(position, n):
-    """``n`` states 2 ms apart, the tool moving and pressing harder: (stamp ns, position, quat-less twist, force)."""
+    """``n`` states 2 ms apart, the tool moving and pressing harder: (stamp ns, position, velocity,
+    force)."""
     out = []
     for k in range(n):
         p = np.asarray(position) + np.array([1e-3, -4e-4, -5e-4]) * k
@@ -67,9 +68,10 @@ def test_a_step_waits_for_its_own_pose_and_a_repeated_state_is_not_stepped_twice
                         time.sleep(0.05)  # the stimulus, not a wait: the wrench is in well before its pose
                 sent.append(stamp)
                 if k == repeat:  # the same state again, once answered
-                    wait_until(lambda: len(answers) >= len(sent), 20, lambda: f"answer {len(sent)}; {answers}")
-                    for topic in ("tcp_pose", "tcp_twist", "ft_wrench"):
-                        pubs[topic].publish({"tcp_pose": pose, "tcp_twist": twist, "ft_wrench": wrench}[topic])
+                    wait_until(lambda: len(answers) >= len(sent), 20,
+                               lambda: f"answer {len(sent)}; {answers}")
+                    for topic, m in (("tcp_pose", pose), ("tcp_twist", twist), ("ft_wrench", wrench)):
+                        pubs[topic].publish(m)
                     sent.append(stamp)
                 wait_until(lambda: len(answers) >= len(sent), 20, lambda: f"answer {len(sent)}; {answers}")
             group.check_alive()
@@ -82,7 +84,8 @@ def test_a_step_waits_for_its_own_pose_and_a_repeated_state_is_not_stepped_twice
     expected = []
     for stamp, p, v, f in states:
         state = types.SimpleNamespace(position_world=p, quat_xyzw=np.asarray(quat), linear_velocity_world=v,
-                                      angular_velocity_world=np.zeros(3), force_world=f, torque_world=np.zeros(3))
+                                      angular_velocity_world=np.zeros(3), force_world=f,
+                                      torque_world=np.zeros(3))
         expected.append(ref.step((stamp - states[0][0]) / 1e9, state).wrench6)
     expected.insert(repeat + 1, expected[repeat])  # the repeat: the same answer again
     np.testing.assert_allclose(np.array([a[1] for a in got]), np.array(expected), rtol=1e-9, atol=1e-12)

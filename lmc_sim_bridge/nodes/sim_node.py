@@ -242,7 +242,8 @@ class _RobotPort:
                                                                           self.ft_pub, self.js_pub))
         if channel.robot.velocity_mode:  # a velocity robot takes twists, a torque robot wrenches
             node.create_subscription(TwistStamped, pre + names.TWIST_COMMAND,
-                                     lambda m: self.on_command(m, node.core.twist, "twist"), command_qos, raw=True)
+                                     lambda m: self.on_command(m, node.core.twist, "twist"), command_qos,
+                                     raw=True)
         else:
             node.create_subscription(WrenchStamped, pre + names.WRENCH_COMMAND,
                                      lambda m: self.on_command(m, node.core.command), command_qos, raw=True)

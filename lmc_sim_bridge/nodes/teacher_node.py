@@ -175,7 +175,8 @@ class TeacherNode(Node):
 
     def on_wrench(self, msg):
         """Answer the sample; while demonstrating, one whose pose, twist or sensor pose of the same stamp has
-        not arrived yet (the topics are delivered independently) waits for them, until the next sample comes."""
+        not arrived yet (the topics are delivered independently) waits for them, until the next sample
+        comes."""
         if self.pending is not None:  # its inputs never came: answered with what there is, not left waiting
             held, self.pending = self.pending, None
             self.answer(held)
