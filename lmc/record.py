@@ -35,10 +35,11 @@ def _sim_time_ns(client):
 
 
 def recorder_catch_up(client, recorder, t_ns, timeout, skip=()):
-    """Wait up to ``timeout`` s until every topic of the recorder's open bag (those that brought it anything,
-    less ``skip``) has a message at log time ``t_ns`` or later (its ``~/status``); returns the topics still
-    behind. The samples a stalled recorder missed come again only once their writer hears from it (a
-    heartbeat), so a bag closed at once would lack them. ``t_ns`` None: nothing to wait for."""
+    """Wait up to ``timeout`` s until every topic that has brought the recorder anything (less ``skip``) has
+    brought a message at log time ``t_ns`` or later (its ``~/status``); returns the topics still behind. The
+    samples a stalled recorder missed come again only once their writer hears from it (a heartbeat), so a bag
+    started at once would get older ones, and one closed at once would lack the last. ``t_ns`` None: nothing
+    to wait for."""
     if t_ns is None:
         return []
     behind = []
@@ -155,6 +156,13 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
                 ok, msg = client.trigger("/lmc_sim/reset", 30.0)
                 if not ok:
                     raise RuntimeError(f"sim: {msg}")
+                # states from before the reset that DDS is still resending would land in the new bag
+                behind = recorder_catch_up(client, "/lmc_recorder", int(round(json.loads(msg)["t"] * 1e9)),
+                                           CATCH_UP_TIMEOUT, skip=["/" + t for t in STOPS_WITH_DEMO])
+                if behind:
+                    print(f"[record-demos] warning: {target.name} may begin with samples from before the "
+                          f"reset of {', '.join(behind)} (still behind after {CATCH_UP_TIMEOUT:g} s)",
+                          file=sys.stderr, flush=True)
                 client.set_params("/lmc_recorder", {"bag_name": target.name})
                 ok, msg = client.trigger("/lmc_recorder/start", 20.0)
                 if not ok:

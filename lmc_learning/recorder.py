@@ -158,7 +158,7 @@ class RecorderCore:
         self.unknown_frames = {}  # topic -> wrenches of the open bag skipped for a frame without a pose
         self.pose_frames = {f for f in (frame_of_pose_topic("/" + str(t).strip("/")) for t in topics) if f}
         self.lost = {}  # topic -> messages the transport reported lost while the bag was open
-        self.newest = {}  # topic -> newest log time (ns) that reached the open bag's checks
+        self.newest = {}  # topic -> newest log time (ns) received, bag open or not
         self.last_bag = None
 
     @property
@@ -190,7 +190,6 @@ class RecorderCore:
                                         compression=self.compression, offered_qos=offered_qos)
         self.limiter = limiter
         self.negative_stamps, self.malformed, self.lost, self.unknown_frames = {}, {}, {}, {}
-        self.newest = {}
         return path
 
     def note_lost(self, topic, count):
@@ -250,8 +249,7 @@ class RecorderCore:
         if stamp_ns < 0:
             return self._skip(self.negative_stamps, topic, f"skipping messages stamped before 0 (first: "
                                                            f"{stamp_ns / 1e9:.9g} s); bags hold stamps >= 0")
-        if stamp_ns > self.newest.get(topic, -1):
-            self.newest[topic] = stamp_ns
+        self.seen(topic, stamp_ns)
         if msgtype == WRENCH_TYPE:
             frame = header_frame_id(data)
             if frame is None or not (is_world(frame) or frame.strip("/") in self.pose_frames):
@@ -263,14 +261,20 @@ class RecorderCore:
         if self.limiter.keep(topic, stamp_ns):
             writer.put(topic, msgtype, data, stamp_ns)
 
+    def seen(self, topic, stamp_ns):
+        """A message of ``topic`` with log time ``stamp_ns`` (ns) arrived (recorded or not)."""
+        if stamp_ns is not None and stamp_ns > self.newest.get(topic, -1):
+            self.newest[topic] = stamp_ns
+
     def status(self) -> dict:
         """What the recorder has: ``recording``, ``bag`` (the open bag's path, or None) and ``newest_ns``
-        ({topic: the newest log time received for the open bag}): a driver about to stop can wait until every
-        topic it cares about has reached the time it stops at (DDS may still be resending what a stalled
-        recorder missed)."""
+        ({topic: the newest log time received, bag open or not}). DDS delivers each publisher's messages in
+        order but may resend what a stalled recorder missed much later, so a driver waits until every topic it
+        cares about has reached a time before it starts a bag (else the bag gets older messages after its
+        start) or stops one (else the bag misses the last ones)."""
         w = self.writer
         return {"recording": w is not None, "bag": None if w is None else str(w.path),
-                "newest_ns": dict(self.newest) if w is not None else {}}
+                "newest_ns": dict(self.newest)}
 
     def stop(self) -> dict:
         """Close the open bag; the writer's result (``bag``, ``total``, ``counts``, ...) plus ``decimated``

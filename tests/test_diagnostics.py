@@ -60,7 +60,9 @@ def test_recorder_health_follows_the_open_bag(tmp_path):
     assert core.status()["newest_ns"] == {"/tcp_pose": 10**9}  # the skipped one does not count
     result = core.stop()
     assert result["lost"] == {"/tcp_pose": 4} and result["total"] == 1
-    assert core.status() == {"recording": False, "bag": None, "newest_ns": {}}
+    assert core.status() == {"recording": False, "bag": None, "newest_ns": {"/tcp_pose": 10**9}}
+    core.seen("/tcp_pose", 2 * 10**9)  # what arrives with no bag open counts too (before a ~/start)
+    assert core.status()["newest_ns"] == {"/tcp_pose": 2 * 10**9}
     after = core.health()
     assert after.level == OK and "last bag" in after.message
     core.start(tmp_path / "c", 0.0)  # a new bag starts clean

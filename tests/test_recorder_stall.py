@@ -5,6 +5,7 @@ recorder's ``~/status`` shows each topic up to the sim's time (what ``lmc record
 
 DDS reports no loss when a reliable writer drops samples a slow reader has not acknowledged, so the publisher
 has to keep them (``lmc_msgs_py.ros_main.STREAM_DEPTH``) until it resends them."""
+import contextlib
 import json
 import os
 import signal
@@ -25,16 +26,16 @@ def _stamps(bag, topic):
         return np.array([ts for _, ts, _ in reader.messages(connections=conns)], dtype=np.int64)
 
 
-def test_a_stalled_recorder_loses_no_state(tmp_path):
+@contextlib.contextmanager
+def _rig(tmp_path):
+    """The sim node (valley, real time) and a recorder of TOPICS as processes; yields (client, group,
+    recorder process, sim time in s) once the recorder has both publishers."""
     from std_msgs.msg import String
 
     from lmc.procs import NodeGroup
-    from lmc.record import recorder_catch_up
     from lmc.ros_client import RosClient
-    from lmc_msgs_py.ros_main import STREAM_DEPTH
 
     client = RosClient("test_recorder_stall")
-    sim_t = lambda: json.loads(client.latest("/sim_status").data)["t"]  # noqa: E731
     try:
         client.subscribe_latest(String, "/sim_status")
         with NodeGroup(log_dir=tmp_path / "logs") as group:
@@ -44,29 +45,42 @@ def test_a_stalled_recorder_loses_no_state(tmp_path):
             client.wait_for(lambda: client.latest("/sim_status") is not None, 60, "sim_status",
                             check=group.check_alive)
             assert client.wait_recorder_matched("/lmc_recorder", 60, check=group.check_alive) == ""
-            ok, msg = client.trigger("/lmc_recorder/start", 30.0)
-            assert ok, msg
-            t0 = sim_t()
-            client.wait_for(lambda: sim_t() > t0 + 0.3, 60, "0.3 s of sim time", check=group.check_alive)
-            os.kill(rec.pid, signal.SIGSTOP)
-            try:
-                t1 = sim_t()
-                stall = 0.6
-                assert stall * 500 < STREAM_DEPTH  # what the publisher keeps covers the stall
-                client.wait_for(lambda: sim_t() > t1 + stall, 60, "the stall's sim time")
-            finally:
-                os.kill(rec.pid, signal.SIGCONT)
-            t2 = sim_t()
-            client.wait_for(lambda: sim_t() > t2 + 0.3, 60, "0.3 s of sim time after the stall",
-                            check=group.check_alive)
-            # DDS resends what the stalled reader missed only once the writer hears from it again: the bag is
-            # closed once the recorder says every topic has reached the sim's time
-            assert recorder_catch_up(client, "/lmc_recorder", int(sim_t() * 1e9), 30.0) == []
-            ok, msg = client.trigger("/lmc_recorder/stop", 30.0)
-            assert ok, msg
-            counts = json.loads(msg)["counts"]
+            yield client, group, rec, lambda: json.loads(client.latest("/sim_status").data)["t"]
     finally:
         client.close()
+
+
+def _stall(client, rec, sim_t, seconds=0.6):
+    """Stop the recorder process for ``seconds`` of sim time (real time here)."""
+    from lmc_msgs_py.ros_main import STREAM_DEPTH
+
+    assert seconds * 500 < STREAM_DEPTH  # what the publisher keeps covers the stall
+    os.kill(rec.pid, signal.SIGSTOP)
+    try:
+        t1 = sim_t()
+        client.wait_for(lambda: sim_t() > t1 + seconds, 60, "the stall's sim time")
+    finally:
+        os.kill(rec.pid, signal.SIGCONT)
+
+
+def test_a_stalled_recorder_loses_no_state(tmp_path):
+    from lmc.record import recorder_catch_up
+
+    with _rig(tmp_path) as (client, group, rec, sim_t):
+        ok, msg = client.trigger("/lmc_recorder/start", 30.0)
+        assert ok, msg
+        t0 = sim_t()
+        client.wait_for(lambda: sim_t() > t0 + 0.3, 60, "0.3 s of sim time", check=group.check_alive)
+        _stall(client, rec, sim_t)
+        t2 = sim_t()
+        client.wait_for(lambda: sim_t() > t2 + 0.3, 60, "0.3 s of sim time after the stall",
+                        check=group.check_alive)
+        # DDS resends what the stalled reader missed only once the writer hears from it again: the bag is
+        # closed once the recorder says every topic has reached the sim's time
+        assert recorder_catch_up(client, "/lmc_recorder", int(sim_t() * 1e9), 30.0) == []
+        ok, msg = client.trigger("/lmc_recorder/stop", 30.0)
+        assert ok, msg
+        counts = json.loads(msg)["counts"]
     for topic in TOPICS:
         st = _stamps(tmp_path / "stalled", topic)
         assert counts[topic] == len(st)
@@ -75,3 +89,25 @@ def test_a_stalled_recorder_loses_no_state(tmp_path):
         steps = np.diff(st) / 2e6  # in feedback periods (2 ms)
         assert np.all(np.abs(steps - 1.0) < 1e-3), (
             topic, f"{int((steps > 1.5).sum())} gaps, the largest {steps.max() * 2:.1f} ms")
+
+
+def test_a_bag_started_after_a_stall_holds_nothing_from_before_its_start(tmp_path):
+    """The recorder stalled with no bag open, then a bag started at the sim time t: once ``~/status`` shows
+    every topic at t (what ``lmc record-demos`` waits for after its reset), none of the states DDS resends
+    from the stall reaches the bag."""
+    from lmc.record import recorder_catch_up
+
+    with _rig(tmp_path) as (client, group, rec, sim_t):
+        _stall(client, rec, sim_t)
+        t_ns = int(sim_t() * 1e9)
+        assert recorder_catch_up(client, "/lmc_recorder", t_ns, 30.0) == []
+        ok, msg = client.trigger("/lmc_recorder/start", 30.0)
+        assert ok, msg
+        t0 = sim_t()
+        client.wait_for(lambda: sim_t() > t0 + 0.3, 60, "0.3 s of sim time", check=group.check_alive)
+        assert recorder_catch_up(client, "/lmc_recorder", int(sim_t() * 1e9), 30.0) == []
+        ok, msg = client.trigger("/lmc_recorder/stop", 30.0)
+        assert ok, msg
+    for topic in TOPICS:
+        st = _stamps(tmp_path / "stalled", topic)
+        assert len(st) > 100 and st.min() >= t_ns, (topic, (t_ns - st.min()) / 1e6)

@@ -1,6 +1,6 @@
 """Recorder node ``lmc-recorder``: records topics into rosbag2 (v9, MCAP) bags between ``~/start`` and
 ``~/stop``; ``~/status`` answers (JSON) whether a bag is open and the newest log time each topic has
-brought it, so a driver can wait for a topic to reach the time it stops at before it calls ``~/stop``.
+brought, so a driver can wait for the topics to reach a time before it calls ``~/start`` or ``~/stop``.
 
 Subscriptions take the serialized CDR bytes (``raw=True``: no deserialization in Python) with reliable QoS
 and deep queues, on the EventsExecutor; the callbacks only read the header stamp and hand the bytes to
@@ -37,7 +37,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
-from lmc_learning.recorder import RecorderCore, check_bag_name, describe_result, next_bag_path
+from lmc_learning.recorder import (RecorderCore, check_bag_name, describe_result, header_stamp_ns,
+                                   next_bag_path)
 from lmc_msgs_py import names
 from lmc_msgs_py.bag_writer import COMPRESSIONS, check_max_rate, has_header, known_type, qos_fields
 from lmc_msgs_py.diagnostics import DiagnosticsPublisher
@@ -147,8 +148,10 @@ class RecorderNode(Node):
         clock, core = self.get_clock(), self.core
 
         def callback(data, topic=topic, msgtype=msgtype, stamped=stamped):
-            if core.writer is not None:  # the stamp only costs while recording; None: the header's
+            if core.writer is not None:  # None: the header's stamp
                 core.write(topic, msgtype, data, None if stamped else clock.now().nanoseconds)
+            else:  # how far the topic has come (~/status), for a driver about to start a bag
+                core.seen(topic, header_stamp_ns(data) if stamped else clock.now().nanoseconds)
 
         events = SubscriptionEventCallbacks(message_lost=lambda st, topic=topic: self._lost(topic, st),
                                             matched=self._health)
