@@ -134,6 +134,14 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
         group.start("recorder", "recorder", rec,
                     name="lmc_recorder")  # sim time for messages without a header (teacher/phase)
         client = RosClient()
+        not_flowing = ["/" + t for t in STOPS_WITH_DEMO]
+
+        def catch_up(t_ns, what):
+            """The recorder's topics up to ``t_ns`` before a bag starts or closes; one warning line if not."""
+            behind = recorder_catch_up(client, "/lmc_recorder", t_ns, CATCH_UP_TIMEOUT, skip=not_flowing)
+            if behind:
+                print(f"[record-demos] warning: {what} {', '.join(behind)} (still behind after "
+                      f"{CATCH_UP_TIMEOUT:g} s)", file=sys.stderr, flush=True)
         current = None  # the bag open at the recorder
         pb = None
         try:
@@ -157,12 +165,8 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
                 if not ok:
                     raise RuntimeError(f"sim: {msg}")
                 # states from before the reset that DDS is still resending would land in the new bag
-                behind = recorder_catch_up(client, "/lmc_recorder", int(round(json.loads(msg)["t"] * 1e9)),
-                                           CATCH_UP_TIMEOUT, skip=["/" + t for t in STOPS_WITH_DEMO])
-                if behind:
-                    print(f"[record-demos] warning: {target.name} may begin with samples from before the "
-                          f"reset of {', '.join(behind)} (still behind after {CATCH_UP_TIMEOUT:g} s)",
-                          file=sys.stderr, flush=True)
+                catch_up(int(round(json.loads(msg)["t"] * 1e9)), f"{target.name} may begin with samples from "
+                                                                 f"before the reset of")
                 client.set_params("/lmc_recorder", {"bag_name": target.name})
                 ok, msg = client.trigger("/lmc_recorder/start", 20.0)
                 if not ok:
@@ -177,12 +181,7 @@ def record_demos(world, count, out, seed=0, gui=False, timeout=60.0, progress=Tr
                 client.wait_for(lambda: (m := client.latest("/" + names.TEACHER_DONE)) is not None and m.data,
                                 timeout, f"the teacher to finish demonstration {i}", check=group.check_alive)
                 time.sleep(0.2)
-                behind = recorder_catch_up(client, "/lmc_recorder", _sim_time_ns(client), CATCH_UP_TIMEOUT,
-                                           skip=["/" + t for t in STOPS_WITH_DEMO])
-                if behind:
-                    print(f"[record-demos] warning: {target.name} may lack the last samples of "
-                          f"{', '.join(behind)} (still behind after {CATCH_UP_TIMEOUT:g} s)", file=sys.stderr,
-                          flush=True)
+                catch_up(_sim_time_ns(client), f"{target.name} may lack the last samples of")
                 ok, msg = client.trigger("/lmc_recorder/stop", 20.0)
                 if not ok:
                     raise RuntimeError(f"recorder failed to close the bag: {msg}")
