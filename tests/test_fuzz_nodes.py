@@ -715,7 +715,7 @@ def test_random_service_calls_on_sim_recorder_teacher_learner(client, tmp_path):
                          ("output", str(tmp_path / "p.yaml")),
                          ("bags", [str(_fuzz.BAGS / "peg_hole_search_5")])],
     }
-    services = ["/lmc_sim/reset", "/recorder/start", "/recorder/stop", "/lmc_teacher/start",
+    services = ["/lmc_sim/reset", "/recorder/start", "/recorder/stop", "/recorder/status", "/lmc_teacher/start",
                 "/lmc_teacher/stop", "/lmc_learner/learn"]
     problems, answers = [], {}
     rng = np.random.default_rng([SEED, 4])
@@ -754,6 +754,9 @@ def test_random_service_calls_on_sim_recorder_teacher_learner(client, tmp_path):
                     wrong.node.destroy_client(cli)
                 ok, msg = _trigger(client, svc, 120.0 if "learn" in svc else ANSWER_TIMEOUT)
                 answers.setdefault(svc, {"ok": 0, "refused": 0})["ok" if ok else "refused"] += 1
+                if svc == "/recorder/status" and (not ok or set(json.loads(msg)) != {"recording", "bag",
+                                                                                      "newest_ns"}):
+                    problems.append(f"recorder: {where}: ~/status answered {ok} {msg!r}")
                 if not ok and (not msg.strip() or "Traceback" in msg):
                     problems.append(f"{node_of[node]}: {where}: {svc} refused with {msg!r}")
             except Exception as exc:  # noqa: BLE001
